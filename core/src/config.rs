@@ -1,0 +1,334 @@
+//! SAC's parameters (Algorithm 1's "Initialize" line) and their validation.
+//!
+//! Everything that can arrive from a user or over the wire is checked here once,
+//! when a controller is built or reconfigured, so the step itself has no
+//! parameter checks left to do.
+
+use crate::error::ConfigError;
+use crate::model::{Matrix, Vector};
+
+/// How α_d, the desired mode insertion gradient, is chosen each step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Alpha {
+    /// A fixed α_d < 0.
+    Fixed(f64),
+    /// α_d = γ · J₁,init with γ < 0 (Sec. III-B), so actions shrink as the cost falls.
+    Relative(f64),
+}
+
+impl Alpha {
+    /// α_d for a nominal cost `j_init`.
+    #[inline]
+    pub fn value(self, j_init: f64) -> f64 {
+        match self {
+            Alpha::Fixed(a) => a,
+            Alpha::Relative(g) => g * j_init,
+        }
+    }
+}
+
+/// How the application time τ is chosen (Sec. II-B).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TimeSearch {
+    /// Act at t₀ + t_calc, the earliest time the new action can reach the plant.
+    Off,
+    /// Minimize J_τ(t) = ‖u₂*(t)‖ + dJ₁/dλ⁺(t) + (t − t₀)^β (eq. 17) over
+    /// [t₀ + t_calc, t_f], first on the prediction nodes, then (when `refine`) by a
+    /// golden-section search between the best node's neighbours.
+    On {
+        /// The exponent β > 0 of the waiting cost; the paper uses 1.6.
+        beta: f64,
+        /// Refine between nodes with interpolated states and adjoints.
+        refine: bool,
+    },
+}
+
+impl TimeSearch {
+    /// The paper's choice: β = 1.6, with refinement.
+    pub const PAPER: TimeSearch = TimeSearch::On {
+        beta: 1.6,
+        refine: true,
+    };
+}
+
+/// The backtracking line search on the action's duration (Sec. II-C, Algorithm 1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LineSearch {
+    /// Δt_init, the first duration tried, in seconds.
+    pub dt_init: f64,
+    /// ω ∈ (0, 1): each retry tries λ = ωᵏ Δt_init.
+    pub omega: f64,
+    /// k_max: the search stops after trying k = 0, …, k_max.
+    pub k_max: u32,
+    /// ΔJ_min ≤ 0: an action is accepted once J₁,new − J₁,init < ΔJ_min + frac·J₁,init.
+    pub dj_min: f64,
+    /// A further threshold relative to J₁,init (≤ 0; 0 disables it).
+    pub dj_min_frac: f64,
+}
+
+/// How u₂*(τ) is saturated to the control bounds (Sec. II-D and the Appendix).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Saturation {
+    /// Clamp each component (Prop. 3). Needs R = cI and u_min ≤ 0 ≤ u_max.
+    Elementwise,
+    /// Scale the whole vector until it fits (Prop. 2). Needs u_min < 0 < u_max.
+    VectorScaling,
+    /// Solve the box-constrained QP of Prop. 1 exactly. Works for any R > 0; needs
+    /// u_min ≤ 0 ≤ u_max for the descent guarantee.
+    BoxQp,
+}
+
+/// Which part of an accepted action enters the schedule.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ApplyWindow {
+    /// Algorithm 1's intersection: only the part in [t₀ + t_calc, t₀ + t_calc + t_s]
+    /// is applied, because the next sample computes a new action for what follows.
+    Sample,
+    /// The whole window [τ − λ/2, τ + λ/2] is committed; later actions override it
+    /// where they overlap, and until then it is the nominal control u₁.
+    Full,
+}
+
+/// Which adjoint the controller integrates through a reset (Sec. IV-G).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum AdjointKind {
+    /// The hybrid adjoint of eq. 40: ρ(tᵢ⁻) = Πᵀ ρ(tᵢ⁺) at every transition.
+    Hybrid,
+    /// The smooth adjoint of eq. 5, which flows through resets unchanged; kept to
+    /// reproduce the paper's comparisons.
+    Smooth,
+}
+
+/// Everything Algorithm 1 initializes, besides the model and the cost.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SacConfig {
+    /// Prediction horizon T, in seconds.
+    pub horizon: f64,
+    /// Integration step of the predictions (fixed-step RK4), in seconds.
+    pub dt: f64,
+    /// Sampling time t_s, in seconds: the controller is stepped every t_s.
+    pub sample_time: f64,
+    /// t_calc: the most time a step may take; the new action can act from t₀ + t_calc.
+    pub t_calc: f64,
+    /// How α_d is chosen.
+    pub alpha: Alpha,
+    /// How τ is chosen.
+    pub time_search: TimeSearch,
+    /// The duration search.
+    pub line_search: LineSearch,
+    /// The saturation method.
+    pub saturation: Saturation,
+    /// Which part of an action is applied.
+    pub apply: ApplyWindow,
+    /// Hybrid or smooth adjoint (no effect on smooth models).
+    pub adjoint: AdjointKind,
+    /// Most guard crossings a prediction may contain before it is declared Zeno.
+    pub max_events: usize,
+}
+
+impl SacConfig {
+    /// Nodes a prediction can need on its uniform grid, plus one.
+    pub(crate) fn grid_nodes(&self) -> usize {
+        (self.horizon / self.dt).ceil() as usize + 1
+    }
+
+    /// Checks every field; `Ok` means a controller built with it cannot fail for
+    /// a parameter reason.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        finite_positive("horizon", self.horizon)?;
+        finite_positive("dt", self.dt)?;
+        finite_positive("sample_time", self.sample_time)?;
+        finite("t_calc", self.t_calc)?;
+        if self.t_calc < 0.0 {
+            return Err(ConfigError::OutOfRange {
+                field: "t_calc",
+                value: self.t_calc,
+                expected: "t_calc >= 0",
+            });
+        }
+        if self.dt > self.horizon {
+            return Err(ConfigError::OutOfRange {
+                field: "dt",
+                value: self.dt,
+                expected: "dt <= horizon",
+            });
+        }
+        if self.t_calc >= self.horizon {
+            return Err(ConfigError::OutOfRange {
+                field: "t_calc",
+                value: self.t_calc,
+                expected: "t_calc < horizon",
+            });
+        }
+        if self.grid_nodes() > MAX_GRID_NODES {
+            return Err(ConfigError::OutOfRange {
+                field: "dt",
+                value: self.dt,
+                expected: "horizon / dt <= 100000 prediction steps",
+            });
+        }
+        match self.alpha {
+            Alpha::Fixed(a) => negative("alpha", a)?,
+            Alpha::Relative(g) => negative("gamma", g)?,
+        }
+        if let TimeSearch::On { beta, .. } = self.time_search {
+            finite_positive("beta", beta)?;
+        }
+        let ls = &self.line_search;
+        finite_positive("dt_init", ls.dt_init)?;
+        finite("omega", ls.omega)?;
+        if !(ls.omega > 0.0 && ls.omega < 1.0) {
+            return Err(ConfigError::OutOfRange {
+                field: "omega",
+                value: ls.omega,
+                expected: "0 < omega < 1",
+            });
+        }
+        if ls.k_max > 60 {
+            return Err(ConfigError::OutOfRange {
+                field: "k_max",
+                value: ls.k_max as f64,
+                expected: "k_max <= 60",
+            });
+        }
+        finite("dj_min", ls.dj_min)?;
+        if ls.dj_min > 0.0 {
+            return Err(ConfigError::OutOfRange {
+                field: "dj_min",
+                value: ls.dj_min,
+                expected: "dj_min <= 0 (a positive value would accept actions that raise the cost)",
+            });
+        }
+        finite("dj_min_frac", ls.dj_min_frac)?;
+        if ls.dj_min_frac > 0.0 {
+            return Err(ConfigError::OutOfRange {
+                field: "dj_min_frac",
+                value: ls.dj_min_frac,
+                expected: "dj_min_frac <= 0",
+            });
+        }
+        if self.max_events == 0 || self.max_events > 10_000 {
+            return Err(ConfigError::OutOfRange {
+                field: "max_events",
+                value: self.max_events as f64,
+                expected: "1 <= max_events <= 10000",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Upper bound on prediction steps, so a typo in `dt` cannot ask for gigabytes.
+pub const MAX_GRID_NODES: usize = 100_000;
+
+/// Box bounds u_min ≤ u ≤ u_max on the control.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bounds<const M: usize> {
+    /// Lower bounds (may be −∞).
+    pub min: Vector<M>,
+    /// Upper bounds (may be +∞).
+    pub max: Vector<M>,
+}
+
+impl<const M: usize> Bounds<M> {
+    /// Symmetric bounds |u_k| ≤ limit_k.
+    pub fn symmetric(limit: Vector<M>) -> Self {
+        Bounds {
+            min: -limit,
+            max: limit,
+        }
+    }
+
+    /// No bounds.
+    pub fn none() -> Self {
+        Bounds {
+            min: Vector::<M>::repeat(f64::NEG_INFINITY),
+            max: Vector::<M>::repeat(f64::INFINITY),
+        }
+    }
+
+    /// Clamps `u` into the box.
+    #[inline]
+    pub fn clamp(&self, u: &Vector<M>) -> Vector<M> {
+        let mut v = *u;
+        for k in 0..M {
+            v[k] = v[k].clamp(self.min[k], self.max[k]);
+        }
+        v
+    }
+
+    /// Checks the bounds themselves and what `method` needs of them and of `r`.
+    pub fn validate_for(&self, method: Saturation, r: &Matrix<M, M>) -> Result<(), ConfigError> {
+        for k in 0..M {
+            let (lo, hi) = (self.min[k], self.max[k]);
+            if lo.is_nan() || hi.is_nan() {
+                return Err(ConfigError::NotFinite { field: "bounds" });
+            }
+            if lo > hi {
+                return Err(ConfigError::BoundsInverted {
+                    index: k,
+                    min: lo,
+                    max: hi,
+                });
+            }
+            let straddles = match method {
+                Saturation::VectorScaling => lo < 0.0 && 0.0 < hi,
+                Saturation::Elementwise | Saturation::BoxQp => lo <= 0.0 && 0.0 <= hi,
+            };
+            if !straddles {
+                return Err(ConfigError::BoundsDoNotStraddleZero {
+                    index: k,
+                    min: lo,
+                    max: hi,
+                    method,
+                });
+            }
+        }
+        if method == Saturation::Elementwise {
+            let c = r[(0, 0)];
+            let scalar = (0..M).all(|i| {
+                (0..M).all(|j| {
+                    if i == j {
+                        r[(i, j)] == c
+                    } else {
+                        r[(i, j)] == 0.0
+                    }
+                })
+            });
+            if !scalar {
+                return Err(ConfigError::ElementwiseNeedsScalarR);
+            }
+        }
+        Ok(())
+    }
+}
+
+pub(crate) fn finite(field: &'static str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(ConfigError::NotFinite { field })
+    }
+}
+
+pub(crate) fn finite_positive(field: &'static str, v: f64) -> Result<(), ConfigError> {
+    finite(field, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::NotPositive { field, value: v })
+    }
+}
+
+fn negative(field: &'static str, v: f64) -> Result<(), ConfigError> {
+    finite(field, v)?;
+    if v < 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::OutOfRange {
+            field,
+            value: v,
+            expected: "a negative value (it sets the desired cost decrease)",
+        })
+    }
+}

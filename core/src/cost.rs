@@ -1,0 +1,255 @@
+//! The quadratic tracking cost (eq. 12):
+//!
+//! J₁ = ½ ∫ₜ₀^ₜf ‖e(t)‖²_{Q(x)} dt + ½ ‖e(t_f)‖²_{P₁},  e = x − x_d(t),
+//!
+//! with angle components of e wrapped to [-π, π], a reference x_d(t) that may vary
+//! in time, and a state-dependent Q(x) = Q₀ + Σ barrier terms, the paper's way of
+//! keeping the cart inside [-2, 2] m with the weight (x_c/2)⁸ (Sec. III-A1).
+//! R is the control metric of l₂ (eq. 6); it does not enter J₁.
+
+use std::fmt;
+use std::sync::Arc;
+
+use crate::model::{Matrix, Vector, wrap_angle};
+
+/// A desired trajectory x_d(t).
+#[derive(Clone)]
+pub enum Reference<const N: usize> {
+    /// A fixed goal.
+    Constant(Vector<N>),
+    /// Samples (t, x_d) interpolated linearly and held constant outside their span.
+    /// Times must increase strictly; [`Cost::validate`] checks it.
+    Samples(Arc<[(f64, Vector<N>)]>),
+    /// An arbitrary function of time (e.g. a parametric path).
+    Function(Arc<dyn Fn(f64) -> Vector<N> + Send + Sync>),
+}
+
+impl<const N: usize> fmt::Debug for Reference<N> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Reference::Constant(x) => f.debug_tuple("Constant").field(&x.as_slice()).finish(),
+            Reference::Samples(s) => write!(f, "Samples({} points)", s.len()),
+            Reference::Function(_) => f.write_str("Function(..)"),
+        }
+    }
+}
+
+impl<const N: usize> Reference<N> {
+    /// x_d(t).
+    #[inline]
+    pub fn at(&self, t: f64) -> Vector<N> {
+        match self {
+            Reference::Constant(x) => *x,
+            Reference::Samples(s) => {
+                let i = s.partition_point(|(ts, _)| *ts <= t);
+                if i == 0 {
+                    s[0].1
+                } else if i == s.len() {
+                    s[s.len() - 1].1
+                } else {
+                    let (t0, x0) = s[i - 1];
+                    let (t1, x1) = s[i];
+                    x0 + (x1 - x0) * ((t - t0) / (t1 - t0))
+                }
+            }
+            Reference::Function(f) => f(t),
+        }
+    }
+}
+
+/// One state-dependent term of Q(x): adds `((x[of_state] − center) / scale)^power`
+/// to the diagonal entry `Q[index][index]`. With `index = of_state = 2`,
+/// `scale = 2`, `power = 8` it is the paper's cart barrier (x_c/2)⁸.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Barrier {
+    /// Diagonal entry of Q that the term adds to.
+    pub index: usize,
+    /// State component the term depends on.
+    pub of_state: usize,
+    /// Offset subtracted from the state before scaling.
+    pub center: f64,
+    /// Divisor of the offset state; larger means a wider allowed region.
+    pub scale: f64,
+    /// Even power ≥ 2 so the weight is non-negative and smooth.
+    pub power: u32,
+}
+
+/// The tracking cost J₁ of eq. 12 plus the control metric R of eq. 6.
+#[derive(Clone, Debug)]
+pub struct Cost<const N: usize, const M: usize> {
+    /// Constant part of the running weight Q (symmetric, positive semi-definite).
+    pub q: Matrix<N, N>,
+    /// State-dependent additions to Q's diagonal.
+    pub barriers: Vec<Barrier>,
+    /// Terminal weight P₁ (symmetric, positive semi-definite).
+    pub p1: Matrix<N, N>,
+    /// Control metric R of l₂ (symmetric, positive definite).
+    pub r: Matrix<M, M>,
+    /// The reference x_d(t).
+    pub reference: Reference<N>,
+    /// Which error components wrap to [-π, π] (normally the model's angles).
+    pub angles: [bool; N],
+}
+
+impl<const N: usize, const M: usize> Cost<N, M> {
+    /// A cost with constant Q, no barriers and a constant goal.
+    pub fn new(
+        q: Matrix<N, N>,
+        p1: Matrix<N, N>,
+        r: Matrix<M, M>,
+        goal: Vector<N>,
+        angles: [bool; N],
+    ) -> Self {
+        Cost {
+            q,
+            barriers: Vec::new(),
+            p1,
+            r,
+            reference: Reference::Constant(goal),
+            angles,
+        }
+    }
+
+    /// The tracking error e = x − x_d(t), with angle components wrapped.
+    #[inline]
+    pub fn error(&self, t: f64, x: &Vector<N>) -> Vector<N> {
+        let mut e = x - self.reference.at(t);
+        for i in 0..N {
+            if self.angles[i] {
+                e[i] = wrap_angle(e[i]);
+            }
+        }
+        e
+    }
+
+    #[inline]
+    fn weight_diag_extra(&self, x: &Vector<N>) -> Vector<N> {
+        let mut d = Vector::<N>::zeros();
+        for b in &self.barriers {
+            d[b.index] += ((x[b.of_state] - b.center) / b.scale).powi(b.power as i32);
+        }
+        d
+    }
+
+    /// Running cost l₁ = ½ eᵀ Q(x) e.
+    #[inline]
+    pub fn running(&self, t: f64, x: &Vector<N>) -> f64 {
+        let e = self.error(t, x);
+        let mut l = 0.5 * (e.transpose() * self.q * e)[0];
+        if !self.barriers.is_empty() {
+            let d = self.weight_diag_extra(x);
+            for i in 0..N {
+                l += 0.5 * d[i] * e[i] * e[i];
+            }
+        }
+        l
+    }
+
+    /// Gradient D_x l₁ (as a column). The wrap is treated as the identity, so the
+    /// gradient points at the nearest equivalent goal; the barrier's own derivative
+    /// ½ eᵢ² ∂Qᵢᵢ/∂x is included.
+    #[inline]
+    pub fn running_gradient(&self, t: f64, x: &Vector<N>) -> Vector<N> {
+        let e = self.error(t, x);
+        // Q is symmetric, so D_x (½ eᵀQe) = Q e.
+        let mut g = self.q * e;
+        for b in &self.barriers {
+            let s = (x[b.of_state] - b.center) / b.scale;
+            let w = s.powi(b.power as i32);
+            g[b.index] += w * e[b.index];
+            if b.power > 0 {
+                let dw = b.power as f64 * s.powi(b.power as i32 - 1) / b.scale;
+                g[b.of_state] += 0.5 * dw * e[b.index] * e[b.index];
+            }
+        }
+        g
+    }
+
+    /// Terminal cost m = ½ e(t_f)ᵀ P₁ e(t_f).
+    #[inline]
+    pub fn terminal(&self, t: f64, x: &Vector<N>) -> f64 {
+        let e = self.error(t, x);
+        0.5 * (e.transpose() * self.p1 * e)[0]
+    }
+
+    /// Gradient D_x m = P₁ e(t_f), the adjoint's terminal condition.
+    #[inline]
+    pub fn terminal_gradient(&self, t: f64, x: &Vector<N>) -> Vector<N> {
+        self.p1 * self.error(t, x)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fd_grad<const N: usize>(f: impl Fn(&Vector<N>) -> f64, x: &Vector<N>) -> Vector<N> {
+        let mut g = Vector::<N>::zeros();
+        for i in 0..N {
+            let h = 1e-6 * (1.0 + x[i].abs());
+            let mut xp = *x;
+            let mut xm = *x;
+            xp[i] += h;
+            xm[i] -= h;
+            g[i] = (f(&xp) - f(&xm)) / (2.0 * h);
+        }
+        g
+    }
+
+    #[test]
+    fn gradients_match_finite_differences_including_the_barrier() {
+        let mut c = Cost::<4, 1>::new(
+            Matrix::<4, 4>::from_diagonal(&Vector::<4>::new(200.0, 0.0, 0.0, 50.0)),
+            Matrix::<4, 4>::from_diagonal(&Vector::<4>::new(3.0, 1.0, 0.5, 0.0)),
+            Matrix::<1, 1>::new(0.3),
+            Vector::<4>::new(0.0, 0.0, 0.1, 0.0),
+            [true, false, false, false],
+        );
+        c.barriers.push(Barrier {
+            index: 2,
+            of_state: 2,
+            center: 0.0,
+            scale: 2.0,
+            power: 8,
+        });
+        for x in [
+            Vector::<4>::new(0.3, -1.0, 1.7, 0.2),
+            Vector::<4>::new(3.0, 2.0, -1.2, -0.7),
+            Vector::<4>::new(-2.5, 0.1, 0.4, 1.1),
+        ] {
+            let g = c.running_gradient(0.0, &x);
+            let gf = fd_grad(|y| c.running(0.0, y), &x);
+            assert!((g - gf).norm() < 1e-5 * (1.0 + g.norm()), "{g} vs {gf}");
+            let gt = c.terminal_gradient(0.0, &x);
+            let gtf = fd_grad(|y| c.terminal(0.0, y), &x);
+            assert!((gt - gtf).norm() < 1e-5 * (1.0 + gt.norm()));
+        }
+    }
+
+    #[test]
+    fn angle_errors_wrap_to_the_nearest_goal() {
+        let c = Cost::<2, 1>::new(
+            Matrix::<2, 2>::identity(),
+            Matrix::<2, 2>::zeros(),
+            Matrix::<1, 1>::new(1.0),
+            Vector::<2>::zeros(),
+            [true, false],
+        );
+        let e = c.error(
+            0.0,
+            &Vector::<2>::new(2.0 * std::f64::consts::PI - 0.1, 0.0),
+        );
+        assert!((e[0] + 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sampled_reference_interpolates_and_holds() {
+        let r = Reference::<1>::Samples(Arc::from(vec![
+            (0.0, Vector::<1>::new(0.0)),
+            (1.0, Vector::<1>::new(2.0)),
+        ]));
+        assert_eq!(r.at(-1.0)[0], 0.0);
+        assert!((r.at(0.25)[0] - 0.5).abs() < 1e-12);
+        assert_eq!(r.at(5.0)[0], 2.0);
+    }
+}

@@ -1,0 +1,315 @@
+//! Forward simulation: fixed-step RK4 over a planned grid, with the running cost
+//! integrated alongside the state (Mayer form), and, for hybrid models, every
+//! guard crossing located by a bracketing root finder and its reset applied.
+//!
+//! Every node stores g(x) and h(x), so f(x, u) for any u is an affine update, the
+//! cubic Hermite interpolant between nodes needs no extra evaluation, and u₂*
+//! (eq. 8) needs no extra model call.
+
+use crate::cost::Cost;
+use crate::error::SacError;
+use crate::model::{Location, Matrix, Model, Vector};
+
+/// Marks a node whose successor is not a flow step but a reset at the same time.
+pub const NO_EVENT: u16 = u16::MAX;
+
+/// One node of a predicted trajectory.
+#[derive(Clone, Copy, Debug)]
+pub struct Node<const N: usize, const M: usize> {
+    /// Time.
+    pub t: f64,
+    /// Location (always 0 for smooth models).
+    pub q: Location,
+    /// Guard index when the step from this node to the next is a reset (t equal),
+    /// else [`NO_EVENT`].
+    pub event: u16,
+    /// State.
+    pub x: Vector<N>,
+    /// Drift g(x).
+    pub g: Vector<N>,
+    /// Input matrix h(x).
+    pub h: Matrix<N, M>,
+    /// Control on the step that starts here (u₁ for a nominal prediction).
+    pub u: Vector<M>,
+    /// ∫ l from the prediction's start to t (plus any prefix the rollout began with).
+    pub cost: f64,
+    /// Adjoint ρ(t), filled by the backward pass.
+    pub rho: Vector<N>,
+    /// u₂*(t) (eq. 8), filled after the adjoint.
+    pub u2: Vector<M>,
+    /// Mode insertion gradient dJ₁/dλ⁺ of u₂*(t) (eq. 4).
+    pub mig: f64,
+}
+
+impl<const N: usize, const M: usize> Node<N, M> {
+    /// f(x, u) at this node for an arbitrary u.
+    #[inline]
+    pub fn f(&self, u: &Vector<M>) -> Vector<N> {
+        self.g + self.h * u
+    }
+}
+
+/// How a rollout ended, besides its nodes.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RolloutEnd {
+    /// Guard crossings taken.
+    pub events: usize,
+    /// Too many crossings: the prediction stopped at the last one (Zeno chatter).
+    pub zeno: bool,
+    /// A crossing was tangent to its guard (D_xΦ·f ≈ 0), so Π is undefined there.
+    pub grazing: bool,
+}
+
+/// Where a rollout starts.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Start<const N: usize> {
+    pub t: f64,
+    pub q: Location,
+    pub x: Vector<N>,
+    pub cost: f64,
+}
+
+/// Integration options.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Options {
+    /// Add ½uᵀRu to the integrated cost (eq. 19's metric), for plant bookkeeping.
+    pub control_cost: bool,
+    /// Most guard crossings before declaring Zeno.
+    pub max_events: usize,
+    /// Root-finding tolerance on event times, in seconds.
+    pub event_tol: f64,
+}
+
+/// Runs `model` over the nodes of `plan` from `start`, applying `control(t_mid)`
+/// on each planned step, and appends the nodes to `out` (which is cleared).
+pub(crate) fn rollout<P, const N: usize, const M: usize>(
+    model: &P,
+    cost: &Cost<N, M>,
+    plan: &[f64],
+    start: Start<N>,
+    control: impl Fn(f64) -> Vector<M>,
+    opts: Options,
+    out: &mut Vec<Node<N, M>>,
+) -> Result<RolloutEnd, SacError>
+where
+    P: Model<N, M>,
+{
+    out.clear();
+    let mut end = RolloutEnd::default();
+    let (g, h) = model.affine(start.t, start.q, &start.x);
+    let mut node = Node {
+        t: start.t,
+        q: start.q,
+        event: NO_EVENT,
+        x: start.x,
+        g,
+        h,
+        u: Vector::<M>::zeros(),
+        cost: start.cost,
+        rho: Vector::<N>::zeros(),
+        u2: Vector::<M>::zeros(),
+        mig: 0.0,
+    };
+    for w in plan.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let u = control(0.5 * (a + b));
+        node.u = u;
+        let mut seg_start = a;
+        loop {
+            let hstep = b - seg_start;
+            let (x1, c1) = rk4(model, cost, &node, &u, hstep, opts.control_cost);
+            if P::HYBRID && !end.zeno {
+                if let Some((k, ts)) = first_crossing(model, cost, &node, &u, &x1, hstep, opts) {
+                    // Flow to the crossing, then reset: two nodes at the same time.
+                    let (xe, ce) = rk4(model, cost, &node, &u, ts - node.t, opts.control_cost);
+                    let (ge, he) = model.affine(ts, node.q, &xe);
+                    let fe = ge + he * u;
+                    let dphi = model.guard_gradient(ts, node.q, k, &xe);
+                    if dphi.dot(&fe).abs() <= 1e-9 * (dphi.norm() * fe.norm()).max(1e-300) {
+                        end.grazing = true;
+                    }
+                    out.push(node);
+                    let pre = Node {
+                        t: ts,
+                        x: xe,
+                        g: ge,
+                        h: he,
+                        cost: ce,
+                        event: k as u16,
+                        ..node
+                    };
+                    out.push(pre);
+                    let (q2, x2) = model.reset(ts, node.q, k, &xe);
+                    let (g2, h2) = model.affine(ts, q2, &x2);
+                    node = Node {
+                        t: ts,
+                        q: q2,
+                        x: x2,
+                        g: g2,
+                        h: h2,
+                        cost: ce,
+                        event: NO_EVENT,
+                        ..node
+                    };
+                    end.events += 1;
+                    if end.events >= opts.max_events {
+                        end.zeno = true;
+                    }
+                    seg_start = ts;
+                    if b - ts > 0.0 {
+                        continue;
+                    }
+                    break;
+                }
+            }
+            out.push(node);
+            if !x1.iter().all(|v| v.is_finite()) || !c1.is_finite() {
+                return Err(SacError::Diverged { t: b });
+            }
+            let (g1, h1) = model.affine(b, node.q, &x1);
+            node = Node {
+                t: b,
+                x: x1,
+                g: g1,
+                h: h1,
+                cost: c1,
+                event: NO_EVENT,
+                ..node
+            };
+            break;
+        }
+    }
+    node.u = control(node.t);
+    out.push(node);
+    Ok(end)
+}
+
+/// One RK4 step of size `hs` from `n` under constant `u`, with the running cost.
+#[inline(always)]
+fn rk4<P, const N: usize, const M: usize>(
+    model: &P,
+    cost: &Cost<N, M>,
+    n: &Node<N, M>,
+    u: &Vector<M>,
+    hs: f64,
+    control_cost: bool,
+) -> (Vector<N>, f64)
+where
+    P: Model<N, M>,
+{
+    let (t, q, x) = (n.t, n.q, n.x);
+    let half = 0.5 * hs;
+    let k1 = n.f(u);
+    let l1 = cost.running(t, &x);
+    let x2 = x + k1 * half;
+    let k2 = model.dynamics(t + half, q, &x2, u);
+    let l2 = cost.running(t + half, &x2);
+    let x3 = x + k2 * half;
+    let k3 = model.dynamics(t + half, q, &x3, u);
+    let l3 = cost.running(t + half, &x3);
+    let x4 = x + k3 * hs;
+    let k4 = model.dynamics(t + hs, q, &x4, u);
+    let l4 = cost.running(t + hs, &x4);
+    let sixth = hs / 6.0;
+    let x1 = x + (k1 + (k2 + k3) * 2.0 + k4) * sixth;
+    let mut c = n.cost + (l1 + 2.0 * (l2 + l3) + l4) * sixth;
+    if control_cost {
+        c += 0.5 * (u.transpose() * cost.r * u)[0] * hs;
+    }
+    (x1, c)
+}
+
+/// The earliest guard of `n.q` that goes from positive to non-positive during the
+/// step to `x1`, and its crossing time, located on the RK4 step itself (not on an
+/// interpolant) so event times do not depend on where the step started.
+fn first_crossing<P, const N: usize, const M: usize>(
+    model: &P,
+    cost: &Cost<N, M>,
+    n: &Node<N, M>,
+    u: &Vector<M>,
+    x1: &Vector<N>,
+    hs: f64,
+    opts: Options,
+) -> Option<(usize, f64)>
+where
+    P: Model<N, M>,
+{
+    let t1 = n.t + hs;
+    let mut best: Option<(usize, f64)> = None;
+    for k in 0..model.guard_count(n.q) {
+        let p0 = model.guard(n.t, n.q, k, &n.x);
+        let p1 = model.guard(t1, n.q, k, x1);
+        if !(p0 > 0.0 && p1 <= 0.0) {
+            continue;
+        }
+        let phi = |s: f64| {
+            let (xs, _) = rk4(model, cost, n, u, s, false);
+            model.guard(n.t + s, n.q, k, &xs)
+        };
+        let s = illinois(phi, 0.0, p0, hs, p1, opts.event_tol);
+        let ts = n.t + s;
+        if best.is_none_or(|(_, tb)| ts < tb) {
+            best = Some((k, ts));
+        }
+    }
+    best
+}
+
+/// Illinois regula falsi on [a, b] with f(a) > 0 ≥ f(b): returns the smallest
+/// bracket end b with f(b) ≤ 0 once the bracket is below `tol`, so the state
+/// reached is on (or just past) the guard and the reset sees a fired guard.
+fn illinois(
+    f: impl Fn(f64) -> f64,
+    mut a: f64,
+    mut fa: f64,
+    mut b: f64,
+    mut fb: f64,
+    tol: f64,
+) -> f64 {
+    let mut side = 0i8;
+    for _ in 0..200 {
+        if b - a <= tol {
+            break;
+        }
+        let mut c = (a * fb - b * fa) / (fb - fa);
+        if !(c > a && c < b) {
+            c = 0.5 * (a + b);
+        }
+        // Keep the bracket shrinking on both sides: bisect when one end sticks.
+        let fc = f(c);
+        if fc > 0.0 {
+            a = c;
+            fa = fc;
+            if side == 1 {
+                fb *= 0.5;
+            }
+            side = 1;
+        } else {
+            b = c;
+            fb = fc;
+            if side == -1 {
+                fa *= 0.5;
+            }
+            side = -1;
+        }
+    }
+    b
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn illinois_finds_roots_to_tolerance() {
+        for r in [0.1, 0.3333, 0.9, 0.999999] {
+            let f = |s: f64| r - s; // positive before r
+            let s = illinois(f, 0.0, f(0.0), 1.0, f(1.0), 1e-13);
+            assert!((s - r).abs() < 1e-12, "{s} vs {r}");
+            assert!(f(s) <= 0.0);
+        }
+        let g = |s: f64| (1.0 - s * s * s) * 3.0; // curved
+        let s = illinois(g, 0.0, g(0.0), 2.0, g(2.0), 1e-13);
+        assert!((s - 1.0).abs() < 1e-12);
+    }
+}

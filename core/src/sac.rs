@@ -1,0 +1,726 @@
+//! The controller: one call of [`Sac::step`] is one pass of Algorithm 1's loop.
+
+use crate::adjoint;
+use crate::config::{ApplyWindow, Bounds, SacConfig, TimeSearch};
+use crate::cost::{Cost, Reference};
+use crate::error::{ConfigError, SacError};
+use crate::grid::{fill_plan, sort_breaks};
+use crate::model::{Location, Matrix, Model, Vector};
+use crate::rollout::{self, NO_EVENT, Node, Options, RolloutEnd, Start};
+use crate::saturation::saturate;
+use crate::schedule::Schedule;
+use crate::terminal::TerminalController;
+
+/// What the controller controls: the model, the cost, the bounds and an optional
+/// terminal controller.
+#[derive(Clone, Debug)]
+pub struct Problem<P, const N: usize, const M: usize> {
+    /// The dynamics.
+    pub model: P,
+    /// The tracking cost and control metric.
+    pub cost: Cost<N, M>,
+    /// Control bounds.
+    pub bounds: Bounds<M>,
+    /// Linear feedback that takes over near the goal, if any.
+    pub terminal: Option<TerminalController<N, M>>,
+}
+
+impl<P, const N: usize, const M: usize> Problem<P, N, M> {
+    /// Checks the cost, the bounds against `config`'s saturation method, and the
+    /// terminal controller.
+    pub fn validate(&self, config: &SacConfig) -> Result<(), ConfigError> {
+        let c = &self.cost;
+        check_psd("Q", &c.q)?;
+        check_psd("P1", &c.p1)?;
+        if c.r.iter().any(|v| !v.is_finite()) {
+            return Err(ConfigError::NotFinite { field: "R" });
+        }
+        if (c.r - c.r.transpose()).abs().max() > 1e-12 * c.r.abs().max() {
+            return Err(ConfigError::RNotSymmetric);
+        }
+        if c.r.cholesky().is_none() {
+            return Err(ConfigError::RNotPositiveDefinite);
+        }
+        for (i, b) in c.barriers.iter().enumerate() {
+            if b.index >= N || b.of_state >= N {
+                return Err(ConfigError::BadBarrier {
+                    index: i,
+                    reason: "state index out of range",
+                });
+            }
+            if !(b.scale.is_finite() && b.scale != 0.0 && b.center.is_finite()) {
+                return Err(ConfigError::BadBarrier {
+                    index: i,
+                    reason: "scale must be finite and non-zero",
+                });
+            }
+            if b.power < 2 || b.power % 2 != 0 || b.power > 32 {
+                return Err(ConfigError::BadBarrier {
+                    index: i,
+                    reason: "power must be even, 2 to 32",
+                });
+            }
+        }
+        match &c.reference {
+            Reference::Constant(x) => {
+                if x.iter().any(|v| !v.is_finite()) {
+                    return Err(ConfigError::NotFinite { field: "goal" });
+                }
+            }
+            Reference::Samples(s) => {
+                let ok = !s.is_empty()
+                    && s.windows(2).all(|w| w[1].0 > w[0].0)
+                    && s.iter()
+                        .all(|(t, x)| t.is_finite() && x.iter().all(|v| v.is_finite()));
+                if !ok {
+                    return Err(ConfigError::BadReference);
+                }
+            }
+            Reference::Function(_) => {}
+        }
+        self.bounds.validate_for(config.saturation, &c.r)?;
+        if let Some(t) = &self.terminal {
+            t.validate()?;
+        }
+        Ok(())
+    }
+}
+
+fn check_psd<const N: usize>(field: &'static str, m: &Matrix<N, N>) -> Result<(), ConfigError> {
+    if m.iter().any(|v| !v.is_finite()) {
+        return Err(ConfigError::NotFinite { field });
+    }
+    let scale = m.abs().max().max(1e-300);
+    if (m - m.transpose()).abs().max() > 1e-12 * scale {
+        return Err(ConfigError::WeightNotPsd { field });
+    }
+    let eig = nalgebra::DMatrix::from_column_slice(N, N, m.as_slice()).symmetric_eigenvalues();
+    if eig.iter().any(|&l| l < -1e-10 * scale) {
+        return Err(ConfigError::WeightNotPsd { field });
+    }
+    Ok(())
+}
+
+/// An action (Def. 1): the value u applied on [τ − λ/2, τ + λ/2].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Action<const M: usize> {
+    /// The control value.
+    pub u: Vector<M>,
+    /// The application time τ (centre of the window).
+    pub tau: f64,
+    /// The duration λ.
+    pub lambda: f64,
+}
+
+impl<const M: usize> Action<M> {
+    /// First instant of the window.
+    pub fn start(&self) -> f64 {
+        self.tau - 0.5 * self.lambda
+    }
+    /// End of the window.
+    pub fn end(&self) -> f64 {
+        self.tau + 0.5 * self.lambda
+    }
+    fn from_window(u: Vector<M>, start: f64, end: f64) -> Self {
+        Action {
+            u,
+            tau: 0.5 * (start + end),
+            lambda: end - start,
+        }
+    }
+}
+
+/// What a step decided.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum StepStatus {
+    /// An improving action was found and (part of) it enters the schedule.
+    Applied,
+    /// An improving action was found, but its window starts after this sample's:
+    /// nothing is applied now (the time search chose to wait, Sec. II-B).
+    Deferred,
+    /// The line search found no duration that lowers the cost enough.
+    NoImprovement,
+    /// The saturated action has dJ₁/dλ⁺ ≥ 0 at τ (e.g. Γ = 0): nothing can help.
+    NoDescent,
+    /// The terminal controller is engaged and produced the action.
+    Terminal,
+}
+
+impl StepStatus {
+    /// Whether this step put a new action in the schedule.
+    pub fn applied(self) -> bool {
+        matches!(self, StepStatus::Applied | StepStatus::Terminal)
+    }
+}
+
+/// The result of one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepOutcome<const M: usize> {
+    /// What happened.
+    pub status: StepStatus,
+    /// The action committed to the schedule this step, if any.
+    pub applied: Option<Action<M>>,
+    /// The action the line search accepted (before cutting it to the sample).
+    pub searched: Option<Action<M>>,
+    /// J₁ of the nominal prediction (NaN when the terminal controller acted).
+    pub j_init: f64,
+    /// J₁ predicted with the accepted action (J₁,init when none was accepted).
+    pub j_pred: f64,
+    /// dJ₁/dλ⁺ of the saturated action at τ (eq. 4).
+    pub dj_dlambda: f64,
+    /// α_d used this step.
+    pub alpha: f64,
+    /// Durations tried by the line search.
+    pub iterations: u32,
+    /// Events in the nominal prediction (hybrid models).
+    pub prediction: RolloutEnd,
+}
+
+impl<const M: usize> StepOutcome<M> {
+    fn empty(status: StepStatus) -> Self {
+        StepOutcome {
+            status,
+            applied: None,
+            searched: None,
+            j_init: f64::NAN,
+            j_pred: f64::NAN,
+            dj_dlambda: 0.0,
+            alpha: 0.0,
+            iterations: 0,
+            prediction: RolloutEnd::default(),
+        }
+    }
+}
+
+/// Buffers sized once at construction so a step never allocates.
+#[derive(Clone, Debug)]
+struct Workspace<const N: usize, const M: usize> {
+    nominal: Vec<Node<N, M>>,
+    trial: Vec<Node<N, M>>,
+    plan: Vec<f64>,
+    breaks: Vec<f64>,
+}
+
+impl<const N: usize, const M: usize> Workspace<N, M> {
+    fn new(config: &SacConfig, schedule_cap: usize) -> Self {
+        let breaks = 2 * schedule_cap + 8;
+        let plan = config.grid_nodes() + breaks + 4;
+        let nodes = plan + 2 * config.max_events + 4;
+        Workspace {
+            nominal: Vec::with_capacity(nodes),
+            trial: Vec::with_capacity(nodes),
+            plan: Vec::with_capacity(plan),
+            breaks: Vec::with_capacity(breaks),
+        }
+    }
+}
+
+/// Schedule entries a configuration can keep alive at once.
+fn schedule_capacity(c: &SacConfig) -> usize {
+    let span = c.horizon + c.line_search.dt_init + c.t_calc + c.sample_time;
+    ((span / c.sample_time).ceil() as usize + 4).clamp(4, 4096)
+}
+
+/// A Sequential Action Controller for a model with N states and M controls.
+///
+/// It owns its schedule of committed actions, which is the nominal control u₁ of
+/// the following steps. It reads no clock: time is the plant's, passed to `step`.
+#[derive(Clone, Debug)]
+pub struct Sac<P, const N: usize, const M: usize> {
+    problem: Problem<P, N, M>,
+    config: SacConfig,
+    r_inv: Matrix<M, M>,
+    schedule: Schedule<M>,
+    ws: Workspace<N, M>,
+    terminal_engaged: bool,
+}
+
+impl<P, const N: usize, const M: usize> Sac<P, N, M>
+where
+    P: Model<N, M>,
+{
+    /// Builds a controller after validating the problem and the configuration.
+    pub fn new(problem: Problem<P, N, M>, config: SacConfig) -> Result<Self, ConfigError> {
+        config.validate()?;
+        problem.validate(&config)?;
+        let r_inv = problem
+            .cost
+            .r
+            .cholesky()
+            .ok_or(ConfigError::RNotPositiveDefinite)?
+            .inverse();
+        let cap = schedule_capacity(&config);
+        Ok(Sac {
+            problem,
+            config,
+            r_inv,
+            schedule: Schedule::with_capacity(cap),
+            ws: Workspace::new(&config, cap),
+            terminal_engaged: false,
+        })
+    }
+
+    /// Replaces the problem and configuration between steps, keeping the committed
+    /// schedule, so a live session can be retuned without dropping a step.
+    pub fn reconfigure(
+        &mut self,
+        problem: Problem<P, N, M>,
+        config: SacConfig,
+    ) -> Result<(), ConfigError> {
+        config.validate()?;
+        problem.validate(&config)?;
+        self.r_inv = problem
+            .cost
+            .r
+            .cholesky()
+            .ok_or(ConfigError::RNotPositiveDefinite)?
+            .inverse();
+        let cap = schedule_capacity(&config);
+        let mut schedule = Schedule::with_capacity(cap);
+        for e in self.schedule.entries() {
+            schedule.insert(e.start, e.end, e.u);
+        }
+        self.schedule = schedule;
+        self.ws = Workspace::new(&config, cap);
+        self.problem = problem;
+        self.config = config;
+        Ok(())
+    }
+
+    /// The problem being controlled.
+    pub fn problem(&self) -> &Problem<P, N, M> {
+        &self.problem
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SacConfig {
+        &self.config
+    }
+
+    /// The committed actions: what the plant should apply, and u₁ of later steps.
+    pub fn schedule(&self) -> &Schedule<M> {
+        &self.schedule
+    }
+
+    /// Mutable access to the schedule (to seed it, or to mirror a remote plant's).
+    pub fn schedule_mut(&mut self) -> &mut Schedule<M> {
+        &mut self.schedule
+    }
+
+    /// Whether the terminal controller is engaged.
+    pub fn terminal_engaged(&self) -> bool {
+        self.terminal_engaged
+    }
+
+    /// The last step's nominal prediction with ρ, u₂* and dJ₁/dλ⁺ at every node.
+    pub fn nominal(&self) -> &[Node<N, M>] {
+        &self.ws.nominal
+    }
+
+    /// The last line-search trial's prediction.
+    pub fn trial(&self) -> &[Node<N, M>] {
+        &self.ws.trial
+    }
+
+    /// Forgets the schedule and the terminal controller's state.
+    pub fn reset(&mut self) {
+        self.schedule.clear();
+        self.terminal_engaged = false;
+    }
+
+    /// One step of Algorithm 1 from the smooth state x₀ at plant time t₀.
+    pub fn step(&mut self, t0: f64, x0: &Vector<N>) -> Result<StepOutcome<M>, SacError> {
+        self.step_at(t0, x0, 0)
+    }
+
+    /// One step of Algorithm 1 from state x₀ in location q₀ at plant time t₀.
+    pub fn step_at(
+        &mut self,
+        t0: f64,
+        x0: &Vector<N>,
+        q0: Location,
+    ) -> Result<StepOutcome<M>, SacError> {
+        self.check_input(t0, x0, q0)?;
+        let cfg = self.config;
+        let tf = t0 + cfg.horizon;
+        let t_act = t0 + cfg.t_calc;
+        self.schedule.prune_before(t0);
+
+        if let Some(tc) = &self.problem.terminal {
+            let e = self.problem.cost.error(t0, x0);
+            let region = if self.terminal_engaged {
+                &tc.exit
+            } else {
+                &tc.enter
+            };
+            self.terminal_engaged = TerminalController::<N, M>::inside(region, &e);
+            if self.terminal_engaged {
+                let u = self.problem.bounds.clamp(&tc.control(&e));
+                let action = Action::from_window(u, t_act, t_act + cfg.sample_time);
+                self.schedule.insert(action.start(), action.end(), u);
+                let mut out = StepOutcome::empty(StepStatus::Terminal);
+                out.applied = Some(action);
+                return Ok(out);
+            }
+        }
+
+        // Simulate (x, ρ) from f₁ over [t₀, t_f] and compute J₁,init.
+        let prediction = self.predict_nominal(t0, x0, q0)?;
+        let last = self.ws.nominal[self.ws.nominal.len() - 1];
+        let j_init = last.cost + self.problem.cost.terminal(last.t, &last.x);
+        let alpha = cfg.alpha.value(j_init);
+        adjoint::integrate(
+            &self.problem.model,
+            &self.problem.cost,
+            cfg.adjoint,
+            &mut self.ws.nominal,
+        )?;
+
+        // u₂* from (x, ρ) by Theorem 1, with the mode insertion gradient of each.
+        for n in self.ws.nominal.iter_mut() {
+            let gamma = n.h.tr_mul(&n.rho);
+            n.u2 = u2_star(&self.r_inv, &gamma, &n.u, alpha);
+            n.mig = gamma.dot(&(n.u2 - n.u));
+        }
+
+        // The application time τ > t₀ + t_calc, and u₂*(τ).
+        let at = match cfg.time_search {
+            TimeSearch::Off => self.eval_at_node(self.node_at(t_act)),
+            TimeSearch::On { beta, refine } => self.search_time(t0, t_act, tf, alpha, beta, refine),
+        };
+
+        // Saturate u₂*(τ).
+        let p = &self.problem;
+        let u = saturate(
+            cfg.saturation,
+            &at.u2,
+            &at.gamma,
+            &at.u1,
+            alpha,
+            &p.cost.r,
+            &p.bounds,
+        );
+        let dj_dlambda = at.gamma.dot(&(u - at.u1));
+        let mut out = StepOutcome {
+            status: StepStatus::NoDescent,
+            applied: None,
+            searched: None,
+            j_init,
+            j_pred: j_init,
+            dj_dlambda,
+            alpha,
+            iterations: 0,
+            prediction,
+        };
+        if !(dj_dlambda < 0.0) {
+            return Ok(out);
+        }
+
+        // Line search on the duration: λ = ωᵏ Δt_init until J₁,new − J₁,init < ΔJ_min.
+        let ls = cfg.line_search;
+        let threshold = ls.dj_min + ls.dj_min_frac * j_init;
+        out.status = StepStatus::NoImprovement;
+        let mut lambda = ls.dt_init;
+        for k in 0..=ls.k_max {
+            let (s, e) = fit_window(at.t, lambda, t_act, tf);
+            let j_new = self.trial_cost(t0, t_act, tf, s, e, &u)?;
+            out.iterations = k + 1;
+            if j_new - j_init < threshold {
+                out.j_pred = j_new;
+                out.searched = Some(Action::from_window(u, s, e));
+                let (a, b) = match cfg.apply {
+                    ApplyWindow::Sample => (s, e.min(t_act + cfg.sample_time)),
+                    ApplyWindow::Full => (s, e),
+                };
+                if b > a {
+                    // The schedule holds exactly the window a client rebuilds from
+                    // (u, τ, λ), so remote and local plants switch at the same instants.
+                    let action = Action::from_window(u, a, b);
+                    self.schedule.insert(action.start(), action.end(), u);
+                    out.applied = Some(action);
+                    out.status = StepStatus::Applied;
+                } else {
+                    out.status = StepStatus::Deferred;
+                }
+                break;
+            }
+            lambda *= ls.omega;
+        }
+        Ok(out)
+    }
+
+    /// The nominal prediction alone (J₁,init), with no adjoint or search: the
+    /// "bare rollout" a step is benchmarked against.
+    pub fn predict(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<f64, SacError> {
+        self.check_input(t0, x0, q0)?;
+        self.predict_nominal(t0, x0, q0)?;
+        let last = self.ws.nominal[self.ws.nominal.len() - 1];
+        Ok(last.cost + self.problem.cost.terminal(last.t, &last.x))
+    }
+
+    fn check_input(&self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<(), SacError> {
+        if !t0.is_finite() {
+            return Err(SacError::NonFiniteTime);
+        }
+        if let Some(index) = x0.iter().position(|v| !v.is_finite()) {
+            return Err(SacError::NonFiniteState { index });
+        }
+        if q0 as usize >= self.problem.model.locations() {
+            return Err(SacError::UnknownLocation(q0));
+        }
+        Ok(())
+    }
+
+    fn options(&self) -> Options {
+        Options {
+            control_cost: false,
+            max_events: self.config.max_events,
+            event_tol: 1e-12,
+        }
+    }
+
+    fn predict_nominal(
+        &mut self,
+        t0: f64,
+        x0: &Vector<N>,
+        q0: Location,
+    ) -> Result<RolloutEnd, SacError> {
+        let cfg = self.config;
+        let tf = t0 + cfg.horizon;
+        let opts = self.options();
+        let ws = &mut self.ws;
+        ws.breaks.clear();
+        if cfg.t_calc > 0.0 {
+            ws.breaks.push(t0 + cfg.t_calc);
+        }
+        self.schedule.switch_times(t0, tf, |t| ws.breaks.push(t));
+        sort_breaks(&mut ws.breaks);
+        fill_plan(&mut ws.plan, t0, cfg.dt, t0, tf, &ws.breaks);
+        let start = Start {
+            t: t0,
+            q: q0,
+            x: *x0,
+            cost: 0.0,
+        };
+        let schedule = &self.schedule;
+        let p = &self.problem;
+        rollout::rollout(
+            &p.model,
+            &p.cost,
+            &ws.plan,
+            start,
+            |t| schedule.at(t),
+            opts,
+            &mut ws.nominal,
+        )
+    }
+
+    /// J₁ with `u` applied on [s, e) and the schedule elsewhere, re-simulating only
+    /// from the last nominal node at or before s.
+    fn trial_cost(
+        &mut self,
+        t0: f64,
+        t_act: f64,
+        tf: f64,
+        s: f64,
+        e: f64,
+        u: &Vector<M>,
+    ) -> Result<f64, SacError> {
+        let k0 = self.node_at(s);
+        let n0 = self.ws.nominal[k0];
+        let (opts, dt) = (self.options(), self.config.dt);
+        let ws = &mut self.ws;
+        ws.breaks.clear();
+        if t_act > n0.t {
+            ws.breaks.push(t_act);
+        }
+        self.schedule.switch_times(n0.t, tf, |t| ws.breaks.push(t));
+        ws.breaks.push(s);
+        ws.breaks.push(e);
+        sort_breaks(&mut ws.breaks);
+        fill_plan(&mut ws.plan, t0, dt, n0.t, tf, &ws.breaks);
+        let start = Start {
+            t: n0.t,
+            q: n0.q,
+            x: n0.x,
+            cost: n0.cost,
+        };
+        let schedule = &self.schedule;
+        let p = &self.problem;
+        let control = |t: f64| if t >= s && t < e { *u } else { schedule.at(t) };
+        rollout::rollout(
+            &p.model,
+            &p.cost,
+            &ws.plan,
+            start,
+            control,
+            opts,
+            &mut ws.trial,
+        )?;
+        let last = ws.trial[ws.trial.len() - 1];
+        Ok(last.cost + p.cost.terminal(last.t, &last.x))
+    }
+
+    /// Index of the last nominal node at or before `t` that starts a flow step.
+    fn node_at(&self, t: f64) -> usize {
+        let n = &self.ws.nominal;
+        let tiny = 1e-12 * (1.0 + t.abs());
+        let mut i = n
+            .partition_point(|node| node.t <= t + tiny)
+            .saturating_sub(1);
+        // The node before a reset belongs to the old location: start after the reset.
+        while i + 1 < n.len() && n[i].event != NO_EVENT {
+            i += 1;
+        }
+        i.min(n.len() - 1)
+    }
+
+    fn eval_at_node(&self, i: usize) -> AtTime<M> {
+        let n = &self.ws.nominal[i];
+        AtTime {
+            t: n.t,
+            u2: n.u2,
+            gamma: n.h.tr_mul(&n.rho),
+            u1: n.u,
+        }
+    }
+
+    /// u₂*, Γ and u₁ at an arbitrary time inside a flow step, from the Hermite
+    /// interpolant of x and a linear interpolant of ρ.
+    fn eval_between(&self, i: usize, t: f64, alpha: f64) -> AtTime<M> {
+        let (a, b) = (&self.ws.nominal[i], &self.ws.nominal[i + 1]);
+        let hs = b.t - a.t;
+        let s = ((t - a.t) / hs).clamp(0.0, 1.0);
+        let (fa, fb) = (a.f(&a.u), b.f(&a.u));
+        let (s2, s3) = (s * s, s * s * s);
+        let x = a.x * (2.0 * s3 - 3.0 * s2 + 1.0)
+            + fa * (hs * (s3 - 2.0 * s2 + s))
+            + b.x * (-2.0 * s3 + 3.0 * s2)
+            + fb * (hs * (s3 - s2));
+        let rho = a.rho + (b.rho - a.rho) * s;
+        let (_, h) = self.problem.model.affine(t, a.q, &x);
+        let gamma = h.tr_mul(&rho);
+        let u2 = u2_star(&self.r_inv, &gamma, &a.u, alpha);
+        AtTime {
+            t,
+            u2,
+            gamma,
+            u1: a.u,
+        }
+    }
+
+    /// Minimizes J_τ (eq. 17) over [t_act, t_f).
+    fn search_time(
+        &self,
+        t0: f64,
+        t_act: f64,
+        tf: f64,
+        alpha: f64,
+        beta: f64,
+        refine: bool,
+    ) -> AtTime<M> {
+        let n = &self.ws.nominal;
+        let j_tau =
+            |t: f64, u2: &Vector<M>, mig: f64| u2.norm() + mig + (t - t0).max(0.0).powf(beta);
+        let first = self.node_at(t_act);
+        let mut best = first;
+        let mut best_j = f64::INFINITY;
+        for i in first..n.len() - 1 {
+            let node = &n[i];
+            if node.event != NO_EVENT || node.t < t_act - 1e-12 {
+                continue;
+            }
+            let j = j_tau(node.t, &node.u2, node.mig);
+            if j < best_j {
+                best_j = j;
+                best = i;
+            }
+        }
+        let mut at = self.eval_at_node(best);
+        if !refine {
+            return at;
+        }
+        // Golden-section search on the flow steps either side of the best node.
+        let lo_i = if best > first && n[best - 1].event == NO_EVENT {
+            best - 1
+        } else {
+            best
+        };
+        let hi_i = if best + 1 < n.len() - 1 && n[best].event == NO_EVENT {
+            best + 1
+        } else {
+            best
+        };
+        let (mut lo, mut hi) = (n[lo_i].t.max(t_act), n[hi_i].t.min(tf));
+        if hi - lo <= 0.0 {
+            return at;
+        }
+        let eval = |t: f64| {
+            let i = (lo_i..hi_i).find(|&i| n[i + 1].t >= t).unwrap_or(lo_i);
+            let a = self.eval_between(i, t, alpha);
+            let mig = a.gamma.dot(&(a.u2 - a.u1));
+            (j_tau(t, &a.u2, mig), a)
+        };
+        const INV_PHI: f64 = 0.618_033_988_749_894_9;
+        let mut c = hi - INV_PHI * (hi - lo);
+        let mut d = lo + INV_PHI * (hi - lo);
+        let (mut fc, mut ac) = eval(c);
+        let (mut fd, mut ad) = eval(d);
+        for _ in 0..12 {
+            if fc < fd {
+                hi = d;
+                d = c;
+                fd = fc;
+                ad = ac;
+                c = hi - INV_PHI * (hi - lo);
+                (fc, ac) = eval(c);
+            } else {
+                lo = c;
+                c = d;
+                fc = fd;
+                ac = ad;
+                d = lo + INV_PHI * (hi - lo);
+                (fd, ad) = eval(d);
+            }
+        }
+        let (fbest, abest) = if fc < fd { (fc, ac) } else { (fd, ad) };
+        if fbest < best_j {
+            at = abest;
+        }
+        at
+    }
+}
+
+/// u₂*, Γ = hᵀρ and u₁ at one instant.
+#[derive(Clone, Copy, Debug)]
+struct AtTime<const M: usize> {
+    t: f64,
+    u2: Vector<M>,
+    gamma: Vector<M>,
+    u1: Vector<M>,
+}
+
+/// Eq. 8, u₂* = (Λ + Rᵀ)⁻¹ [Λu₁ + hᵀρ α_d] with Λ = ΓΓᵀ, in its Sherman–Morrison
+/// form u₂* = R⁻¹Γ (Γᵀu₁ + α_d) / (1 + ΓᵀR⁻¹Γ): no matrix is inverted per node.
+#[inline]
+pub fn u2_star<const M: usize>(
+    r_inv: &Matrix<M, M>,
+    gamma: &Vector<M>,
+    u1: &Vector<M>,
+    alpha: f64,
+) -> Vector<M> {
+    let rg = r_inv * gamma;
+    rg * ((gamma.dot(u1) + alpha) / (1.0 + gamma.dot(&rg)))
+}
+
+/// The window [τ − λ/2, τ + λ/2], shifted (not cut) to lie inside [lo, hi].
+fn fit_window(tau: f64, lambda: f64, lo: f64, hi: f64) -> (f64, f64) {
+    let lambda = lambda.min(hi - lo);
+    let mut s = (tau - 0.5 * lambda).max(lo);
+    let mut e = s + lambda;
+    if e > hi {
+        e = hi;
+        s = (hi - lambda).max(lo);
+    }
+    (s, e)
+}
