@@ -1,1 +1,341 @@
-//! stub
+//! # sac-models: the model registry
+//!
+//! The paper's plants with analytic Jacobians, each registered by name with a
+//! description (states, controls, units, bounds, physical parameters) and
+//! presets that hold the paper's parameters plus the ones it leaves unstated.
+//!
+//! ```
+//! let entry = sac_models::model("cart-pendulum-reduced").unwrap();
+//! let preset = entry.preset("paper-1khz").unwrap();
+//! let mut sac = entry.controller(&preset).unwrap();
+//! let mut out = sac_core::DynOutcome::default();
+//! sac.step(0.0, &preset.x0, 0, &mut out).unwrap();
+//! assert!(out.j_init > 0.0);
+//! ```
+//!
+//! The registry is the boundary where static sizes end: a caller picks a model
+//! by name at run time and gets a `Box<dyn DynController>` and a
+//! `Box<dyn DynPlant>`.
+//!
+//! ## Layout
+//! - [`cart_pendulum`], [`two_link`], [`diff_drive`]: the models and their presets.
+//! - [`preset`]: the dimension-free parameter record and its flat field view.
+//! - `build`: preset → typed `sac-core` objects.
+
+#![deny(missing_docs)]
+
+mod build;
+pub mod cart_pendulum;
+pub mod diff_drive;
+pub mod preset;
+pub mod two_link;
+
+use std::sync::OnceLock;
+
+use sac_core::{DynController, DynPlant, Model};
+
+pub use build::Metric;
+pub use preset::{FIELDS, Preset, PresetError, ReferenceSpec, TerminalSpec, Value};
+
+/// One state component.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StateInfo {
+    /// Name.
+    pub name: &'static str,
+    /// Unit.
+    pub unit: &'static str,
+    /// Whether tracking errors on it wrap to [-π, π].
+    pub angle: bool,
+}
+
+/// One control component.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControlInfo {
+    /// Name.
+    pub name: &'static str,
+    /// Unit.
+    pub unit: &'static str,
+    /// The default preset's lower bound.
+    pub min: f64,
+    /// The default preset's upper bound.
+    pub max: f64,
+}
+
+/// One physical parameter.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamInfo {
+    /// Name (the preset field is `params.<name>`).
+    pub name: &'static str,
+    /// Unit.
+    pub unit: &'static str,
+    /// What it is.
+    pub description: &'static str,
+    /// The default preset's value.
+    pub default: f64,
+}
+
+/// What a registry entry says about its model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelInfo {
+    /// Registry name.
+    pub name: &'static str,
+    /// One line on what it is, with its conventions.
+    pub description: &'static str,
+    /// Whether it has guards and resets.
+    pub hybrid: bool,
+    /// State components.
+    pub states: Vec<StateInfo>,
+    /// Control components.
+    pub controls: Vec<ControlInfo>,
+    /// Physical parameters.
+    pub params: Vec<ParamInfo>,
+}
+
+type ControllerFn = fn(&Preset) -> Result<Box<dyn DynController>, PresetError>;
+type PlantFn = fn(&Preset, &Metric) -> Result<Box<dyn DynPlant>, PresetError>;
+
+/// A registered model.
+pub struct ModelEntry {
+    /// Its description.
+    pub info: ModelInfo,
+    presets: fn() -> Vec<Preset>,
+    controller: ControllerFn,
+    plant: PlantFn,
+}
+
+impl std::fmt::Debug for ModelEntry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ModelEntry")
+            .field("info", &self.info)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ModelEntry {
+    /// All presets; the first is the default.
+    pub fn presets(&self) -> Vec<Preset> {
+        (self.presets)()
+    }
+
+    /// The preset called `name`.
+    pub fn preset(&self, name: &str) -> Result<Preset, PresetError> {
+        self.presets()
+            .into_iter()
+            .find(|p| p.name == name)
+            .ok_or_else(|| PresetError::UnknownPreset {
+                model: self.info.name.to_string(),
+                preset: name.to_string(),
+            })
+    }
+
+    /// The default preset.
+    pub fn default_preset(&self) -> Preset {
+        self.presets().remove(0)
+    }
+
+    /// A controller built from `preset` (validated whole).
+    pub fn controller(&self, preset: &Preset) -> Result<Box<dyn DynController>, PresetError> {
+        (self.controller)(preset)
+    }
+
+    /// A simulated plant built from `preset` (its `params.*`, `x0`, `q0`,
+    /// `plant.dt`), integrating `metric`.
+    pub fn plant(
+        &self,
+        preset: &Preset,
+        metric: &Metric,
+    ) -> Result<Box<dyn DynPlant>, PresetError> {
+        (self.plant)(preset, metric)
+    }
+}
+
+fn info<P: Model<N, M>, const N: usize, const M: usize>(
+    model: &P,
+    name: &'static str,
+    description: &'static str,
+    units: ([&'static str; N], [&'static str; M]),
+    default: &Preset,
+    params: &[(&'static str, &'static str, &'static str)],
+) -> ModelInfo {
+    let angles = model.angles();
+    ModelInfo {
+        name,
+        description,
+        hybrid: P::HYBRID,
+        states: model
+            .state_names()
+            .iter()
+            .zip(units.0)
+            .zip(angles)
+            .map(|((n, u), a)| StateInfo {
+                name: n,
+                unit: u,
+                angle: a,
+            })
+            .collect(),
+        controls: model
+            .control_names()
+            .iter()
+            .zip(units.1)
+            .enumerate()
+            .map(|(k, (n, u))| ControlInfo {
+                name: n,
+                unit: u,
+                min: default.bounds_min[k],
+                max: default.bounds_max[k],
+            })
+            .collect(),
+        params: params
+            .iter()
+            .map(|(n, u, d)| ParamInfo {
+                name: n,
+                unit: u,
+                description: d,
+                default: default.param(n),
+            })
+            .collect(),
+    }
+}
+
+fn build_registry() -> Vec<ModelEntry> {
+    use cart_pendulum::{CartPendulum, CartPendulumReduced};
+    use two_link::{Acrobot, Pendubot};
+    let cp_params = [("h", "m", "pendulum length"), ("g", "m/s^2", "gravity")];
+    let tl_params = [
+        ("m1", "kg", "mass of link 1"),
+        ("m2", "kg", "mass of link 2"),
+        ("l1", "m", "length of link 1"),
+        ("l2", "m", "length of link 2 (not in the dynamics)"),
+        ("lc1", "m", "base joint to link 1 centre of mass"),
+        ("lc2", "m", "elbow to link 2 centre of mass"),
+        ("I1", "kg m^2", "inertia of link 1 about its centre of mass"),
+        ("I2", "kg m^2", "inertia of link 2 about its centre of mass"),
+        ("g", "m/s^2", "gravity"),
+    ];
+    let cp = CartPendulum {
+        length: 2.0,
+        gravity: 9.81,
+    };
+    let cpr = CartPendulumReduced {
+        length: 2.0,
+        gravity: 9.81,
+    };
+    let pb = Pendubot(two_link::TwoLink::new(
+        two_link::Actuation::Base,
+        pb_default(),
+    ));
+    let ab = Acrobot(two_link::TwoLink::new(
+        two_link::Actuation::Elbow,
+        pb_default(),
+    ));
+    let dd = diff_drive::DiffDrive;
+    vec![
+        ModelEntry {
+            info: info(
+                &cp,
+                "cart-pendulum",
+                "Cart-pendulum of eq. 16 under cart acceleration; theta from upright (0 inverted, pi hanging)",
+                (["rad", "rad/s", "m", "m/s"], ["m/s^2"]),
+                &cart_pendulum::preset_10hz(),
+                &cp_params,
+            ),
+            presets: || vec![cart_pendulum::preset_10hz()],
+            controller: build::controller::<CartPendulum, 4, 1>,
+            plant: build::plant::<CartPendulum, 4, 1>,
+        },
+        ModelEntry {
+            info: info(
+                &cpr,
+                "cart-pendulum-reduced",
+                "Pendulum half of eq. 16 (cart states dropped); theta from upright (0 inverted, pi hanging)",
+                (["rad", "rad/s"], ["m/s^2"]),
+                &cart_pendulum::preset_1khz(),
+                &cp_params,
+            ),
+            presets: || vec![cart_pendulum::preset_1khz(), cart_pendulum::preset_ic()],
+            controller: build::controller::<CartPendulumReduced, 2, 1>,
+            plant: build::plant::<CartPendulumReduced, 2, 1>,
+        },
+        ModelEntry {
+            info: info(
+                &pb,
+                "pendubot",
+                "Two-link pendulum, torque at the base joint; both angles absolute, each link from upright",
+                (["rad", "rad/s", "rad", "rad/s"], ["N m"]),
+                &two_link::pendubot_preset(),
+                &tl_params,
+            ),
+            presets: || vec![two_link::pendubot_preset()],
+            controller: build::controller::<Pendubot, 4, 1>,
+            plant: build::plant::<Pendubot, 4, 1>,
+        },
+        ModelEntry {
+            info: info(
+                &ab,
+                "acrobot",
+                "Two-link pendulum, torque at the elbow; both angles absolute, each link from upright",
+                (["rad", "rad/s", "rad", "rad/s"], ["N m"]),
+                &two_link::acrobot_preset(),
+                &tl_params,
+            ),
+            presets: || vec![two_link::acrobot_preset()],
+            controller: build::controller::<Acrobot, 4, 1>,
+            plant: build::plant::<Acrobot, 4, 1>,
+        },
+        ModelEntry {
+            info: info(
+                &dd,
+                "diff-drive",
+                "Differential-drive (unicycle) robot tracking a time-varying path",
+                (["m", "m", "rad"], ["m/s", "rad/s"]),
+                &diff_drive::preset_circle(),
+                &[],
+            ),
+            presets: || vec![diff_drive::preset_circle()],
+            controller: build::controller::<diff_drive::DiffDrive, 3, 2>,
+            plant: build::plant::<diff_drive::DiffDrive, 3, 2>,
+        },
+    ]
+}
+
+fn pb_default() -> two_link::TwoLinkParams {
+    two_link::TwoLinkParams {
+        m1: 1.0,
+        m2: 1.0,
+        l1: 1.0,
+        lc1: 0.5,
+        lc2: 0.5,
+        i1: 0.1,
+        i2: 0.1,
+        g: 9.81,
+    }
+}
+
+/// Every registered model.
+pub fn models() -> &'static [ModelEntry] {
+    static REGISTRY: OnceLock<Vec<ModelEntry>> = OnceLock::new();
+    REGISTRY.get_or_init(build_registry)
+}
+
+/// The model called `name`.
+pub fn model(name: &str) -> Result<&'static ModelEntry, PresetError> {
+    models()
+        .iter()
+        .find(|m| m.info.name == name)
+        .ok_or_else(|| PresetError::UnknownModel(name.to_string()))
+}
+
+/// Resolves a model name, an optional preset name and overrides into a preset.
+pub fn resolve(
+    model_name: &str,
+    preset: Option<&str>,
+    overrides: &[(String, Value)],
+) -> Result<(&'static ModelEntry, Preset), PresetError> {
+    let entry = model(model_name)?;
+    let mut p = match preset {
+        Some(name) => entry.preset(name)?,
+        None => entry.default_preset(),
+    };
+    p.apply(overrides)?;
+    Ok((entry, p))
+}

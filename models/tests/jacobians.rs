@@ -1,0 +1,129 @@
+//! Every model's analytic Jacobian D_x f against central finite differences, at
+//! many pseudo-random states and controls, and the two-link models' angle
+//! convention against the paper's LQR gains.
+
+use sac_core::lqr::{closed_loop_stable, linearize, lqr};
+use sac_core::{Matrix, Model, Vector};
+use sac_models::cart_pendulum::{CartPendulum, CartPendulumReduced};
+use sac_models::diff_drive::DiffDrive;
+use sac_models::two_link::{Actuation, TwoLink, TwoLinkParams};
+
+struct Lcg(u64);
+impl Lcg {
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        lo + (hi - lo) * ((self.0 >> 11) as f64 / (1u64 << 53) as f64)
+    }
+}
+
+fn check<P: Model<N, M>, const N: usize, const M: usize>(name: &str, model: &P, scale: f64) {
+    let mut rng = Lcg(42);
+    for _ in 0..500 {
+        let x = Vector::<N>::from_fn(|_, _| rng.uniform(-scale, scale));
+        let u = Vector::<M>::from_fn(|_, _| rng.uniform(-10.0, 10.0));
+        let a = model.jacobian(0.0, 0, &x, &u);
+        let mut fd = Matrix::<N, N>::zeros();
+        for j in 0..N {
+            let h = 1e-6 * (1.0 + x[j].abs());
+            let mut xp = x;
+            let mut xm = x;
+            xp[j] += h;
+            xm[j] -= h;
+            let col =
+                (model.dynamics(0.0, 0, &xp, &u) - model.dynamics(0.0, 0, &xm, &u)) / (2.0 * h);
+            fd.set_column(j, &col);
+        }
+        let err = (a - fd).abs().max();
+        assert!(
+            err <= 1e-6 * (1.0 + a.abs().max()),
+            "{name}: Jacobian off by {err} at x={x:?} u={u:?}\n{a}\n{fd}"
+        );
+        // f = g + h u must equal the model's own dynamics().
+        let (g, hm) = model.affine(0.0, 0, &x);
+        assert!((g + hm * u - model.dynamics(0.0, 0, &x, &u)).norm() < 1e-12 * (1.0 + g.norm()));
+    }
+}
+
+fn pendubot() -> TwoLink {
+    TwoLink::new(
+        Actuation::Base,
+        TwoLinkParams {
+            m1: 1.0367,
+            m2: 0.5549,
+            l1: 0.1508,
+            lc1: 0.1206,
+            lc2: 0.1135,
+            i1: 0.0031,
+            i2: 0.0035,
+            g: 9.81,
+        },
+    )
+}
+
+fn acrobot() -> TwoLink {
+    TwoLink::new(
+        Actuation::Elbow,
+        TwoLinkParams {
+            m1: 1.0,
+            m2: 1.0,
+            l1: 1.0,
+            lc1: 0.5,
+            lc2: 1.0,
+            i1: 0.083,
+            i2: 0.33,
+            g: 9.81,
+        },
+    )
+}
+
+#[test]
+fn jacobians_match_finite_differences() {
+    check(
+        "cart-pendulum",
+        &CartPendulum {
+            length: 2.0,
+            gravity: 9.81,
+        },
+        4.0,
+    );
+    check(
+        "cart-pendulum-reduced",
+        &CartPendulumReduced {
+            length: 2.0,
+            gravity: 9.81,
+        },
+        4.0,
+    );
+    check("pendubot", &pendubot(), 4.0);
+    check("acrobot", &acrobot(), 4.0);
+    check("diff-drive", &DiffDrive, 4.0);
+}
+
+#[test]
+fn paper_lqr_gains_stabilize_the_absolute_angle_convention() {
+    // The paper's gains (u = -K x) must stabilize the upright in the documented
+    // convention; this is what pins the angle convention down.
+    for (name, model, k) in [
+        ("pendubot", pendubot(), [-0.23, -1.74, -28.99, -3.86]),
+        ("acrobot", acrobot(), [-142.73, -54.27, -95.23, -48.42]),
+    ] {
+        let (a, b) = linearize(&model, 0.0, 0, &Vector::<4>::zeros(), &Vector::<1>::zeros());
+        let k = Matrix::<1, 4>::from_row_slice(&k);
+        assert!(
+            closed_loop_stable(&a, &b, &k),
+            "{name}: paper gain does not stabilize"
+        );
+        // And our own LQR solve stabilizes it too.
+        let (ours, _) = lqr(
+            &a,
+            &b,
+            &Matrix::<4, 4>::identity(),
+            &Matrix::<1, 1>::new(1.0),
+        )
+        .unwrap();
+        assert!(closed_loop_stable(&a, &b, &ours));
+    }
+}
