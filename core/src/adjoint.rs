@@ -99,11 +99,7 @@ where
 }
 
 /// Π of eq. 34 for the reset between `pre` (tᵢ⁻) and `post` (tᵢ⁺).
-pub fn reset_matrix<P, const N: usize, const M: usize>(
-    model: &P,
-    pre: &Node<N, M>,
-    post: &Node<N, M>,
-) -> Matrix<N, N>
+pub fn reset_matrix<P, const N: usize, const M: usize>(model: &P, pre: &Node<N, M>, post: &Node<N, M>) -> Matrix<N, N>
 where
     P: Model<N, M>,
 {

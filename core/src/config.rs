@@ -286,15 +286,7 @@ impl<const M: usize> Bounds<M> {
         }
         if method == Saturation::Elementwise {
             let c = r[(0, 0)];
-            let scalar = (0..M).all(|i| {
-                (0..M).all(|j| {
-                    if i == j {
-                        r[(i, j)] == c
-                    } else {
-                        r[(i, j)] == 0.0
-                    }
-                })
-            });
+            let scalar = (0..M).all(|i| (0..M).all(|j| if i == j { r[(i, j)] == c } else { r[(i, j)] == 0.0 }));
             if !scalar {
                 return Err(ConfigError::ElementwiseNeedsScalarR);
             }

@@ -93,13 +93,7 @@ pub struct Cost<const N: usize, const M: usize> {
 
 impl<const N: usize, const M: usize> Cost<N, M> {
     /// A cost with constant Q, no barriers and a constant goal.
-    pub fn new(
-        q: Matrix<N, N>,
-        p1: Matrix<N, N>,
-        r: Matrix<M, M>,
-        goal: Vector<N>,
-        angles: [bool; N],
-    ) -> Self {
+    pub fn new(q: Matrix<N, N>, p1: Matrix<N, N>, r: Matrix<M, M>, goal: Vector<N>, angles: [bool; N]) -> Self {
         Cost {
             q,
             barriers: Vec::new(),
@@ -235,10 +229,7 @@ mod tests {
             Vector::<2>::zeros(),
             [true, false],
         );
-        let e = c.error(
-            0.0,
-            &Vector::<2>::new(2.0 * std::f64::consts::PI - 0.1, 0.0),
-        );
+        let e = c.error(0.0, &Vector::<2>::new(2.0 * std::f64::consts::PI - 0.1, 0.0));
         assert!((e[0] + 0.1).abs() < 1e-12);
     }
 

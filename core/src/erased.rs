@@ -95,17 +95,13 @@ pub trait DynController: Send {
     /// Control dimension m.
     fn control_dim(&self) -> usize;
     /// One step of Algorithm 1; `out` is overwritten.
-    fn step(
-        &mut self,
-        t0: f64,
-        x0: &[f64],
-        q0: Location,
-        out: &mut DynOutcome,
-    ) -> Result<(), SacError>;
+    fn step(&mut self, t0: f64, x0: &[f64], q0: Location, out: &mut DynOutcome) -> Result<(), SacError>;
     /// The bare nominal prediction, returning J₁,init.
     fn predict(&mut self, t0: f64, x0: &[f64], q0: Location) -> Result<f64, SacError>;
     /// The scheduled control at `t` (zero where nothing is scheduled).
     fn control_at(&self, t: f64, u: &mut [f64]);
+    /// Calls `f` with every instant in (a, b) where the scheduled control switches.
+    fn switch_times(&self, a: f64, b: f64, f: &mut dyn FnMut(f64));
     /// A copy of the committed schedule.
     fn export_schedule(&self) -> Vec<DynScheduled>;
     /// Replaces the schedule (after a reconfiguration rebuilt the controller).
@@ -136,13 +132,7 @@ where
     fn control_dim(&self) -> usize {
         M
     }
-    fn step(
-        &mut self,
-        t0: f64,
-        x0: &[f64],
-        q0: Location,
-        out: &mut DynOutcome,
-    ) -> Result<(), SacError> {
+    fn step(&mut self, t0: f64, x0: &[f64], q0: Location, out: &mut DynOutcome) -> Result<(), SacError> {
         let x = to_vector::<N>(x0)?;
         let o = self.step_at(t0, &x, q0)?;
         out.status = o.status;
@@ -169,6 +159,9 @@ where
     fn control_at(&self, t: f64, u: &mut [f64]) {
         u.copy_from_slice(self.schedule().at(t).as_slice());
     }
+    fn switch_times(&self, a: f64, b: f64, f: &mut dyn FnMut(f64)) {
+        self.schedule().switch_times(a, b, f);
+    }
     fn export_schedule(&self) -> Vec<DynScheduled> {
         self.schedule()
             .entries()
@@ -194,6 +187,25 @@ where
     }
     fn reset(&mut self) {
         Sac::reset(self)
+    }
+}
+
+/// The schedule of an erased controller, as the control a plant applies.
+#[derive(Clone, Copy)]
+pub struct ScheduleOf<'a>(pub &'a dyn DynController);
+
+impl std::fmt::Debug for ScheduleOf<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ScheduleOf(..)")
+    }
+}
+
+impl ControlSource for ScheduleOf<'_> {
+    fn control(&self, t: f64, u: &mut [f64]) {
+        self.0.control_at(t, u);
+    }
+    fn switches(&self, a: f64, b: f64, f: &mut dyn FnMut(f64)) {
+        self.0.switch_times(a, b, f);
     }
 }
 

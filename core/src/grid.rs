@@ -79,10 +79,7 @@ mod tests {
         assert_eq!(*v.last().unwrap(), e);
         for w in v.windows(2) {
             assert!(w[1] > w[0], "{v:?}");
-            assert!(
-                w[1] - w[0] <= (1.0 + SNAP) * h + 1e-12,
-                "step too long in {v:?}"
-            );
+            assert!(w[1] - w[0] <= (1.0 + SNAP) * h + 1e-12, "step too long in {v:?}");
         }
         for &b in br {
             if b > s && b < e {

@@ -59,11 +59,9 @@ pub mod saturation;
 pub mod schedule;
 pub mod terminal;
 
-pub use config::{
-    AdjointKind, Alpha, ApplyWindow, Bounds, LineSearch, SacConfig, Saturation, TimeSearch,
-};
+pub use config::{AdjointKind, Alpha, ApplyWindow, Bounds, LineSearch, SacConfig, Saturation, TimeSearch};
 pub use cost::{Barrier, Cost, Reference};
-pub use erased::{DynAction, DynController, DynOutcome, DynPlant, DynScheduled};
+pub use erased::{DynAction, DynController, DynOutcome, DynPlant, DynScheduled, ScheduleOf};
 pub use error::{ConfigError, SacError};
 pub use model::{Location, Matrix, Model, Vector, wrap_angle};
 pub use plant::{ControlSource, Plant, PlantConfig};

@@ -19,9 +19,7 @@ pub enum LqrError {
     RNotPositiveDefinite,
     /// The Hamiltonian has eigenvalues on the imaginary axis, or an iterate was
     /// singular: (A, B) is not stabilizable or (A, Q) not detectable.
-    #[error(
-        "the Riccati equation has no stabilizing solution (check stabilizability and detectability)"
-    )]
+    #[error("the Riccati equation has no stabilizing solution (check stabilizability and detectability)")]
     NoStabilizingSolution,
     /// The sign iteration did not converge.
     #[error("the matrix sign iteration did not converge")]
@@ -29,18 +27,9 @@ pub enum LqrError {
 }
 
 /// The stabilizing solution P of the CARE, for dynamically sized matrices.
-pub fn care(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    r: &DMatrix<f64>,
-) -> Result<DMatrix<f64>, LqrError> {
+pub fn care(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>) -> Result<DMatrix<f64>, LqrError> {
     let n = a.nrows();
-    let r_inv = r
-        .clone()
-        .cholesky()
-        .ok_or(LqrError::RNotPositiveDefinite)?
-        .inverse();
+    let r_inv = r.clone().cholesky().ok_or(LqrError::RNotPositiveDefinite)?.inverse();
     let g = b * r_inv * b.transpose();
     let mut z = DMatrix::<f64>::zeros(2 * n, 2 * n);
     z.view_mut((0, 0), (n, n)).copy_from(a);
@@ -54,10 +43,7 @@ pub fn care(
             return Err(LqrError::NoStabilizingSolution);
         }
         let c = det.powf(1.0 / (2.0 * n as f64));
-        let zi = z
-            .clone()
-            .try_inverse()
-            .ok_or(LqrError::NoStabilizingSolution)?;
+        let zi = z.clone().try_inverse().ok_or(LqrError::NoStabilizingSolution)?;
         let next = (&z / c + zi * c) * 0.5;
         let delta = (&next - &z).norm();
         let scale = next.norm();
@@ -107,10 +93,7 @@ pub fn lqr<const N: usize, const M: usize>(
         &dyn_(r.as_slice(), M, M),
     )?;
     let p = Matrix::<N, N>::from_column_slice(p.as_slice());
-    let r_inv = r
-        .cholesky()
-        .ok_or(LqrError::RNotPositiveDefinite)?
-        .inverse();
+    let r_inv = r.cholesky().ok_or(LqrError::RNotPositiveDefinite)?.inverse();
     let k = r_inv * b.transpose() * p;
     // An undetectable or unstabilizable pair still yields a sign, but not a
     // stabilizing P: check the closed loop rather than trust the algebra.
@@ -166,18 +149,9 @@ mod tests {
         // ẍ = u, Q = I, R = 1: P = [[√3, 1], [1, √3]], K = [1, √3].
         let a = Matrix::<2, 2>::new(0.0, 1.0, 0.0, 0.0);
         let b = Matrix::<2, 1>::new(0.0, 1.0);
-        let (k, p) = lqr(
-            &a,
-            &b,
-            &Matrix::<2, 2>::identity(),
-            &Matrix::<1, 1>::new(1.0),
-        )
-        .unwrap();
+        let (k, p) = lqr(&a, &b, &Matrix::<2, 2>::identity(), &Matrix::<1, 1>::new(1.0)).unwrap();
         let s3 = 3f64.sqrt();
-        assert!(
-            (k[(0, 0)] - 1.0).abs() < 1e-10 && (k[(0, 1)] - s3).abs() < 1e-10,
-            "{k}"
-        );
+        assert!((k[(0, 0)] - 1.0).abs() < 1e-10 && (k[(0, 1)] - s3).abs() < 1e-10, "{k}");
         assert!((p - Matrix::<2, 2>::new(s3, 1.0, 1.0, s3)).norm() < 1e-10);
     }
 
@@ -190,8 +164,7 @@ mod tests {
         let q = Matrix::<4, 4>::from_diagonal(&Vector::<4>::new(10.0, 1.0, 10.0, 1.0));
         let r = Matrix::<2, 2>::new(1.0, 0.1, 0.1, 0.5);
         let (k, p) = lqr(&a, &b, &q, &r).unwrap();
-        let res =
-            a.transpose() * p + p * a - p * b * r.try_inverse().unwrap() * b.transpose() * p + q;
+        let res = a.transpose() * p + p * a - p * b * r.try_inverse().unwrap() * b.transpose() * p + q;
         assert!(res.norm() < 1e-8 * p.norm(), "residual {}", res.norm());
         assert!(closed_loop_stable(&a, &b, &k));
         assert!(!closed_loop_stable(&a, &b, &Matrix::<2, 4>::zeros()));
@@ -202,14 +175,6 @@ mod tests {
         // An unstable mode the input cannot reach.
         let a = Matrix::<2, 2>::new(1.0, 0.0, 0.0, -1.0);
         let b = Matrix::<2, 1>::new(0.0, 1.0);
-        assert!(
-            lqr(
-                &a,
-                &b,
-                &Matrix::<2, 2>::identity(),
-                &Matrix::<1, 1>::new(1.0)
-            )
-            .is_err()
-        );
+        assert!(lqr(&a, &b, &Matrix::<2, 2>::identity(), &Matrix::<1, 1>::new(1.0)).is_err());
     }
 }

@@ -114,20 +114,13 @@ mod tests {
             (-7.0, -7.0 + 2.0 * PI),
             (100.0 * PI + 0.5, 0.5),
         ] {
-            assert!(
-                (wrap_angle(a) - w).abs() < 1e-9,
-                "wrap({a}) = {} != {w}",
-                wrap_angle(a)
-            );
+            assert!((wrap_angle(a) - w).abs() < 1e-9, "wrap({a}) = {} != {w}", wrap_angle(a));
         }
         for i in -1000..1000 {
             let a = i as f64 * 0.0173;
             let w = wrap_angle(a);
             assert!((-PI..=PI).contains(&w));
-            assert!(
-                ((a - w) / (2.0 * PI)).fract().abs() < 1e-9
-                    || ((a - w) / (2.0 * PI)).fract().abs() > 1.0 - 1e-9
-            );
+            assert!(((a - w) / (2.0 * PI)).fract().abs() < 1e-9 || ((a - w) / (2.0 * PI)).fract().abs() > 1.0 - 1e-9);
         }
     }
 }

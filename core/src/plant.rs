@@ -103,11 +103,7 @@ impl<P: Model<N, M>, const N: usize, const M: usize> Plant<P, N, M> {
     }
 
     /// Integrates to `t_end` under `control`.
-    pub fn advance(
-        &mut self,
-        t_end: f64,
-        control: &dyn ControlSource,
-    ) -> Result<RolloutEnd, SacError> {
+    pub fn advance(&mut self, t_end: f64, control: &dyn ControlSource) -> Result<RolloutEnd, SacError> {
         if !(t_end > self.t) {
             return Ok(RolloutEnd::default());
         }
@@ -115,14 +111,7 @@ impl<P: Model<N, M>, const N: usize, const M: usize> Plant<P, N, M> {
         let breaks = &mut self.breaks;
         control.switches(self.t, t_end, &mut |t| breaks.push(t));
         sort_breaks(&mut self.breaks);
-        fill_plan(
-            &mut self.plan,
-            self.t,
-            self.config.dt,
-            self.t,
-            t_end,
-            &self.breaks,
-        );
+        fill_plan(&mut self.plan, self.t, self.config.dt, self.t, t_end, &self.breaks);
         let opts = Options {
             control_cost: true,
             max_events: self.config.max_events,

@@ -258,14 +258,7 @@ where
 /// Illinois regula falsi on [a, b] with f(a) > 0 ≥ f(b): returns the smallest
 /// bracket end b with f(b) ≤ 0 once the bracket is below `tol`, so the state
 /// reached is on (or just past) the guard and the reset sees a fired guard.
-fn illinois(
-    f: impl Fn(f64) -> f64,
-    mut a: f64,
-    mut fa: f64,
-    mut b: f64,
-    mut fb: f64,
-    tol: f64,
-) -> f64 {
+fn illinois(f: impl Fn(f64) -> f64, mut a: f64, mut fa: f64, mut b: f64, mut fb: f64, tol: f64) -> f64 {
     let mut side = 0i8;
     for _ in 0..200 {
         if b - a <= tol {

@@ -70,8 +70,7 @@ impl<P, const N: usize, const M: usize> Problem<P, N, M> {
             Reference::Samples(s) => {
                 let ok = !s.is_empty()
                     && s.windows(2).all(|w| w[1].0 > w[0].0)
-                    && s.iter()
-                        .all(|(t, x)| t.is_finite() && x.iter().all(|v| v.is_finite()));
+                    && s.iter().all(|(t, x)| t.is_finite() && x.iter().all(|v| v.is_finite()));
                 if !ok {
                     return Err(ConfigError::BadReference);
                 }
@@ -262,11 +261,7 @@ where
 
     /// Replaces the problem and configuration between steps, keeping the committed
     /// schedule, so a live session can be retuned without dropping a step.
-    pub fn reconfigure(
-        &mut self,
-        problem: Problem<P, N, M>,
-        config: SacConfig,
-    ) -> Result<(), ConfigError> {
+    pub fn reconfigure(&mut self, problem: Problem<P, N, M>, config: SacConfig) -> Result<(), ConfigError> {
         config.validate()?;
         problem.validate(&config)?;
         self.r_inv = problem
@@ -334,12 +329,7 @@ where
     }
 
     /// One step of Algorithm 1 from state x₀ in location q₀ at plant time t₀.
-    pub fn step_at(
-        &mut self,
-        t0: f64,
-        x0: &Vector<N>,
-        q0: Location,
-    ) -> Result<StepOutcome<M>, SacError> {
+    pub fn step_at(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<StepOutcome<M>, SacError> {
         self.check_input(t0, x0, q0)?;
         let cfg = self.config;
         let tf = t0 + cfg.horizon;
@@ -348,11 +338,7 @@ where
 
         if let Some(tc) = &self.problem.terminal {
             let e = self.problem.cost.error(t0, x0);
-            let region = if self.terminal_engaged {
-                &tc.exit
-            } else {
-                &tc.enter
-            };
+            let region = if self.terminal_engaged { &tc.exit } else { &tc.enter };
             self.terminal_engaged = TerminalController::<N, M>::inside(region, &e);
             if self.terminal_engaged {
                 let u = self.problem.bounds.clamp(&tc.control(&e));
@@ -364,24 +350,8 @@ where
             }
         }
 
-        // Simulate (x, ρ) from f₁ over [t₀, t_f] and compute J₁,init.
-        let prediction = self.predict_nominal(t0, x0, q0)?;
-        let last = self.ws.nominal[self.ws.nominal.len() - 1];
-        let j_init = last.cost + self.problem.cost.terminal(last.t, &last.x);
-        let alpha = cfg.alpha.value(j_init);
-        adjoint::integrate(
-            &self.problem.model,
-            &self.problem.cost,
-            cfg.adjoint,
-            &mut self.ws.nominal,
-        )?;
-
-        // u₂* from (x, ρ) by Theorem 1, with the mode insertion gradient of each.
-        for n in self.ws.nominal.iter_mut() {
-            let gamma = n.h.tr_mul(&n.rho);
-            n.u2 = u2_star(&self.r_inv, &gamma, &n.u, alpha);
-            n.mig = gamma.dot(&(n.u2 - n.u));
-        }
+        // Simulate (x, ρ) from f₁ over [t₀, t_f], compute J₁,init, α_d and u₂*.
+        let (j_init, alpha, prediction) = self.schedule_of_actions(t0, x0, q0)?;
 
         // The application time τ > t₀ + t_calc, and u₂*(τ).
         let at = match cfg.time_search {
@@ -391,15 +361,7 @@ where
 
         // Saturate u₂*(τ).
         let p = &self.problem;
-        let u = saturate(
-            cfg.saturation,
-            &at.u2,
-            &at.gamma,
-            &at.u1,
-            alpha,
-            &p.cost.r,
-            &p.bounds,
-        );
+        let u = saturate(cfg.saturation, &at.u2, &at.gamma, &at.u1, alpha, &p.cost.r, &p.bounds);
         let dj_dlambda = at.gamma.dot(&(u - at.u1));
         let mut out = StepOutcome {
             status: StepStatus::NoDescent,
@@ -449,6 +411,32 @@ where
         Ok(out)
     }
 
+    /// Algorithm 1 up to Theorem 1, without choosing or committing an action:
+    /// simulates the nominal trajectory, integrates ρ, and fills u₂*(t) and
+    /// dJ₁/dλ⁺(t) at every node of [`Sac::nominal`]. Returns (J₁,init, α_d).
+    /// The schedule is not changed.
+    pub fn sensitivity(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<(f64, f64), SacError> {
+        self.check_input(t0, x0, q0)?;
+        self.schedule.prune_before(t0);
+        let (j, a, _) = self.schedule_of_actions(t0, x0, q0)?;
+        Ok((j, a))
+    }
+
+    fn schedule_of_actions(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<(f64, f64, RolloutEnd), SacError> {
+        let prediction = self.predict_nominal(t0, x0, q0)?;
+        let last = self.ws.nominal[self.ws.nominal.len() - 1];
+        let j_init = last.cost + self.problem.cost.terminal(last.t, &last.x);
+        let alpha = self.config.alpha.value(j_init);
+        adjoint::integrate(&self.problem.model, &self.problem.cost, self.config.adjoint, &mut self.ws.nominal)?;
+        // u₂* from (x, ρ) by Theorem 1, with the mode insertion gradient of each.
+        for n in self.ws.nominal.iter_mut() {
+            let gamma = n.h.tr_mul(&n.rho);
+            n.u2 = u2_star(&self.r_inv, &gamma, &n.u, alpha);
+            n.mig = gamma.dot(&(n.u2 - n.u));
+        }
+        Ok((j_init, alpha, prediction))
+    }
+
     /// The nominal prediction alone (J₁,init), with no adjoint or search: the
     /// "bare rollout" a step is benchmarked against.
     pub fn predict(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<f64, SacError> {
@@ -456,6 +444,16 @@ where
         self.predict_nominal(t0, x0, q0)?;
         let last = self.ws.nominal[self.ws.nominal.len() - 1];
         Ok(last.cost + self.problem.cost.terminal(last.t, &last.x))
+    }
+
+    /// J₁ of the last nominal prediction with `u` applied on [s, e) instead of the
+    /// schedule (the line search's evaluation, exposed for analysis and tests).
+    /// Call after [`Sac::sensitivity`] or [`Sac::predict`]; s and e must lie in
+    /// its horizon.
+    pub fn cost_with_action(&mut self, s: f64, e: f64, u: &Vector<M>) -> Result<f64, SacError> {
+        let t0 = self.ws.nominal[0].t;
+        let tf = self.ws.nominal[self.ws.nominal.len() - 1].t;
+        self.trial_cost(t0, t0 + self.config.t_calc, tf, s, e, u)
     }
 
     fn check_input(&self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<(), SacError> {
@@ -479,12 +477,7 @@ where
         }
     }
 
-    fn predict_nominal(
-        &mut self,
-        t0: f64,
-        x0: &Vector<N>,
-        q0: Location,
-    ) -> Result<RolloutEnd, SacError> {
+    fn predict_nominal(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<RolloutEnd, SacError> {
         let cfg = self.config;
         let tf = t0 + cfg.horizon;
         let opts = self.options();
@@ -517,15 +510,7 @@ where
 
     /// J₁ with `u` applied on [s, e) and the schedule elsewhere, re-simulating only
     /// from the last nominal node at or before s.
-    fn trial_cost(
-        &mut self,
-        t0: f64,
-        t_act: f64,
-        tf: f64,
-        s: f64,
-        e: f64,
-        u: &Vector<M>,
-    ) -> Result<f64, SacError> {
+    fn trial_cost(&mut self, t0: f64, t_act: f64, tf: f64, s: f64, e: f64, u: &Vector<M>) -> Result<f64, SacError> {
         let k0 = self.node_at(s);
         let n0 = self.ws.nominal[k0];
         let (opts, dt) = (self.options(), self.config.dt);
@@ -548,15 +533,7 @@ where
         let schedule = &self.schedule;
         let p = &self.problem;
         let control = |t: f64| if t >= s && t < e { *u } else { schedule.at(t) };
-        rollout::rollout(
-            &p.model,
-            &p.cost,
-            &ws.plan,
-            start,
-            control,
-            opts,
-            &mut ws.trial,
-        )?;
+        rollout::rollout(&p.model, &p.cost, &ws.plan, start, control, opts, &mut ws.trial)?;
         let last = ws.trial[ws.trial.len() - 1];
         Ok(last.cost + p.cost.terminal(last.t, &last.x))
     }
@@ -565,9 +542,7 @@ where
     fn node_at(&self, t: f64) -> usize {
         let n = &self.ws.nominal;
         let tiny = 1e-12 * (1.0 + t.abs());
-        let mut i = n
-            .partition_point(|node| node.t <= t + tiny)
-            .saturating_sub(1);
+        let mut i = n.partition_point(|node| node.t <= t + tiny).saturating_sub(1);
         // The node before a reset belongs to the old location: start after the reset.
         while i + 1 < n.len() && n[i].event != NO_EVENT {
             i += 1;
@@ -601,27 +576,13 @@ where
         let (_, h) = self.problem.model.affine(t, a.q, &x);
         let gamma = h.tr_mul(&rho);
         let u2 = u2_star(&self.r_inv, &gamma, &a.u, alpha);
-        AtTime {
-            t,
-            u2,
-            gamma,
-            u1: a.u,
-        }
+        AtTime { t, u2, gamma, u1: a.u }
     }
 
     /// Minimizes J_τ (eq. 17) over [t_act, t_f).
-    fn search_time(
-        &self,
-        t0: f64,
-        t_act: f64,
-        tf: f64,
-        alpha: f64,
-        beta: f64,
-        refine: bool,
-    ) -> AtTime<M> {
+    fn search_time(&self, t0: f64, t_act: f64, tf: f64, alpha: f64, beta: f64, refine: bool) -> AtTime<M> {
         let n = &self.ws.nominal;
-        let j_tau =
-            |t: f64, u2: &Vector<M>, mig: f64| u2.norm() + mig + (t - t0).max(0.0).powf(beta);
+        let j_tau = |t: f64, u2: &Vector<M>, mig: f64| u2.norm() + mig + (t - t0).max(0.0).powf(beta);
         let first = self.node_at(t_act);
         let mut best = first;
         let mut best_j = f64::INFINITY;
@@ -703,12 +664,7 @@ struct AtTime<const M: usize> {
 /// Eq. 8, u₂* = (Λ + Rᵀ)⁻¹ [Λu₁ + hᵀρ α_d] with Λ = ΓΓᵀ, in its Sherman–Morrison
 /// form u₂* = R⁻¹Γ (Γᵀu₁ + α_d) / (1 + ΓᵀR⁻¹Γ): no matrix is inverted per node.
 #[inline]
-pub fn u2_star<const M: usize>(
-    r_inv: &Matrix<M, M>,
-    gamma: &Vector<M>,
-    u1: &Vector<M>,
-    alpha: f64,
-) -> Vector<M> {
+pub fn u2_star<const M: usize>(r_inv: &Matrix<M, M>, gamma: &Vector<M>, u1: &Vector<M>, alpha: f64) -> Vector<M> {
     let rg = r_inv * gamma;
     rg * ((gamma.dot(u1) + alpha) / (1.0 + gamma.dot(&rg)))
 }

@@ -163,12 +163,7 @@ mod tests {
     use super::*;
 
     /// KKT conditions of the box QP at x, to a tolerance.
-    fn kkt_holds<const M: usize>(
-        h: &Matrix<M, M>,
-        c: &Vector<M>,
-        b: &Bounds<M>,
-        x: &Vector<M>,
-    ) -> bool {
+    fn kkt_holds<const M: usize>(h: &Matrix<M, M>, c: &Vector<M>, b: &Bounds<M>, x: &Vector<M>) -> bool {
         let g = h * x + c;
         let tol = 1e-9 * (1.0 + g.norm() + c.norm());
         (0..M).all(|k| {
@@ -202,11 +197,7 @@ mod tests {
             let hi = Vector::<3>::from_fn(|_, _| rng.next().abs() * 2.0);
             let b = Bounds { min: lo, max: hi };
             let s = box_qp(&h, &c, &b);
-            assert!(
-                kkt_holds(&h, &c, &b, &s.x),
-                "KKT fails: H={h} c={c} x={}",
-                s.x
-            );
+            assert!(kkt_holds(&h, &c, &b, &s.x), "KKT fails: H={h} c={c} x={}", s.x);
         }
     }
 
@@ -256,10 +247,7 @@ mod tests {
                         "{method:?} infeasible"
                     );
                 }
-                assert!(
-                    mig(&gamma, &s) < 0.0,
-                    "{method:?} lost descent: Γ={gamma} u={u} s={s}"
-                );
+                assert!(mig(&gamma, &s) < 0.0, "{method:?} lost descent: Γ={gamma} u={u} s={s}");
             }
         }
     }
@@ -285,15 +273,7 @@ mod tests {
             &b,
         );
         assert!(gamma.dot(&s) < 0.0);
-        let q = saturate(
-            Saturation::BoxQp,
-            &u,
-            &gamma,
-            &Vector::<2>::zeros(),
-            alpha,
-            &r,
-            &b,
-        );
+        let q = saturate(Saturation::BoxQp, &u, &gamma, &Vector::<2>::zeros(), alpha, &r, &b);
         assert!(gamma.dot(&q) < 0.0);
     }
 }

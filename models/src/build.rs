@@ -4,16 +4,14 @@
 use std::sync::Arc;
 
 use sac_core::{
-    Bounds, Cost, DynController, DynPlant, Matrix, Model, Plant, PlantConfig, Problem, Reference,
-    Sac, SacConfig, TerminalController, Vector,
+    Bounds, Cost, DynController, DynPlant, Matrix, Model, Plant, PlantConfig, Problem, Reference, Sac, SacConfig,
+    TerminalController, Vector,
 };
 
 use crate::preset::{Preset, PresetError, ReferenceSpec};
 
 /// A model the registry can build from a preset.
-pub(crate) trait RegistryModel<const N: usize, const M: usize>:
-    Model<N, M> + Clone + 'static
-{
+pub(crate) trait RegistryModel<const N: usize, const M: usize>: Model<N, M> + Clone + 'static {
     /// The model with the preset's physical parameters (each checked).
     fn from_preset(p: &Preset) -> Result<Self, PresetError>;
 
@@ -39,9 +37,7 @@ pub struct Metric {
 pub(crate) fn square<const D: usize>(key: &str, v: &[f64]) -> Result<Matrix<D, D>, PresetError> {
     check_finite(key, v)?;
     if v.len() == D {
-        Ok(Matrix::<D, D>::from_diagonal(
-            &Vector::<D>::from_column_slice(v),
-        ))
+        Ok(Matrix::<D, D>::from_diagonal(&Vector::<D>::from_column_slice(v)))
     } else if v.len() == D * D {
         Ok(Matrix::<D, D>::from_row_slice(v))
     } else {

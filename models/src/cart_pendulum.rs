@@ -5,9 +5,7 @@
 //! π = hanging), x_c the cart position. Control a_c, the cart's acceleration.
 //! θ̈ = (g/h) sin θ + a_c cos θ / h.
 
-use sac_core::{
-    Alpha, LineSearch, Location, Matrix, Model, SacConfig, Saturation, TimeSearch, Vector,
-};
+use sac_core::{Alpha, LineSearch, Location, Matrix, Model, SacConfig, Saturation, TimeSearch, Vector};
 
 use crate::build::{RegistryModel, positive};
 use crate::preset::{Preset, PresetError, ReferenceSpec, base_config};
@@ -41,12 +39,7 @@ impl Model<4, 1> for CartPendulum {
     #[inline]
     fn dynamics(&self, _t: f64, _q: Location, x: &Vector<4>, u: &Vector<1>) -> Vector<4> {
         let (s, c) = x[0].sin_cos();
-        Vector::<4>::new(
-            x[1],
-            (self.gravity * s + u[0] * c) / self.length,
-            x[3],
-            u[0],
-        )
+        Vector::<4>::new(x[1], (self.gravity * s + u[0] * c) / self.length, x[3], u[0])
     }
     #[inline]
     fn jacobian(&self, _t: f64, _q: Location, x: &Vector<4>, u: &Vector<1>) -> Matrix<4, 4> {
@@ -173,8 +166,7 @@ pub(crate) fn preset_10hz() -> Preset {
 pub(crate) fn preset_1khz() -> Preset {
     Preset {
         name: "paper-1khz".into(),
-        description: "Sec. III-A2: high-frequency inversion with a terminal-only cost (Fig. 6)"
-            .into(),
+        description: "Sec. III-A2: high-frequency inversion with a terminal-only cost (Fig. 6)".into(),
         params: params(),
         sac: SacConfig {
             horizon: 0.28,

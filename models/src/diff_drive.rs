@@ -8,9 +8,7 @@
 use std::f64::consts::PI;
 use std::sync::Arc;
 
-use sac_core::{
-    Alpha, LineSearch, Location, Matrix, Model, Reference, SacConfig, TimeSearch, Vector,
-};
+use sac_core::{Alpha, LineSearch, Location, Matrix, Model, Reference, SacConfig, TimeSearch, Vector};
 
 use crate::build::RegistryModel;
 use crate::preset::{Preset, PresetError, ReferenceSpec, base_config};
@@ -23,10 +21,7 @@ impl Model<3, 2> for DiffDrive {
     #[inline]
     fn affine(&self, _t: f64, _q: Location, x: &Vector<3>) -> (Vector<3>, Matrix<3, 2>) {
         let (s, c) = x[2].sin_cos();
-        (
-            Vector::<3>::zeros(),
-            Matrix::<3, 2>::new(c, 0.0, s, 0.0, 0.0, 1.0),
-        )
+        (Vector::<3>::zeros(), Matrix::<3, 2>::new(c, 0.0, s, 0.0, 0.0, 1.0))
     }
     #[inline]
     fn jacobian(&self, _t: f64, _q: Location, x: &Vector<3>, u: &Vector<2>) -> Matrix<3, 3> {
@@ -69,8 +64,7 @@ impl RegistryModel<3, 2> for DiffDrive {
                         got: params.len(),
                     });
                 };
-                if !(r.is_finite() && *r > 0.0 && v.is_finite() && cx.is_finite() && cy.is_finite())
-                {
+                if !(r.is_finite() && *r > 0.0 && v.is_finite() && cx.is_finite() && cy.is_finite()) {
                     return Err(PresetError::BadValue {
                         key: "reference.params".into(),
                         reason: "radius must be positive and everything finite".into(),

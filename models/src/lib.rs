@@ -140,11 +140,7 @@ impl ModelEntry {
 
     /// A simulated plant built from `preset` (its `params.*`, `x0`, `q0`,
     /// `plant.dt`), integrating `metric`.
-    pub fn plant(
-        &self,
-        preset: &Preset,
-        metric: &Metric,
-    ) -> Result<Box<dyn DynPlant>, PresetError> {
+    pub fn plant(&self, preset: &Preset, metric: &Metric) -> Result<Box<dyn DynPlant>, PresetError> {
         (self.plant)(preset, metric)
     }
 }
@@ -220,14 +216,8 @@ fn build_registry() -> Vec<ModelEntry> {
         length: 2.0,
         gravity: 9.81,
     };
-    let pb = Pendubot(two_link::TwoLink::new(
-        two_link::Actuation::Base,
-        pb_default(),
-    ));
-    let ab = Acrobot(two_link::TwoLink::new(
-        two_link::Actuation::Elbow,
-        pb_default(),
-    ));
+    let pb = Pendubot(two_link::TwoLink::new(two_link::Actuation::Base, pb_default()));
+    let ab = Acrobot(two_link::TwoLink::new(two_link::Actuation::Elbow, pb_default()));
     let dd = diff_drive::DiffDrive;
     vec![
         ModelEntry {

@@ -9,10 +9,7 @@
 
 use std::fmt;
 
-use sac_core::{
-    AdjointKind, Alpha, ApplyWindow, Barrier, ConfigError, LineSearch, SacConfig, Saturation,
-    TimeSearch,
-};
+use sac_core::{AdjointKind, Alpha, ApplyWindow, Barrier, ConfigError, LineSearch, SacConfig, Saturation, TimeSearch};
 
 /// The value of one preset field.
 #[derive(Clone, Debug, PartialEq)]
@@ -192,10 +189,7 @@ pub const FIELDS: &[(&str, &str)] = &[
         "search the application time by eq. 17 (else act at t0 + t_calc)",
     ),
     ("sac.beta", "exponent of the waiting cost in eq. 17"),
-    (
-        "sac.refine",
-        "refine the time search between prediction nodes",
-    ),
+    ("sac.refine", "refine the time search between prediction nodes"),
     ("sac.dt_init", "first duration the line search tries [s]"),
     ("sac.omega", "line-search factor omega in (0, 1)"),
     ("sac.k_max", "line-search retries after the first"),
@@ -203,18 +197,9 @@ pub const FIELDS: &[(&str, &str)] = &[
         "sac.dj_min",
         "accept when J_new - J_init < dj_min + dj_min_frac * J_init (dj_min <= 0)",
     ),
-    (
-        "sac.dj_min_frac",
-        "relative part of the acceptance threshold (<= 0)",
-    ),
-    (
-        "sac.saturation",
-        "\"elementwise\", \"vector-scaling\" or \"box-qp\"",
-    ),
-    (
-        "sac.apply",
-        "\"sample\" (cut actions to one sample) or \"full\"",
-    ),
+    ("sac.dj_min_frac", "relative part of the acceptance threshold (<= 0)"),
+    ("sac.saturation", "\"elementwise\", \"vector-scaling\" or \"box-qp\""),
+    ("sac.apply", "\"sample\" (cut actions to one sample) or \"full\""),
     (
         "sac.adjoint",
         "\"hybrid\" (eq. 40) or \"smooth\" (eq. 5) for hybrid models",
@@ -223,10 +208,7 @@ pub const FIELDS: &[(&str, &str)] = &[
         "sac.max_events",
         "guard crossings per prediction before it is declared Zeno",
     ),
-    (
-        "cost.q",
-        "running weight Q: n entries (diagonal) or n*n (row-major)",
-    ),
+    ("cost.q", "running weight Q: n entries (diagonal) or n*n (row-major)"),
     ("cost.p1", "terminal weight P1: n or n*n entries"),
     ("cost.r", "control metric R: m or m*m entries"),
     (
@@ -246,18 +228,12 @@ pub const FIELDS: &[(&str, &str)] = &[
     ("bounds.min", "lower control bounds (m entries)"),
     ("bounds.max", "upper control bounds (m entries)"),
     ("terminal", "enable the terminal linear-feedback controller"),
-    (
-        "terminal.gain",
-        "terminal gain K (m*n, row-major), u = -K e",
-    ),
+    ("terminal.gain", "terminal gain K (m*n, row-major), u = -K e"),
     (
         "terminal.enter",
         "engage when every |e_i| <= enter_i (n entries; >= 1e9 means any)",
     ),
-    (
-        "terminal.exit",
-        "disengage when some |e_i| > exit_i (n entries)",
-    ),
+    ("terminal.exit", "disengage when some |e_i| > exit_i (n entries)"),
     ("x0", "plant initial state (n entries)"),
     ("q0", "plant initial location"),
     ("plant.dt", "simulated plant integration step [s]"),
@@ -340,19 +316,11 @@ const SATURATIONS: &[(&str, Saturation)] = &[
     ("vector-scaling", Saturation::VectorScaling),
     ("box-qp", Saturation::BoxQp),
 ];
-const APPLY: &[(&str, ApplyWindow)] =
-    &[("sample", ApplyWindow::Sample), ("full", ApplyWindow::Full)];
-const ADJOINTS: &[(&str, AdjointKind)] = &[
-    ("hybrid", AdjointKind::Hybrid),
-    ("smooth", AdjointKind::Smooth),
-];
+const APPLY: &[(&str, ApplyWindow)] = &[("sample", ApplyWindow::Sample), ("full", ApplyWindow::Full)];
+const ADJOINTS: &[(&str, AdjointKind)] = &[("hybrid", AdjointKind::Hybrid), ("smooth", AdjointKind::Smooth)];
 
 fn name_of<T: PartialEq>(options: &[(&'static str, T)], t: &T) -> &'static str {
-    options
-        .iter()
-        .find(|(_, o)| o == t)
-        .map(|(n, _)| *n)
-        .unwrap_or("?")
+    options.iter().find(|(_, o)| o == t).map(|(n, _)| *n).unwrap_or("?")
 }
 
 impl Preset {
@@ -380,15 +348,7 @@ impl Preset {
         let barriers: Vec<f64> = self
             .barriers
             .iter()
-            .flat_map(|b| {
-                [
-                    b.index as f64,
-                    b.of_state as f64,
-                    b.center,
-                    b.scale,
-                    b.power as f64,
-                ]
-            })
+            .flat_map(|b| [b.index as f64, b.of_state as f64, b.center, b.scale, b.power as f64])
             .collect();
         let (te, tg, tin, tout) = match &self.terminal {
             Some(t) => (true, t.gain.clone(), t.enter.clone(), t.exit.clone()),
@@ -415,10 +375,7 @@ impl Preset {
                 Value::Text(name_of(SATURATIONS, &s.saturation).into()),
             ),
             ("sac.apply", Value::Text(name_of(APPLY, &s.apply).into())),
-            (
-                "sac.adjoint",
-                Value::Text(name_of(ADJOINTS, &s.adjoint).into()),
-            ),
+            ("sac.adjoint", Value::Text(name_of(ADJOINTS, &s.adjoint).into())),
             ("sac.max_events", Value::Num(s.max_events as f64)),
             ("cost.q", Value::List(self.q.clone())),
             ("cost.p1", Value::List(self.p1.clone())),
@@ -444,10 +401,7 @@ impl Preset {
 
     /// The current value of one field.
     pub fn get(&self, key: &str) -> Option<Value> {
-        self.fields()
-            .into_iter()
-            .find(|(k, _)| k == key)
-            .map(|(_, v)| v)
+        self.fields().into_iter().find(|(k, _)| k == key).map(|(_, v)| v)
     }
 
     /// Sets one field, checking its kind (numbers, lists, names, switches) and

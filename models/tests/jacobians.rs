@@ -32,8 +32,7 @@ fn check<P: Model<N, M>, const N: usize, const M: usize>(name: &str, model: &P, 
             let mut xm = x;
             xp[j] += h;
             xm[j] -= h;
-            let col =
-                (model.dynamics(0.0, 0, &xp, &u) - model.dynamics(0.0, 0, &xm, &u)) / (2.0 * h);
+            let col = (model.dynamics(0.0, 0, &xp, &u) - model.dynamics(0.0, 0, &xm, &u)) / (2.0 * h);
             fd.set_column(j, &col);
         }
         let err = (a - fd).abs().max();
@@ -112,18 +111,9 @@ fn paper_lqr_gains_stabilize_the_absolute_angle_convention() {
     ] {
         let (a, b) = linearize(&model, 0.0, 0, &Vector::<4>::zeros(), &Vector::<1>::zeros());
         let k = Matrix::<1, 4>::from_row_slice(&k);
-        assert!(
-            closed_loop_stable(&a, &b, &k),
-            "{name}: paper gain does not stabilize"
-        );
+        assert!(closed_loop_stable(&a, &b, &k), "{name}: paper gain does not stabilize");
         // And our own LQR solve stabilizes it too.
-        let (ours, _) = lqr(
-            &a,
-            &b,
-            &Matrix::<4, 4>::identity(),
-            &Matrix::<1, 1>::new(1.0),
-        )
-        .unwrap();
+        let (ours, _) = lqr(&a, &b, &Matrix::<4, 4>::identity(), &Matrix::<1, 1>::new(1.0)).unwrap();
         assert!(closed_loop_stable(&a, &b, &ours));
     }
 }

@@ -1,0 +1,341 @@
+//! The paper's cases (PAPER-CASES.md): what to run and what each must show.
+//!
+//! The parameters live in the registry presets (so a user of the server gets the
+//! same result); a case adds the duration, the metric it reports, and the
+//! criterion it is judged by.
+
+use std::f64::consts::PI;
+
+use sac_core::{StepStatus, wrap_angle};
+use sac_models::{Metric, Value};
+
+use crate::run::Setup;
+use crate::trace::Trace;
+
+/// A judged outcome.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Verdict {
+    /// Whether the case shows what it must.
+    pub pass: bool,
+    /// What was checked, one line each, with the measured values.
+    pub checks: Vec<String>,
+    /// Norm of the wrapped tracking error at the end.
+    pub final_error: f64,
+}
+
+/// One of the paper's cases.
+#[derive(Clone, Debug)]
+pub struct Case {
+    /// Short id (`cp-10hz`, …).
+    pub id: &'static str,
+    /// Section and what it reproduces.
+    pub title: &'static str,
+    /// Registry model.
+    pub model: &'static str,
+    /// Registry preset.
+    pub preset: &'static str,
+    /// Extra overrides on top of the preset (none for the paper cases).
+    pub overrides: Vec<(String, Value)>,
+    /// Simulated time.
+    pub duration: f64,
+    /// The metric the plant integrates (empty: the preset's Q and R).
+    pub metric: Metric,
+    /// The paper's own figures, for the report.
+    pub paper: &'static str,
+    judge: fn(&Trace) -> Vec<(bool, String)>,
+}
+
+impl Case {
+    /// The simulation this case runs.
+    pub fn setup(&self) -> Setup {
+        let (entry, preset) =
+            sac_models::resolve(self.model, Some(self.preset), &self.overrides).expect("paper presets resolve");
+        Setup {
+            entry,
+            plant: preset.clone(),
+            preset,
+            metric: self.metric.clone(),
+            duration: self.duration,
+        }
+    }
+
+    /// Judges a run of this case.
+    pub fn judge(&self, trace: &Trace) -> Verdict {
+        let mut checks = Vec::new();
+        let mut pass = true;
+        if trace.zeno || trace.grazing {
+            pass = false;
+            checks.push(format!("plant reported zeno={} grazing={}", trace.zeno, trace.grazing));
+        }
+        for (ok, line) in (self.judge)(trace) {
+            pass &= ok;
+            checks.push(format!("[{}] {line}", if ok { "ok" } else { "FAIL" }));
+        }
+        Verdict {
+            pass,
+            checks,
+            final_error: final_error(trace, &self.setup().preset.goal),
+        }
+    }
+}
+
+/// Norm of the wrapped error between the last plant state and `goal`.
+pub fn final_error(trace: &Trace, goal: &[f64]) -> f64 {
+    let last = trace.last();
+    last.x
+        .iter()
+        .zip(goal)
+        .zip(&trace.angles)
+        .map(|((x, g), a)| {
+            let e = x - g;
+            let e = if *a { wrap_angle(e) } else { e };
+            e * e
+        })
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// First time after which |wrap(x[i])| ≤ tol holds to the end, if any.
+fn held_from(trace: &Trace, i: usize, tol: f64) -> Option<f64> {
+    let mut from = None;
+    for s in &trace.plant {
+        if wrap_angle(s.x[i]).abs() <= tol {
+            from.get_or_insert(s.t);
+        } else {
+            from = None;
+        }
+    }
+    from
+}
+
+fn judge_cp10(trace: &Trace) -> Vec<(bool, String)> {
+    let held = held_from(trace, 0, 0.1);
+    let max_xc = trace.plant.iter().map(|s| s.x[2].abs()).fold(0.0, f64::max);
+    // A swing is a reversal of the pendulum's angular velocity before inversion.
+    let until = held.unwrap_or(f64::INFINITY);
+    let mut swings = 0;
+    let mut last_sign = 0.0;
+    for s in trace.plant.iter().filter(|s| s.t < until) {
+        let sign = s.x[1].signum();
+        if s.x[1].abs() > 0.05 {
+            if last_sign != 0.0 && sign != last_sign {
+                swings += 1;
+            }
+            last_sign = sign;
+        }
+    }
+    vec![
+        (
+            held.is_some_and(|t| t <= 20.0),
+            format!(
+                "inverted (|theta| <= 0.1) and held to {:.0} s from t = {}",
+                trace.last().t,
+                fmt_opt(held)
+            ),
+        ),
+        (
+            max_xc <= 2.0,
+            format!("cart stays in [-2, 2] m: max |x_c| = {max_xc:.3} m"),
+        ),
+        (
+            swings >= 2,
+            format!("several swings before inversion: {swings} reversals"),
+        ),
+    ]
+}
+
+fn judge_cp1khz(trace: &Trace) -> Vec<(bool, String)> {
+    let held = held_from(trace, 0, 0.05);
+    vec![
+        (
+            trace.metric <= 2660.0,
+            format!("J_pend = {:.1} <= 2660 (paper best 2215)", trace.metric),
+        ),
+        (
+            held.is_some(),
+            format!("inverted (|theta| <= 0.05) from t = {} to the end", fmt_opt(held)),
+        ),
+    ]
+}
+
+/// Whether a cp-740 trajectory converged: |θ| < 1e-3 rad and |θ̇| < 1e-3 rad/s at the end.
+pub fn converged_740(trace: &Trace) -> (bool, f64, f64) {
+    let x = &trace.last().x;
+    let (th, thd) = (wrap_angle(x[0]).abs(), x[1].abs());
+    (th < 1e-3 && thd < 1e-3, th, thd)
+}
+
+fn judge_cp740_one(trace: &Trace) -> Vec<(bool, String)> {
+    let (ok, th, thd) = converged_740(trace);
+    vec![(
+        ok,
+        format!("|theta(10)| = {th:.2e} rad, |theta_dot(10)| = {thd:.2e} rad/s (both < 1e-3)"),
+    )]
+}
+
+fn judge_two_link(trace: &Trace) -> Vec<(bool, String)> {
+    let first_terminal = trace
+        .steps
+        .iter()
+        .find(|s| s.status == StepStatus::Terminal)
+        .map(|s| s.t0);
+    let last_sac = trace
+        .steps
+        .iter()
+        .rev()
+        .find(|s| s.status != StepStatus::Terminal)
+        .map(|s| s.t0);
+    let takeover = match (first_terminal, last_sac) {
+        (Some(_), Some(l)) => trace.steps.iter().find(|s| s.t0 > l).map(|s| s.t0),
+        (Some(f), None) => Some(f),
+        _ => None,
+    };
+    let last = trace.last();
+    let up = wrap_angle(last.x[0]).abs() < 0.05 && wrap_angle(last.x[2]).abs() < 0.05;
+    vec![
+        (
+            first_terminal.is_some(),
+            format!("LQR takes over at t = {}", fmt_opt(first_terminal)),
+        ),
+        (
+            takeover.is_some(),
+            format!("LQR holds without handing back from t = {}", fmt_opt(takeover)),
+        ),
+        (
+            up,
+            format!(
+                "inverted at {:.0} s: |theta1| = {:.2e}, |theta2| = {:.2e}",
+                last.t,
+                wrap_angle(last.x[0]).abs(),
+                wrap_angle(last.x[2]).abs()
+            ),
+        ),
+    ]
+}
+
+fn judge_diff_drive(trace: &Trace) -> Vec<(bool, String)> {
+    let r = sac_models::diff_drive::circle(1.0, 0.5, 0.0, 0.0);
+    let worst = trace
+        .plant
+        .iter()
+        .filter(|s| s.t >= 5.0)
+        .map(|s| {
+            let d = r.at(s.t);
+            ((s.x[0] - d[0]).powi(2) + (s.x[1] - d[1]).powi(2)).sqrt()
+        })
+        .fold(0.0, f64::max);
+    vec![(
+        worst < 0.1,
+        format!("position error after 5 s <= {worst:.3} m (< 0.1 m)"),
+    )]
+}
+
+fn fmt_opt(t: Option<f64>) -> String {
+    t.map(|t| format!("{t:.3} s")).unwrap_or_else(|| "never".into())
+}
+
+fn metric(q: &[f64], r: &[f64]) -> Metric {
+    Metric {
+        q: q.to_vec(),
+        r: r.to_vec(),
+    }
+}
+
+/// The single-run cases, in the order the report lists them.
+pub fn cases() -> Vec<Case> {
+    vec![
+        Case {
+            id: "cp-10hz",
+            title: "III-A1 cart-pendulum, 10 Hz constrained inversion",
+            model: "cart-pendulum",
+            preset: "paper-10hz",
+            overrides: vec![],
+            duration: 30.0,
+            metric: Metric::default(),
+            paper: "Fig. 5: inverted after several swings, x_c in [-2, 2]",
+            judge: judge_cp10,
+        },
+        Case {
+            id: "cp-1khz",
+            title: "III-A2 reduced cart-pendulum, 1 kHz inversion",
+            model: "cart-pendulum-reduced",
+            preset: "paper-1khz",
+            overrides: vec![],
+            duration: 10.0,
+            metric: metric(&[1000.0, 10.0], &[0.3]),
+            paper: "J_pend = 2215 (2215-2660 over parameters); < 0.5 s compute",
+            judge: judge_cp1khz,
+        },
+        Case {
+            id: "pendubot",
+            title: "III-B pendubot swing-up with LQR catch, 200 Hz",
+            model: "pendubot",
+            preset: "paper",
+            overrides: vec![],
+            duration: 20.0,
+            metric: Metric::default(),
+            paper: "LQR at t = 1.89 s, inverted in ~3 s; 20 s in 1.23 s",
+            judge: judge_two_link,
+        },
+        Case {
+            id: "acrobot",
+            title: "III-B acrobot swing-up with LQR catch, 400 Hz",
+            model: "acrobot",
+            preset: "paper",
+            overrides: vec![],
+            duration: 20.0,
+            metric: Metric::default(),
+            paper: "swings up, LQR holds; 20 s in 4.7 s",
+            judge: judge_two_link,
+        },
+        Case {
+            id: "diff-drive",
+            title: "footnote 8: differential drive tracking a circle (not in the paper's results)",
+            model: "diff-drive",
+            preset: "circle",
+            overrides: vec![],
+            duration: 20.0,
+            metric: Metric::default(),
+            paper: "not shown in the paper",
+            judge: judge_diff_drive,
+        },
+    ]
+}
+
+/// A single case by id (`cp-740/<i>/<j>` selects one grid point of the sweep).
+pub fn case(id: &str) -> Option<Case> {
+    if let Some(rest) = id.strip_prefix("cp-740/") {
+        let (i, j) = rest.split_once('/')?;
+        return Some(ic_case(i.parse().ok()?, j.parse().ok()?));
+    }
+    cases().into_iter().find(|c| c.id == id)
+}
+
+/// The cp-740 grid: θ₀ at 20 points in [0, 2π), θ̇₀ at 37 points in [0, 4π].
+pub const IC_THETA: usize = 20;
+/// Number of initial angular velocities in the cp-740 grid.
+pub const IC_OMEGA: usize = 37;
+
+/// Initial condition (θ₀, θ̇₀) of grid point (i, j).
+pub fn ic(i: usize, j: usize) -> (f64, f64) {
+    (
+        2.0 * PI * i as f64 / IC_THETA as f64,
+        4.0 * PI * j as f64 / (IC_OMEGA - 1) as f64,
+    )
+}
+
+/// One trajectory of the cp-740 sweep.
+pub fn ic_case(i: usize, j: usize) -> Case {
+    let (th, om) = ic(i, j);
+    Case {
+        id: "cp-740",
+        title: "III-A3 sensitivity to initial conditions (one grid point)",
+        model: "cart-pendulum-reduced",
+        preset: "paper-ic",
+        overrides: vec![("x0".into(), Value::List(vec![th, om]))],
+        duration: 10.0,
+        metric: Metric::default(),
+        paper: "740/740 reach |theta| < 0.001, |theta_dot| < 0.001 at 10 s; ~1 s per trajectory",
+        judge: judge_cp740_one,
+    }
+}

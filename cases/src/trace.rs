@@ -1,0 +1,132 @@
+//! What a closed-loop run records: the plant at its own resolution, and every
+//! controller step with the action it produced and what it cost to compute.
+
+use sac_core::{DynOutcome, DynPlant, Location, StepStatus};
+
+/// One controller step as seen from the plant's side.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepRecord {
+    /// Plant time of the state the step answered.
+    pub t0: f64,
+    /// The state it answered.
+    pub x: Vec<f64>,
+    /// Its location.
+    pub q: Location,
+    /// What the step decided.
+    pub status: StepStatus,
+    /// The committed action (u, τ, λ), if any.
+    pub action: Option<(Vec<f64>, f64, f64)>,
+    /// J₁,init (NaN for terminal-controller steps).
+    pub j_init: f64,
+    /// Predicted J₁ with the action.
+    pub j_pred: f64,
+    /// dJ₁/dλ⁺ at τ.
+    pub dj_dlambda: f64,
+    /// Compute time of the step, in nanoseconds (in-process) or the round trip
+    /// (over the network).
+    pub compute_ns: u64,
+}
+
+impl StepRecord {
+    /// A record of an in-process step.
+    pub fn from_outcome(t0: f64, x: &[f64], q: Location, o: &DynOutcome, compute_ns: u64) -> Self {
+        StepRecord {
+            t0,
+            x: x.to_vec(),
+            q,
+            status: o.status,
+            action: o
+                .has_applied
+                .then(|| (o.applied.u.clone(), o.applied.tau, o.applied.lambda)),
+            j_init: o.j_init,
+            j_pred: o.j_pred,
+            dj_dlambda: o.dj_dlambda,
+            compute_ns,
+        }
+    }
+}
+
+/// A plant sample at integration resolution: time, location, state, applied control.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlantSample {
+    /// Time.
+    pub t: f64,
+    /// Location.
+    pub q: Location,
+    /// State.
+    pub x: Vec<f64>,
+    /// Control applied from this instant.
+    pub u: Vec<f64>,
+}
+
+/// Everything a run records.
+#[derive(Clone, Debug, Default)]
+pub struct Trace {
+    /// State names.
+    pub state_names: Vec<String>,
+    /// Control names.
+    pub control_names: Vec<String>,
+    /// Which states are angles (plotted and judged wrapped).
+    pub angles: Vec<bool>,
+    /// The plant at its integration resolution.
+    pub plant: Vec<PlantSample>,
+    /// Every controller step.
+    pub steps: Vec<StepRecord>,
+    /// The metric the plant integrated (J_pend of eq. 19 with the case's weights).
+    pub metric: f64,
+    /// Guard crossings the plant took.
+    pub events: usize,
+    /// Whether the plant reported Zeno chatter or a grazing contact.
+    pub zeno: bool,
+    /// Whether a grazing contact happened.
+    pub grazing: bool,
+    /// Wall-clock time of the whole run (controller and plant), in seconds.
+    pub wall_s: f64,
+}
+
+impl Trace {
+    /// Appends the plant's last advance (skipping the first node, which repeats
+    /// the previous advance's last one).
+    pub fn record_plant(&mut self, plant: &dyn DynPlant) {
+        let first = self.plant.is_empty();
+        let mut i = 0;
+        plant.visit_last(&mut |t, q, x, u| {
+            if first || i > 0 {
+                self.plant.push(PlantSample {
+                    t,
+                    q,
+                    x: x.to_vec(),
+                    u: u.to_vec(),
+                });
+            }
+            i += 1;
+        });
+    }
+
+    /// Sum of the step compute times, in seconds.
+    pub fn compute_s(&self) -> f64 {
+        self.steps.iter().map(|s| s.compute_ns as f64).sum::<f64>() * 1e-9
+    }
+
+    /// The p-th percentile (0–100) of step compute times, in microseconds.
+    pub fn step_percentile_us(&self, p: f64) -> f64 {
+        let mut v: Vec<u64> = self.steps.iter().map(|s| s.compute_ns).collect();
+        if v.is_empty() {
+            return 0.0;
+        }
+        v.sort_unstable();
+        let i = ((p / 100.0) * (v.len() - 1) as f64).round() as usize;
+        v[i] as f64 * 1e-3
+    }
+
+    /// The last plant sample.
+    pub fn last(&self) -> &PlantSample {
+        self.plant.last().expect("a run records at least one sample")
+    }
+
+    /// The committed actions in order, as (u, τ, λ): what "the same actions"
+    /// means when two runs are compared.
+    pub fn actions(&self) -> Vec<(Vec<f64>, f64, f64)> {
+        self.steps.iter().filter_map(|s| s.action.clone()).collect()
+    }
+}
