@@ -422,12 +422,22 @@ where
         Ok((j, a))
     }
 
-    fn schedule_of_actions(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<(f64, f64, RolloutEnd), SacError> {
+    fn schedule_of_actions(
+        &mut self,
+        t0: f64,
+        x0: &Vector<N>,
+        q0: Location,
+    ) -> Result<(f64, f64, RolloutEnd), SacError> {
         let prediction = self.predict_nominal(t0, x0, q0)?;
         let last = self.ws.nominal[self.ws.nominal.len() - 1];
         let j_init = last.cost + self.problem.cost.terminal(last.t, &last.x);
         let alpha = self.config.alpha.value(j_init);
-        adjoint::integrate(&self.problem.model, &self.problem.cost, self.config.adjoint, &mut self.ws.nominal)?;
+        adjoint::integrate(
+            &self.problem.model,
+            &self.problem.cost,
+            self.config.adjoint,
+            &mut self.ws.nominal,
+        )?;
         // u₂* from (x, ρ) by Theorem 1, with the mode insertion gradient of each.
         for n in self.ws.nominal.iter_mut() {
             let gamma = n.h.tr_mul(&n.rho);

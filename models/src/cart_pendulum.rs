@@ -5,7 +5,7 @@
 //! π = hanging), x_c the cart position. Control a_c, the cart's acceleration.
 //! θ̈ = (g/h) sin θ + a_c cos θ / h.
 
-use sac_core::{Alpha, LineSearch, Location, Matrix, Model, SacConfig, Saturation, TimeSearch, Vector};
+use sac_core::{Alpha, ApplyWindow, LineSearch, Location, Matrix, Model, SacConfig, Saturation, TimeSearch, Vector};
 
 use crate::build::{RegistryModel, positive};
 use crate::preset::{Preset, PresetError, ReferenceSpec, base_config};
@@ -114,9 +114,12 @@ pub(crate) fn params() -> Vec<(String, f64)> {
 }
 
 /// cp-10hz (Sec. III-A1): 10 Hz, |a| ≤ 4.8, Q = Diag[200, 0, (x_c/2)⁸, 50], P₁ = 0,
-/// R = 0.3, T = 1.5 s, from hanging. Unstated and chosen: a fixed α_d = −1000,
-/// Δt_init = 0.5 s, no time search (the configuration an independent
-/// re-implementation found to invert and hold), RK4 at 10 ms, t_calc = 0.
+/// R = 0.3, T = 1.5 s, from hanging. Unstated and chosen: a fixed α_d = −1000
+/// (the value of the paper's Fig. 4), Δt_init = 0.5 s, ω = 0.5, k_max = 8, the
+/// time search on (β = 1.6), whole actions committed (at 10 Hz an action is
+/// longer than a sample, as Fig. 5 shows), RK4 at 10 ms, t_calc = 0. Cutting
+/// actions to one sample, or turning the time search off, pumps energy too
+/// slowly to invert within 20 s.
 pub(crate) fn preset_10hz() -> Preset {
     Preset {
         name: "paper-10hz".into(),
@@ -128,11 +131,12 @@ pub(crate) fn preset_10hz() -> Preset {
             sample_time: 0.1,
             t_calc: 0.0,
             alpha: Alpha::Fixed(-1000.0),
-            time_search: TimeSearch::Off,
+            time_search: TimeSearch::PAPER,
+            apply: ApplyWindow::Full,
             line_search: LineSearch {
                 dt_init: 0.5,
                 omega: 0.5,
-                k_max: 6,
+                k_max: 8,
                 dj_min: 0.0,
                 dj_min_frac: 0.0,
             },

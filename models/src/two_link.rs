@@ -264,8 +264,11 @@ const ANY: f64 = 1e9;
 
 /// pendubot (Sec. III-B): 200 Hz, |τ| ≤ 7 N m, Q = Diag[100, 1e-4, 200, 1e-4],
 /// P₁ = 0, R = 0.1, γ = −15, T = 0.5 s, LQR K = (−0.23, −1.74, −28.99, −3.86)
-/// once |θ₁|, |θ₂| ≤ 0.05. Unstated and chosen: Δt_init = 0.1 s, ω = 0.5,
-/// k_max = 4, t_calc = 0, no time search, RK4 at 10 ms.
+/// once |θ₁|, |θ₂| ≤ 0.05. Unstated and chosen: Δt_init = 5 ms, ω = 0.5,
+/// k_max = 8, the time search on (β = 1.6), t_calc = 0, RK4 at 10 ms. The
+/// pendubot's links are light (a 7 N m torque gives ~230 rad/s²), so the
+/// first-order cost model holds only for actions of a few ms: longer first
+/// durations make the line search fail and the links spin.
 pub(crate) fn pendubot_preset() -> Preset {
     Preset {
         name: "paper".into(),
@@ -277,11 +280,11 @@ pub(crate) fn pendubot_preset() -> Preset {
             sample_time: 0.005,
             t_calc: 0.0,
             alpha: Alpha::Relative(-15.0),
-            time_search: TimeSearch::Off,
+            time_search: TimeSearch::PAPER,
             line_search: LineSearch {
-                dt_init: 0.1,
+                dt_init: 0.005,
                 omega: 0.5,
-                k_max: 4,
+                k_max: 8,
                 dj_min: 0.0,
                 dj_min_frac: 0.0,
             },
@@ -309,7 +312,11 @@ pub(crate) fn pendubot_preset() -> Preset {
 /// acrobot (Sec. III-B): 400 Hz, |τ| ≤ 15 N m, Q = Diag[1000, 0, 250, 0],
 /// P₁ = Diag[100, 0, 100, 0], R = 0.1, γ = −15, T = 0.6 s, LQR K =
 /// (−142.73, −54.27, −95.23, −48.42) once every configuration variable is within
-/// 0.25. Unstated and chosen: as for the pendubot.
+/// 0.25. Unstated and chosen: Δt_init = 0.2 s, ω = 0.5, k_max = 4, acceptance
+/// only when the cost falls by 1% of J₁,init (the authors' own rule), no time
+/// search, t_calc = 0, RK4 at 10 ms. The catch is fragile: from the paper's
+/// start it swings up and LQR holds from 2.76 s, but starts 0.01 rad away reach
+/// the LQR region too fast to be held within 20 s (see the closing note).
 pub(crate) fn acrobot_preset() -> Preset {
     Preset {
         name: "paper".into(),
@@ -323,11 +330,11 @@ pub(crate) fn acrobot_preset() -> Preset {
             alpha: Alpha::Relative(-15.0),
             time_search: TimeSearch::Off,
             line_search: LineSearch {
-                dt_init: 0.1,
+                dt_init: 0.2,
                 omega: 0.5,
                 k_max: 4,
                 dj_min: 0.0,
-                dj_min_frac: 0.0,
+                dj_min_frac: -0.01,
             },
             ..base_config()
         },

@@ -117,3 +117,46 @@ fn paper_lqr_gains_stabilize_the_absolute_angle_convention() {
         assert!(closed_loop_stable(&a, &b, &ours));
     }
 }
+
+/// Energy of a two-link pendulum in the absolute-angle convention.
+fn energy(p: &TwoLinkParams, x: &Vector<4>) -> f64 {
+    let a = p.m1 * p.lc1 * p.lc1 + p.i1 + p.m2 * p.l1 * p.l1;
+    let b = p.m2 * p.l1 * p.lc2;
+    let c = p.m2 * p.lc2 * p.lc2 + p.i2;
+    let kinetic = 0.5 * (a * x[1] * x[1] + 2.0 * b * (x[0] - x[2]).cos() * x[1] * x[3] + c * x[3] * x[3]);
+    let potential = (p.m1 * p.lc1 + p.m2 * p.l1) * p.g * x[0].cos() + p.m2 * p.lc2 * p.g * x[2].cos();
+    kinetic + potential
+}
+
+#[test]
+fn two_link_energy_changes_only_by_the_work_of_the_torque() {
+    // dE/dt = τ θ̇₁ for the pendubot (base torque) and τ (θ̇₂ − θ̇₁) for the acrobot
+    // (elbow torque): this pins the equations of motion to the Lagrangian, which
+    // the Jacobian test alone does not.
+    let pp = TwoLinkParams {
+        m1: 1.0367,
+        m2: 0.5549,
+        l1: 0.1508,
+        lc1: 0.1206,
+        lc2: 0.1135,
+        i1: 0.0031,
+        i2: 0.0035,
+        g: 9.81,
+    };
+    for (act, power) in [(Actuation::Base, [1.0, 0.0]), (Actuation::Elbow, [-1.0, 1.0])] {
+        let m = TwoLink::new(act, pp);
+        let mut rng = Lcg(3);
+        for _ in 0..200 {
+            let x = Vector::<4>::from_fn(|_, _| rng.uniform(-6.0, 6.0));
+            let tau = rng.uniform(-5.0, 5.0);
+            let f = m.dynamics(0.0, 0, &x, &Vector::<1>::new(tau));
+            let h = 1e-6;
+            let de = (energy(&pp, &(x + f * h)) - energy(&pp, &(x - f * h))) / (2.0 * h);
+            let work = tau * (power[0] * x[1] + power[1] * x[3]);
+            assert!(
+                (de - work).abs() < 1e-5 * (1.0 + work.abs()),
+                "{act:?}: dE/dt = {de}, work = {work}"
+            );
+        }
+    }
+}

@@ -63,13 +63,17 @@ pub fn validate_id(id: &str) -> Result<(), KeyError> {
     if id.is_empty() {
         return Err(KeyError::Empty);
     }
-    if let Some((index, ch)) =
-        id.char_indices().find(|&(_, c)| !(c.is_ascii_alphanumeric() || c == '_' || c == '-'))
+    if let Some((index, ch)) = id
+        .char_indices()
+        .find(|&(_, c)| !(c.is_ascii_alphanumeric() || c == '_' || c == '-'))
     {
         return Err(KeyError::InvalidChar { ch, index });
     }
     if id.len() > MAX_ID_LEN {
-        return Err(KeyError::TooLong { len: id.len(), max: MAX_ID_LEN });
+        return Err(KeyError::TooLong {
+            len: id.len(),
+            max: MAX_ID_LEN,
+        });
     }
     Ok(())
 }
@@ -311,10 +315,20 @@ mod tests {
         }
         // Namespace must match exactly, not as a prefix of a chunk.
         assert_eq!(session_of_state_key("sa", "sac/ses/abc/state"), None);
-        for key in ["sac/alive/cli/", "sac/alive/cli/*", "sac/alive/cli/a/b", "sac/alive/srv/a"] {
+        for key in [
+            "sac/alive/cli/",
+            "sac/alive/cli/*",
+            "sac/alive/cli/a/b",
+            "sac/alive/srv/a",
+        ] {
             assert_eq!(client_of_alive_key(ns, key), None, "{key}");
         }
-        for key in ["sac/alive/srv/", "sac/alive/srv/**", "sac/alive/srv/a/b", "sac/alive/cli/a"] {
+        for key in [
+            "sac/alive/srv/",
+            "sac/alive/srv/**",
+            "sac/alive/srv/a/b",
+            "sac/alive/cli/a",
+        ] {
             assert_eq!(server_of_alive_key(ns, key), None, "{key}");
         }
         let long = state(ns, &"z".repeat(MAX_ID_LEN + 1));
@@ -329,7 +343,10 @@ mod tests {
         assert_eq!(validate_id(""), Err(KeyError::Empty));
         assert_eq!(
             validate_id(&"x".repeat(MAX_ID_LEN + 1)),
-            Err(KeyError::TooLong { len: MAX_ID_LEN + 1, max: MAX_ID_LEN })
+            Err(KeyError::TooLong {
+                len: MAX_ID_LEN + 1,
+                max: MAX_ID_LEN
+            })
         );
         for (bad, ch, index) in [
             ("a/b", '/', 1),

@@ -57,10 +57,10 @@ struct Flex(f64);
 
 impl Serialize for Flex {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        if s.is_human_readable() {
-            if let Some(name) = non_finite_name(self.0) {
-                return s.serialize_str(name);
-            }
+        if s.is_human_readable()
+            && let Some(name) = non_finite_name(self.0)
+        {
+            return s.serialize_str(name);
         }
         s.serialize_f64(self.0)
     }
@@ -341,6 +341,9 @@ pub struct Param {
 impl Param {
     /// A parameter from a key and anything convertible to a [`Value`].
     pub fn new(key: impl Into<String>, value: impl Into<Value>) -> Self {
-        Param { key: key.into(), value: value.into() }
+        Param {
+            key: key.into(),
+            value: value.into(),
+        }
     }
 }
