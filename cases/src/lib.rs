@@ -8,7 +8,10 @@
 #![deny(missing_docs)]
 
 pub mod case;
+pub mod plot;
+pub mod report;
 pub mod run;
+pub mod sweep;
 pub mod trace;
 
 pub use case::{Case, Verdict, case, cases};

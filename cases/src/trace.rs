@@ -22,6 +22,8 @@ pub struct StepRecord {
     pub j_pred: f64,
     /// dJ₁/dλ⁺ at τ.
     pub dj_dlambda: f64,
+    /// Line-search trials.
+    pub iterations: u32,
     /// Compute time of the step, in nanoseconds (in-process) or the round trip
     /// (over the network).
     pub compute_ns: u64,
@@ -41,6 +43,7 @@ impl StepRecord {
             j_init: o.j_init,
             j_pred: o.j_pred,
             dj_dlambda: o.dj_dlambda,
+            iterations: o.iterations,
             compute_ns,
         }
     }

@@ -29,8 +29,6 @@ where
     let last = nodes.len() - 1;
     let tf = nodes[last].t;
     nodes[last].rho = cost.terminal_gradient(tf, &nodes[last].x);
-    // A(x_b, u) from the previous iteration's stage 4, reused when u did not change.
-    let mut cached: Option<(Vector<M>, Matrix<N, N>)> = None;
     for i in (0..last).rev() {
         let (a, b) = (nodes[i], nodes[i + 1]);
         if a.event != NO_EVENT {
@@ -38,19 +36,24 @@ where
                 AdjointKind::Smooth => b.rho,
                 AdjointKind::Hybrid => jump(model, cost, &a, &b),
             };
-            cached = None;
             continue;
         }
         let u = a.u;
         let hs = b.t - a.t;
-        let ab = match cached {
-            Some((cu, ca)) if cu == u => ca,
-            _ => model.jacobian(b.t, b.q, &b.x, &u),
+        // Node Jacobians come from the rollout; the right end needs this step's u.
+        let ab = if b.has_a && b.u == u {
+            b.a
+        } else {
+            model.jacobian(b.t, b.q, &b.x, &u)
+        };
+        let aa = if a.has_a {
+            a.a
+        } else {
+            model.jacobian(a.t, a.q, &a.x, &u)
         };
         let tm = a.t + 0.5 * hs;
         let xm = (a.x + b.x) * 0.5 + (a.f(&u) - b.f(&u)) * (hs / 8.0);
         let am = model.jacobian(tm, a.q, &xm, &u);
-        let aa = model.jacobian(a.t, a.q, &a.x, &u);
         let gb = cost.running_gradient(b.t, &b.x);
         let gm = cost.running_gradient(tm, &xm);
         let ga = cost.running_gradient(a.t, &a.x);
@@ -61,7 +64,6 @@ where
         let s3 = rhs(&am, &gm, &(r - s2 * (0.5 * hs)));
         let s4 = rhs(&aa, &ga, &(r - s3 * hs));
         nodes[i].rho = r - (s1 + (s2 + s3) * 2.0 + s4) * (hs / 6.0);
-        cached = Some((u, aa));
     }
     if nodes[0].rho.iter().all(|v| v.is_finite()) {
         Ok(())

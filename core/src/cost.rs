@@ -36,8 +36,17 @@ impl<const N: usize> fmt::Debug for Reference<N> {
 
 impl<const N: usize> Reference<N> {
     /// x_d(t).
-    #[inline]
+    #[inline(always)]
     pub fn at(&self, t: f64) -> Vector<N> {
+        match self {
+            Reference::Constant(x) => *x,
+            _ => self.at_varying(t),
+        }
+    }
+
+    // Out of line so the constant goal, by far the common case, inlines.
+    #[inline(never)]
+    fn at_varying(&self, t: f64) -> Vector<N> {
         match self {
             Reference::Constant(x) => *x,
             Reference::Samples(s) => {
@@ -105,7 +114,7 @@ impl<const N: usize, const M: usize> Cost<N, M> {
     }
 
     /// The tracking error e = x − x_d(t), with angle components wrapped.
-    #[inline]
+    #[inline(always)]
     pub fn error(&self, t: f64, x: &Vector<N>) -> Vector<N> {
         let mut e = x - self.reference.at(t);
         for i in 0..N {
@@ -126,7 +135,7 @@ impl<const N: usize, const M: usize> Cost<N, M> {
     }
 
     /// Running cost l₁ = ½ eᵀ Q(x) e.
-    #[inline]
+    #[inline(always)]
     pub fn running(&self, t: f64, x: &Vector<N>) -> f64 {
         let e = self.error(t, x);
         let mut l = 0.5 * (e.transpose() * self.q * e)[0];

@@ -209,6 +209,9 @@ impl ControlSource for ScheduleOf<'_> {
     }
 }
 
+/// A callback over plant nodes: (t, location, x, u).
+pub type NodeVisitor<'a> = dyn FnMut(f64, Location, &[f64], &[f64]) + 'a;
+
 /// A simulated plant whose model was chosen at run time.
 pub trait DynPlant: Send {
     /// State dimension n.
@@ -228,7 +231,7 @@ pub trait DynPlant: Send {
     /// Moves the plant to a new state.
     fn set_state(&mut self, t: f64, x: &[f64], q: Location) -> Result<(), SacError>;
     /// Visits the substep nodes of the last advance as (t, location, x, u).
-    fn visit_last(&self, f: &mut dyn FnMut(f64, Location, &[f64], &[f64]));
+    fn visit_last(&self, f: &mut NodeVisitor<'_>);
 }
 
 impl<P, const N: usize, const M: usize> DynPlant for Plant<P, N, M>
@@ -261,7 +264,7 @@ where
         Plant::set_state(self, t, x, q);
         Ok(())
     }
-    fn visit_last(&self, f: &mut dyn FnMut(f64, Location, &[f64], &[f64])) {
+    fn visit_last(&self, f: &mut NodeVisitor<'_>) {
         for n in self.last_nodes() {
             f(n.t, n.q, n.x.as_slice(), n.u.as_slice());
         }

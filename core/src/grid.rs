@@ -50,10 +50,10 @@ pub(crate) fn fill_plan(out: &mut Vec<f64>, t0: f64, h: f64, start: f64, end: f6
 
 #[inline]
 fn push_node(out: &mut Vec<f64>, t: f64, tiny: f64) {
-    if let Some(&last) = out.last() {
-        if t <= last + tiny {
-            return;
-        }
+    if let Some(&last) = out.last()
+        && t <= last + tiny
+    {
+        return;
     }
     out.push(t);
 }

@@ -27,6 +27,20 @@ pub trait Model<const N: usize, const M: usize>: Send + Sync {
     /// The Jacobian D_x f(t, x, u) at location `q`.
     fn jacobian(&self, t: f64, q: Location, x: &Vector<N>, u: &Vector<M>) -> Matrix<N, N>;
 
+    /// g, h and D_x f(t, x, u) together. Override to share work (typically the
+    /// trigonometry) between them; the default calls the two methods.
+    #[inline]
+    fn affine_jacobian(
+        &self,
+        t: f64,
+        q: Location,
+        x: &Vector<N>,
+        u: &Vector<M>,
+    ) -> (Vector<N>, Matrix<N, M>, Matrix<N, N>) {
+        let (g, h) = self.affine(t, q, x);
+        (g, h, self.jacobian(t, q, x, u))
+    }
+
     /// The dynamics f(t, x, u) = g + h u. Override when a cheaper form exists.
     #[inline]
     fn dynamics(&self, t: f64, q: Location, x: &Vector<N>, u: &Vector<M>) -> Vector<N> {
@@ -86,12 +100,15 @@ pub trait Model<const N: usize, const M: usize>: Send + Sync {
 }
 
 /// Wraps an angle to [-π, π].
-#[inline]
+#[inline(always)]
 pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::PI;
+    if (-PI..=PI).contains(&a) { a } else { wrap_far(a) }
+}
+
+#[inline(never)]
+fn wrap_far(a: f64) -> f64 {
     use std::f64::consts::{PI, TAU};
-    if (-PI..=PI).contains(&a) {
-        return a;
-    }
     let w = (a + PI).rem_euclid(TAU) - PI;
     // rem_euclid can return TAU - ε rounding to exactly TAU for tiny negative inputs.
     if w < -PI { w + TAU } else { w }

@@ -104,7 +104,7 @@ impl<P: Model<N, M>, const N: usize, const M: usize> Plant<P, N, M> {
 
     /// Integrates to `t_end` under `control`.
     pub fn advance(&mut self, t_end: f64, control: &dyn ControlSource) -> Result<RolloutEnd, SacError> {
-        if !(t_end > self.t) {
+        if t_end.is_nan() || t_end <= self.t {
             return Ok(RolloutEnd::default());
         }
         self.breaks.clear();
@@ -116,6 +116,7 @@ impl<P: Model<N, M>, const N: usize, const M: usize> Plant<P, N, M> {
             control_cost: true,
             max_events: self.config.max_events,
             event_tol: 1e-12,
+            jacobians: false,
         };
         let start = Start {
             t: self.t,

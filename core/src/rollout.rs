@@ -29,6 +29,10 @@ pub struct Node<const N: usize, const M: usize> {
     pub g: Vector<N>,
     /// Input matrix h(x).
     pub h: Matrix<N, M>,
+    /// D_x f(x, u) with this node's `u` (valid when `has_a`).
+    pub a: Matrix<N, N>,
+    /// Whether `a` was computed.
+    pub has_a: bool,
     /// Control on the step that starts here (u₁ for a nominal prediction).
     pub u: Vector<M>,
     /// ∫ l from the prediction's start to t (plus any prefix the rollout began with).
@@ -78,6 +82,8 @@ pub(crate) struct Options {
     pub max_events: usize,
     /// Root-finding tolerance on event times, in seconds.
     pub event_tol: f64,
+    /// Compute D_x f at every node (for the adjoint that follows).
+    pub jacobians: bool,
 }
 
 /// Runs `model` over the nodes of `plan` from `start`, applying `control(t_mid)`
@@ -96,30 +102,35 @@ where
 {
     out.clear();
     let mut end = RolloutEnd::default();
-    let (g, h) = model.affine(start.t, start.q, &start.x);
-    let mut node = Node {
-        t: start.t,
-        q: start.q,
-        event: NO_EVENT,
-        x: start.x,
-        g,
-        h,
-        u: Vector::<M>::zeros(),
-        cost: start.cost,
-        rho: Vector::<N>::zeros(),
-        u2: Vector::<M>::zeros(),
-        mig: 0.0,
+    let last = plan.len() - 1;
+    // The control of planned step i (constant on it: switches are nodes).
+    let control_of = |i: usize| {
+        if i < last {
+            control(0.5 * (plan[i] + plan[i + 1]))
+        } else {
+            control(plan[last])
+        }
     };
-    for w in plan.windows(2) {
-        let (a, b) = (w[0], w[1]);
-        let u = control(0.5 * (a + b));
-        node.u = u;
-        let mut seg_start = a;
+    let mut node = make_node(
+        model,
+        start.t,
+        start.q,
+        start.x,
+        start.cost,
+        control_of(0),
+        opts.jacobians,
+    );
+    for i in 0..last {
+        let b = plan[i + 1];
+        let u = node.u;
         loop {
-            let hstep = b - seg_start;
+            let hstep = b - node.t;
             let (x1, c1) = rk4(model, cost, &node, &u, hstep, opts.control_cost);
-            if P::HYBRID && !end.zeno {
-                if let Some((k, ts)) = first_crossing(model, cost, &node, &u, &x1, hstep, opts) {
+            if P::HYBRID
+                && !end.zeno
+                && let Some((k, ts)) = first_crossing(model, cost, &node, &u, &x1, hstep, opts)
+            {
+                {
                     // Flow to the crossing, then reset: two nodes at the same time.
                     let (xe, ce) = rk4(model, cost, &node, &u, ts - node.t, opts.control_cost);
                     let (ge, he) = model.affine(ts, node.q, &xe);
@@ -129,33 +140,22 @@ where
                         end.grazing = true;
                     }
                     out.push(node);
-                    let pre = Node {
+                    out.push(Node {
                         t: ts,
                         x: xe,
                         g: ge,
                         h: he,
                         cost: ce,
                         event: k as u16,
+                        has_a: false,
                         ..node
-                    };
-                    out.push(pre);
+                    });
                     let (q2, x2) = model.reset(ts, node.q, k, &xe);
-                    let (g2, h2) = model.affine(ts, q2, &x2);
-                    node = Node {
-                        t: ts,
-                        q: q2,
-                        x: x2,
-                        g: g2,
-                        h: h2,
-                        cost: ce,
-                        event: NO_EVENT,
-                        ..node
-                    };
+                    node = make_node(model, ts, q2, x2, ce, u, opts.jacobians);
                     end.events += 1;
                     if end.events >= opts.max_events {
                         end.zeno = true;
                     }
-                    seg_start = ts;
                     if b - ts > 0.0 {
                         continue;
                     }
@@ -166,22 +166,51 @@ where
             if !x1.iter().all(|v| v.is_finite()) || !c1.is_finite() {
                 return Err(SacError::Diverged { t: b });
             }
-            let (g1, h1) = model.affine(b, node.q, &x1);
-            node = Node {
-                t: b,
-                x: x1,
-                g: g1,
-                h: h1,
-                cost: c1,
-                event: NO_EVENT,
-                ..node
-            };
+            node = make_node(model, b, node.q, x1, c1, control_of(i + 1), opts.jacobians);
             break;
         }
     }
-    node.u = control(node.t);
     out.push(node);
     Ok(end)
+}
+
+/// A node at (t, q, x) whose outgoing step applies `u`, with g and h, and the
+/// Jacobian D_x f(x, u) when the adjoint will need it (computed together so a
+/// model can share its trigonometry between them).
+#[inline(always)]
+fn make_node<P, const N: usize, const M: usize>(
+    model: &P,
+    t: f64,
+    q: Location,
+    x: Vector<N>,
+    cost: f64,
+    u: Vector<M>,
+    jacobian: bool,
+) -> Node<N, M>
+where
+    P: Model<N, M>,
+{
+    let (g, h, a) = if jacobian {
+        model.affine_jacobian(t, q, &x, &u)
+    } else {
+        let (g, h) = model.affine(t, q, &x);
+        (g, h, Matrix::<N, N>::zeros())
+    };
+    Node {
+        t,
+        q,
+        event: NO_EVENT,
+        x,
+        g,
+        h,
+        a,
+        has_a: jacobian,
+        u,
+        cost,
+        rho: Vector::<N>::zeros(),
+        u2: Vector::<M>::zeros(),
+        mig: 0.0,
+    }
 }
 
 /// One RK4 step of size `hs` from `n` under constant `u`, with the running cost.

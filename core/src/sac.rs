@@ -194,6 +194,8 @@ impl<const M: usize> StepOutcome<M> {
 /// Buffers sized once at construction so a step never allocates.
 #[derive(Clone, Debug)]
 struct Workspace<const N: usize, const M: usize> {
+    /// (k·dt)^β for the time search's waiting cost on uniform nodes.
+    wait: Vec<f64>,
     nominal: Vec<Node<N, M>>,
     trial: Vec<Node<N, M>>,
     plan: Vec<f64>,
@@ -205,7 +207,14 @@ impl<const N: usize, const M: usize> Workspace<N, M> {
         let breaks = 2 * schedule_cap + 8;
         let plan = config.grid_nodes() + breaks + 4;
         let nodes = plan + 2 * config.max_events + 4;
+        let wait = match config.time_search {
+            TimeSearch::On { beta, .. } => (0..config.grid_nodes() + 2)
+                .map(|k| (k as f64 * config.dt).powf(beta))
+                .collect(),
+            TimeSearch::Off => Vec::new(),
+        };
         Workspace {
+            wait,
             nominal: Vec::with_capacity(nodes),
             trial: Vec::with_capacity(nodes),
             plan: Vec::with_capacity(plan),
@@ -374,7 +383,8 @@ where
             iterations: 0,
             prediction,
         };
-        if !(dj_dlambda < 0.0) {
+        // NaN counts as no descent.
+        if dj_dlambda.is_nan() || dj_dlambda >= 0.0 {
             return Ok(out);
         }
 
@@ -428,7 +438,7 @@ where
         x0: &Vector<N>,
         q0: Location,
     ) -> Result<(f64, f64, RolloutEnd), SacError> {
-        let prediction = self.predict_nominal(t0, x0, q0)?;
+        let prediction = self.predict_nominal(t0, x0, q0, true)?;
         let last = self.ws.nominal[self.ws.nominal.len() - 1];
         let j_init = last.cost + self.problem.cost.terminal(last.t, &last.x);
         let alpha = self.config.alpha.value(j_init);
@@ -451,7 +461,7 @@ where
     /// "bare rollout" a step is benchmarked against.
     pub fn predict(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<f64, SacError> {
         self.check_input(t0, x0, q0)?;
-        self.predict_nominal(t0, x0, q0)?;
+        self.predict_nominal(t0, x0, q0, false)?;
         let last = self.ws.nominal[self.ws.nominal.len() - 1];
         Ok(last.cost + self.problem.cost.terminal(last.t, &last.x))
     }
@@ -479,18 +489,26 @@ where
         Ok(())
     }
 
-    fn options(&self) -> Options {
+    fn options(&self, jacobians: bool) -> Options {
         Options {
             control_cost: false,
             max_events: self.config.max_events,
             event_tol: 1e-12,
+            jacobians,
         }
     }
 
-    fn predict_nominal(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<RolloutEnd, SacError> {
+    /// The nominal rollout; `jacobians` when the adjoint follows.
+    fn predict_nominal(
+        &mut self,
+        t0: f64,
+        x0: &Vector<N>,
+        q0: Location,
+        jacobians: bool,
+    ) -> Result<RolloutEnd, SacError> {
         let cfg = self.config;
         let tf = t0 + cfg.horizon;
-        let opts = self.options();
+        let opts = self.options(jacobians);
         let ws = &mut self.ws;
         ws.breaks.clear();
         if cfg.t_calc > 0.0 {
@@ -523,7 +541,7 @@ where
     fn trial_cost(&mut self, t0: f64, t_act: f64, tf: f64, s: f64, e: f64, u: &Vector<M>) -> Result<f64, SacError> {
         let k0 = self.node_at(s);
         let n0 = self.ws.nominal[k0];
-        let (opts, dt) = (self.options(), self.config.dt);
+        let (opts, dt) = (self.options(false), self.config.dt);
         let ws = &mut self.ws;
         ws.breaks.clear();
         if t_act > n0.t {
@@ -592,7 +610,18 @@ where
     /// Minimizes J_τ (eq. 17) over [t_act, t_f).
     fn search_time(&self, t0: f64, t_act: f64, tf: f64, alpha: f64, beta: f64, refine: bool) -> AtTime<M> {
         let n = &self.ws.nominal;
-        let j_tau = |t: f64, u2: &Vector<M>, mig: f64| u2.norm() + mig + (t - t0).max(0.0).powf(beta);
+        let dt = self.config.dt;
+        let table = &self.ws.wait;
+        // (t − t₀)^β: nodes on the uniform grid read it from a table built once.
+        let wait = |t: f64| {
+            let s = (t - t0).max(0.0);
+            let k = (s / dt).round();
+            match table.get(k as usize) {
+                Some(w) if (s - k * dt).abs() <= 1e-9 * dt => *w,
+                _ => s.powf(beta),
+            }
+        };
+        let j_tau = |t: f64, u2: &Vector<M>, mig: f64| u2.norm() + mig + wait(t);
         let first = self.node_at(t_act);
         let mut best = first;
         let mut best_j = f64::INFINITY;
@@ -637,7 +666,12 @@ where
         let mut d = lo + INV_PHI * (hi - lo);
         let (mut fc, mut ac) = eval(c);
         let (mut fd, mut ad) = eval(d);
+        // Actions start on the sample grid's scale: finer τ buys nothing.
+        let resolution = self.config.sample_time;
         for _ in 0..12 {
+            if hi - lo < resolution {
+                break;
+            }
             if fc < fd {
                 hi = d;
                 d = c;

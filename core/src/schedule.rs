@@ -71,7 +71,7 @@ impl<const M: usize> Schedule<M> {
 
     /// Commits u on [start, end), overriding whatever was there.
     pub fn insert(&mut self, start: f64, end: f64, u: Vector<M>) {
-        if !(end > start) {
+        if end.is_nan() || start.is_nan() || end <= start {
             return;
         }
         // An entry that straddles the whole new window is split in two.

@@ -37,6 +37,23 @@ impl Model<4, 1> for CartPendulum {
         (g, h)
     }
     #[inline]
+    fn affine_jacobian(
+        &self,
+        _t: f64,
+        _q: Location,
+        x: &Vector<4>,
+        u: &Vector<1>,
+    ) -> (Vector<4>, Matrix<4, 1>, Matrix<4, 4>) {
+        let (s, c) = x[0].sin_cos();
+        let g = Vector::<4>::new(x[1], self.gravity / self.length * s, x[3], 0.0);
+        let h = Matrix::<4, 1>::new(0.0, c / self.length, 0.0, 1.0);
+        let mut a = Matrix::<4, 4>::zeros();
+        a[(0, 1)] = 1.0;
+        a[(1, 0)] = (self.gravity * c - u[0] * s) / self.length;
+        a[(2, 3)] = 1.0;
+        (g, h, a)
+    }
+    #[inline]
     fn dynamics(&self, _t: f64, _q: Location, x: &Vector<4>, u: &Vector<1>) -> Vector<4> {
         let (s, c) = x[0].sin_cos();
         Vector::<4>::new(x[1], (self.gravity * s + u[0] * c) / self.length, x[3], u[0])
@@ -68,6 +85,23 @@ impl Model<2, 1> for CartPendulumReduced {
         (
             Vector::<2>::new(x[1], self.gravity / self.length * s),
             Matrix::<2, 1>::new(0.0, c / self.length),
+        )
+    }
+    #[inline]
+    fn affine_jacobian(
+        &self,
+        _t: f64,
+        _q: Location,
+        x: &Vector<2>,
+        u: &Vector<1>,
+    ) -> (Vector<2>, Matrix<2, 1>, Matrix<2, 2>) {
+        let (s, c) = x[0].sin_cos();
+        let g = Vector::<2>::new(x[1], self.gravity / self.length * s);
+        let h = Matrix::<2, 1>::new(0.0, c / self.length);
+        (
+            g,
+            h,
+            Matrix::<2, 2>::new(0.0, 1.0, (self.gravity * c - u[0] * s) / self.length, 0.0),
         )
     }
     #[inline]
@@ -166,7 +200,9 @@ pub(crate) fn preset_10hz() -> Preset {
 
 /// cp-1khz (Sec. III-A2): 1 kHz, |a| ≤ 25, Q = 0, P₁ = Diag[500, 0], R = 0.3,
 /// T = 0.28 s. Unstated and chosen: α_d = −10·J₁,init, Δt_init = 0.2 s, ω = 0.5,
-/// k_max = 4, t_calc = t_s = 1 ms, the time search on (β = 1.6), RK4 at 10 ms.
+/// k_max = 4, t_calc = t_s = 1 ms, the time search on (β = 1.6), RK4 at 28 ms
+/// (T/10: J_pend is the same to 0.1 from 1 ms to 28 ms steps, because the
+/// pendulum is slow, ω = √(g/h) = 2.2 rad/s).
 pub(crate) fn preset_1khz() -> Preset {
     Preset {
         name: "paper-1khz".into(),
@@ -174,7 +210,7 @@ pub(crate) fn preset_1khz() -> Preset {
         params: params(),
         sac: SacConfig {
             horizon: 0.28,
-            dt: 0.01,
+            dt: 0.028,
             sample_time: 0.001,
             t_calc: 0.001,
             alpha: Alpha::Relative(-10.0),
@@ -205,14 +241,17 @@ pub(crate) fn preset_1khz() -> Preset {
 
 /// cp-740 (Sec. III-A3): the reduced model at 1 kHz with T = 1.2 s and the
 /// running cost of eq. 19, Q = Diag[1000, 10], R = 0.3. Unstated and chosen as
-/// for cp-1khz, with the time search off and RK4 at 20 ms.
+/// for cp-1khz (the time search on), with RK4 at 60 ms (T/20): every grid point
+/// settles to the same 1.7e-4 rad, and the sweep fits in a minute. With the
+/// time search off, 2 of 740 starts (at rest just past horizontal) are held
+/// near θ = 1.9 rad by saturated cart acceleration, a local minimum; waiting by
+/// eq. 17 lets them fall through it.
 pub(crate) fn preset_ic() -> Preset {
     let mut p = preset_1khz();
     p.name = "paper-ic".into();
     p.description = "Sec. III-A3: convergence from a grid of initial conditions".into();
     p.sac.horizon = 1.2;
-    p.sac.dt = 0.02;
-    p.sac.time_search = TimeSearch::Off;
+    p.sac.dt = 0.06;
     p.q = vec![1000.0, 10.0];
     p.p1 = vec![0.0, 0.0];
     p

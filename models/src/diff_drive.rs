@@ -8,7 +8,7 @@
 use std::f64::consts::PI;
 use std::sync::Arc;
 
-use sac_core::{Alpha, LineSearch, Location, Matrix, Model, Reference, SacConfig, TimeSearch, Vector};
+use sac_core::{Alpha, ApplyWindow, LineSearch, Location, Matrix, Model, Reference, SacConfig, TimeSearch, Vector};
 
 use crate::build::RegistryModel;
 use crate::preset::{Preset, PresetError, ReferenceSpec, base_config};
@@ -22,6 +22,19 @@ impl Model<3, 2> for DiffDrive {
     fn affine(&self, _t: f64, _q: Location, x: &Vector<3>) -> (Vector<3>, Matrix<3, 2>) {
         let (s, c) = x[2].sin_cos();
         (Vector::<3>::zeros(), Matrix::<3, 2>::new(c, 0.0, s, 0.0, 0.0, 1.0))
+    }
+    #[inline]
+    fn affine_jacobian(
+        &self,
+        _t: f64,
+        _q: Location,
+        x: &Vector<3>,
+        u: &Vector<2>,
+    ) -> (Vector<3>, Matrix<3, 2>, Matrix<3, 3>) {
+        let (s, c) = x[2].sin_cos();
+        let h = Matrix::<3, 2>::new(c, 0.0, s, 0.0, 0.0, 1.0);
+        let a = Matrix::<3, 3>::new(0.0, 0.0, -u[0] * s, 0.0, 0.0, u[0] * c, 0.0, 0.0, 0.0);
+        (Vector::<3>::zeros(), h, a)
     }
     #[inline]
     fn jacobian(&self, _t: f64, _q: Location, x: &Vector<3>, u: &Vector<2>) -> Matrix<3, 3> {
@@ -95,6 +108,8 @@ pub(crate) fn preset_circle() -> Preset {
             t_calc: 0.0,
             alpha: Alpha::Relative(-10.0),
             time_search: TimeSearch::Off,
+            // Whole actions: cut to one sample, the duty-cycled speed lags the path.
+            apply: ApplyWindow::Full,
             line_search: LineSearch {
                 dt_init: 0.2,
                 omega: 0.5,

@@ -118,10 +118,9 @@ struct Parts {
     i22: f64,
 }
 
-impl Model<4, 1> for TwoLink {
-    #[inline]
-    fn affine(&self, _t: f64, _q: Location, x: &Vector<4>) -> (Vector<4>, Matrix<4, 1>) {
-        let p = self.parts(x);
+impl TwoLink {
+    #[inline(always)]
+    fn affine_from(&self, p: &Parts, x: &Vector<4>) -> (Vector<4>, Matrix<4, 1>) {
         let r1 = self.d1 * p.s1 - self.b * p.sd * x[3] * x[3];
         let r2 = self.d2 * p.s2 + self.b * p.sd * x[1] * x[1];
         let (b1, b2) = self.input();
@@ -130,9 +129,8 @@ impl Model<4, 1> for TwoLink {
         (g, h)
     }
 
-    #[inline]
-    fn jacobian(&self, _t: f64, _q: Location, x: &Vector<4>, u: &Vector<1>) -> Matrix<4, 4> {
-        let p = self.parts(x);
+    #[inline(always)]
+    fn jacobian_from(&self, p: &Parts, x: &Vector<4>, u: &Vector<1>) -> Matrix<4, 4> {
         let (w1d2, w2d1) = (x[3] * x[3], x[1] * x[1]);
         let (b1, b2) = self.input();
         let w1 = self.d1 * p.s1 - self.b * p.sd * w1d2 + b1 * u[0];
@@ -159,6 +157,31 @@ impl Model<4, 1> for TwoLink {
             0.0, 0.0, 0.0, 1.0, //
             a30, a31, a32, a33,
         )
+    }
+}
+
+impl Model<4, 1> for TwoLink {
+    #[inline]
+    fn affine(&self, _t: f64, _q: Location, x: &Vector<4>) -> (Vector<4>, Matrix<4, 1>) {
+        self.affine_from(&self.parts(x), x)
+    }
+
+    #[inline]
+    fn jacobian(&self, _t: f64, _q: Location, x: &Vector<4>, u: &Vector<1>) -> Matrix<4, 4> {
+        self.jacobian_from(&self.parts(x), x, u)
+    }
+
+    #[inline]
+    fn affine_jacobian(
+        &self,
+        _t: f64,
+        _q: Location,
+        x: &Vector<4>,
+        u: &Vector<1>,
+    ) -> (Vector<4>, Matrix<4, 1>, Matrix<4, 4>) {
+        let p = self.parts(x);
+        let (g, h) = self.affine_from(&p, x);
+        (g, h, self.jacobian_from(&p, x, u))
     }
 
     fn state_names(&self) -> [&'static str; 4] {
@@ -205,6 +228,16 @@ macro_rules! delegate {
             #[inline]
             fn jacobian(&self, t: f64, q: Location, x: &Vector<4>, u: &Vector<1>) -> Matrix<4, 4> {
                 self.0.jacobian(t, q, x, u)
+            }
+            #[inline]
+            fn affine_jacobian(
+                &self,
+                t: f64,
+                q: Location,
+                x: &Vector<4>,
+                u: &Vector<1>,
+            ) -> (Vector<4>, Matrix<4, 1>, Matrix<4, 4>) {
+                self.0.affine_jacobian(t, q, x, u)
             }
             fn state_names(&self) -> [&'static str; 4] {
                 self.0.state_names()

@@ -160,3 +160,30 @@ fn two_link_energy_changes_only_by_the_work_of_the_torque() {
         }
     }
 }
+
+fn check_combined<P: Model<N, M>, const N: usize, const M: usize>(model: &P) {
+    let mut rng = Lcg(9);
+    for _ in 0..100 {
+        let x = Vector::<N>::from_fn(|_, _| rng.uniform(-4.0, 4.0));
+        let u = Vector::<M>::from_fn(|_, _| rng.uniform(-10.0, 10.0));
+        let (g, h, a) = model.affine_jacobian(0.0, 0, &x, &u);
+        let (g2, h2) = model.affine(0.0, 0, &x);
+        assert_eq!((g, h), (g2, h2));
+        assert_eq!(a, model.jacobian(0.0, 0, &x, &u));
+    }
+}
+
+#[test]
+fn combined_evaluation_agrees_with_the_separate_ones() {
+    check_combined(&CartPendulum {
+        length: 2.0,
+        gravity: 9.81,
+    });
+    check_combined(&CartPendulumReduced {
+        length: 2.0,
+        gravity: 9.81,
+    });
+    check_combined(&pendubot());
+    check_combined(&acrobot());
+    check_combined(&DiffDrive);
+}

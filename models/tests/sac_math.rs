@@ -399,7 +399,7 @@ fn bad_parameters_give_typed_errors() {
     };
     let sym = Bounds::symmetric(Vector::<1>::new(25.0));
     let cfg = config(0.5, 0.01);
-    let err = |p, c| Sac::new(p, c).err().expect("must be rejected");
+    let err = |p, c| Sac::new(p, c).expect_err("must be rejected");
 
     let mut c = good_cost();
     c.r = Matrix::<1, 1>::new(-0.3);

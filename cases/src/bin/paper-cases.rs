@@ -1,0 +1,282 @@
+//! `paper-cases`: runs the SAC paper's cases in process and reports them.
+//!
+//! Prints a table (case, pass, cost, final error, steps, compute, per-step
+//! p50/p99), writes each trajectory as CSV and an SVG plot per case, and with
+//! `--json` prints one JSON object per case instead of the table.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use sac_cases::report::{self, Row};
+use sac_cases::{case, cases, plot, sweep};
+use sac_models::Value;
+
+/// Run the paper's cases (PAPER-CASES.md) and report pass/fail, cost and compute.
+///
+/// Cases: cp-10hz, cp-1khz, cp-740 (the 740-point initial-condition sweep),
+/// pendubot, acrobot, and the extra diff-drive tracking case. Parameters come
+/// from the model registry's presets; `--set` overrides them for experiments.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about)]
+struct Args {
+    /// Run only this case (repeatable). `cp-740/I/J` runs one grid point.
+    #[arg(long = "case", value_name = "ID")]
+    cases: Vec<String>,
+    /// Print one JSON object per case (an array) instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Directory for CSVs and plots.
+    #[arg(long, default_value = "out/paper-cases")]
+    out: PathBuf,
+    /// Skip the SVG plots.
+    #[arg(long)]
+    no_plots: bool,
+    /// Skip the CSV files.
+    #[arg(long)]
+    no_csv: bool,
+    /// Run this many grid points of cp-740 (a fixed subsample spread over the
+    /// grid) instead of all 740.
+    #[arg(long, value_name = "N")]
+    ic: Option<usize>,
+    /// Worker threads for the cp-740 sweep (0 = every core).
+    #[arg(long, default_value_t = 0)]
+    jobs: usize,
+    /// Override a preset field of every case run, e.g. `--set sac.dt=0.02`
+    /// (numbers, true/false, names, or lists like `[1,0,0]`).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// List the cases and exit.
+    #[arg(long)]
+    list: bool,
+}
+
+fn parse_value(v: &str) -> Value {
+    match v {
+        "true" | "false" => Value::Bool(v == "true"),
+        _ => {
+            if let Ok(x) = v.parse::<f64>() {
+                Value::Num(x)
+            } else if let Some(inner) = v.strip_prefix('[').and_then(|s| s.strip_suffix(']')) {
+                Value::List(
+                    inner
+                        .split(',')
+                        .filter(|s| !s.trim().is_empty())
+                        .filter_map(|s| s.trim().parse().ok())
+                        .collect(),
+                )
+            } else {
+                Value::Text(v.to_string())
+            }
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    if args.list {
+        for c in cases() {
+            println!("{:<11} {}", c.id, c.title);
+        }
+        println!(
+            "{:<11} III-A3 sensitivity to initial conditions: 740 grid points (cp-740/I/J for one)",
+            "cp-740"
+        );
+        return ExitCode::SUCCESS;
+    }
+    let mut overrides = Vec::new();
+    for s in &args.sets {
+        let Some((k, v)) = s.split_once('=') else {
+            eprintln!("--set takes KEY=VALUE, got {s:?}");
+            return ExitCode::from(2);
+        };
+        overrides.push((k.to_string(), parse_value(v)));
+    }
+    let mut wanted: Vec<String> = if args.cases.is_empty() {
+        vec![
+            "cp-10hz".into(),
+            "cp-1khz".into(),
+            "cp-740".into(),
+            "pendubot".into(),
+            "acrobot".into(),
+            "diff-drive".into(),
+        ]
+    } else {
+        args.cases.clone()
+    };
+    wanted.dedup();
+    let mut rows = Vec::new();
+    for id in &wanted {
+        let row = if id == "cp-740" {
+            run_sweep(&args, &overrides)
+        } else {
+            let Some(mut c) = case(id) else {
+                eprintln!("unknown case {id:?}; --list shows them");
+                return ExitCode::from(2);
+            };
+            c.overrides.extend(overrides.iter().cloned());
+            if !args.json {
+                eprintln!("running {id} ({:.0} s simulated)...", c.duration);
+            }
+            let setup = c.setup();
+            let trace = match sac_cases::run_in_process(&setup) {
+                Ok(t) => t,
+                Err(e) => {
+                    eprintln!("{id}: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
+            let verdict = c.judge(&trace);
+            let mut row = Row::new(&c, &trace, &verdict);
+            let file_id = id.replace('/', "_");
+            if !args.no_csv {
+                match report::write_csv(&args.out, &file_id, &trace) {
+                    Ok(p) => row.csv = Some(p),
+                    Err(e) => eprintln!("{id}: cannot write CSV: {e}"),
+                }
+            }
+            if !args.no_plots {
+                let p = args.out.join(format!("{file_id}.svg"));
+                let title = format!(
+                    "{} — {} ({})",
+                    c.id,
+                    c.title,
+                    if verdict.pass { "pass" } else { "FAIL" }
+                );
+                match plot::trace(&p, &title, &trace) {
+                    Ok(()) => row.plot = Some(p),
+                    Err(e) => eprintln!("{id}: cannot plot: {e}"),
+                }
+            }
+            Ok(row)
+        };
+        match row {
+            Ok(r) => rows.push(r),
+            Err(e) => {
+                eprintln!("{id}: {e}");
+                return ExitCode::FAILURE;
+            }
+        }
+    }
+    let passed = rows.iter().filter(|r| r.pass).count();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&rows).unwrap_or_default());
+    } else {
+        print!("{}", report::table(&rows));
+        println!();
+        print!("{}", report::details(&rows));
+        println!("{passed}/{} cases pass", rows.len());
+    }
+    if passed == rows.len() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+fn run_sweep(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sac_cases::RunError> {
+    let points = match args.ic {
+        Some(n) => sweep::subsample(n),
+        None => sweep::full_grid(),
+    };
+    let threads = if args.jobs == 0 {
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    } else {
+        args.jobs
+    };
+    if !args.json {
+        eprintln!(
+            "running cp-740: {} trajectories of 10 s on {threads} threads...",
+            points.len()
+        );
+    }
+    let (results, wall) = sweep::run(&points, overrides, threads, !args.json)?;
+    let n = results.len();
+    let ok = results.iter().filter(|r| r.converged).count();
+    let worst_th = results.iter().map(|r| r.theta_end).fold(0.0, f64::max);
+    let worst_om = results.iter().map(|r| r.omega_end).fold(0.0, f64::max);
+    let compute: f64 = results.iter().map(|r| r.compute_s).sum();
+    let mut ns: Vec<u64> = results.iter().flat_map(|r| r.step_ns.iter().copied()).collect();
+    ns.sort_unstable();
+    let pct = |p: f64| {
+        if ns.is_empty() {
+            0.0
+        } else {
+            ns[((p / 100.0) * (ns.len() - 1) as f64).round() as usize] as f64 * 1e-3
+        }
+    };
+    let slowest = results.iter().filter_map(|r| r.settle_s).fold(0.0, f64::max);
+    let case = case::ic_case(0, 0);
+    let mut checks = vec![
+        format!(
+            "[{}] {ok}/{n} converge: |theta(10)| < 1e-3 rad and |theta_dot(10)| < 1e-3 rad/s",
+            if ok == n { "ok" } else { "FAIL" }
+        ),
+        format!("worst |theta(10)| = {worst_th:.2e} rad, worst |theta_dot(10)| = {worst_om:.2e} rad/s"),
+        format!("slowest to stay within 0.05 rad: {slowest:.2} s"),
+        format!(
+            "compute {:.3} s per 10 s trajectory; sweep wall {wall:.1} s on {threads} threads",
+            compute / n.max(1) as f64
+        ),
+    ];
+    for r in results.iter().filter(|r| !r.converged) {
+        checks.push(format!(
+            "  not converged: ({:.3}, {:.3}) -> |theta| {:.2e}, |theta_dot| {:.2e}",
+            r.x0.0, r.x0.1, r.theta_end, r.omega_end
+        ));
+    }
+    let mut row = Row {
+        id: "cp-740".into(),
+        title: format!("III-A3 sensitivity to initial conditions ({n} of 740 grid points)"),
+        pass: ok == n,
+        cost: results.iter().map(|r| r.cost).sum::<f64>() / n.max(1) as f64,
+        final_error: worst_th,
+        steps: ns.len(),
+        compute_s: compute,
+        wall_s: wall,
+        step_p50_us: pct(50.0),
+        step_p99_us: pct(99.0),
+        checks,
+        paper: case.paper.to_string(),
+        csv: None,
+        plot: None,
+    };
+    if !args.no_csv {
+        let mut s = String::from("i,j,theta0,theta_dot0,converged,theta_end,theta_dot_end,settle_s,cost,compute_s\n");
+        for r in &results {
+            s.push_str(&format!(
+                "{},{},{},{},{},{},{},{},{},{}\n",
+                r.i,
+                r.j,
+                r.x0.0,
+                r.x0.1,
+                r.converged,
+                r.theta_end,
+                r.omega_end,
+                r.settle_s.map(|t| t.to_string()).unwrap_or_default(),
+                r.cost,
+                r.compute_s
+            ));
+        }
+        let p = args.out.join("cp-740.csv");
+        if std::fs::create_dir_all(&args.out)
+            .and_then(|_| std::fs::write(&p, s))
+            .is_ok()
+        {
+            row.csv = Some(p);
+        }
+    }
+    if !args.no_plots {
+        let shown: Vec<_> = results.iter().step_by((n / 40).max(1)).collect();
+        let series = shown.iter().map(|r| (String::new(), r.theta.clone())).collect();
+        let p = args.out.join("cp-740.svg");
+        let title = format!(
+            "cp-740: theta(t) of {} of {n} initial conditions ({ok}/{n} converge)",
+            shown.len()
+        );
+        if plot::panels(&p, &title, &[("theta [rad]".into(), series)]).is_ok() {
+            row.plot = Some(p);
+        }
+    }
+    Ok(row)
+}
