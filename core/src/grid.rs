@@ -83,7 +83,7 @@ mod tests {
         }
         for &b in br {
             if b > s && b < e {
-                assert!(v.iter().any(|&t| t == b), "break {b} missing in {v:?}");
+                assert!(v.contains(&b), "break {b} missing in {v:?}");
             }
         }
     }
