@@ -43,6 +43,7 @@
 //! - [`erased`]: run-time-sized wrappers for the registry boundary.
 
 #![deny(missing_docs)]
+#![forbid(unsafe_code)]
 
 pub mod adjoint;
 pub mod config;

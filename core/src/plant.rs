@@ -117,6 +117,7 @@ impl<P: Model<N, M>, const N: usize, const M: usize> Plant<P, N, M> {
             max_events: self.config.max_events,
             event_tol: 1e-12,
             jacobians: false,
+            budget: f64::INFINITY,
         };
         let start = Start {
             t: self.t,

@@ -62,6 +62,8 @@ pub struct RolloutEnd {
     pub zeno: bool,
     /// A crossing was tangent to its guard (D_xΦ·f ≈ 0), so Π is undefined there.
     pub grazing: bool,
+    /// The integrated cost passed `Options::budget` and the rollout stopped early.
+    pub over_budget: bool,
 }
 
 /// Where a rollout starts.
@@ -84,6 +86,10 @@ pub(crate) struct Options {
     pub event_tol: f64,
     /// Compute D_x f at every node (for the adjoint that follows).
     pub jacobians: bool,
+    /// Stop once the integrated cost exceeds this: with l ≥ 0 and m ≥ 0 the
+    /// final cost can only be higher, so a line-search trial that crosses its
+    /// acceptance threshold is rejected without simulating the rest.
+    pub budget: f64,
 }
 
 /// Runs `model` over the nodes of `plan` from `start`, applying `control(t_mid)`
@@ -167,6 +173,11 @@ where
                 return Err(SacError::Diverged { t: b });
             }
             node = make_node(model, b, node.q, x1, c1, control_of(i + 1), opts.jacobians);
+            if c1 > opts.budget {
+                end.over_budget = true;
+                out.push(node);
+                return Ok(end);
+            }
             break;
         }
     }

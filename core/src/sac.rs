@@ -395,7 +395,7 @@ where
         let mut lambda = ls.dt_init;
         for k in 0..=ls.k_max {
             let (s, e) = fit_window(at.t, lambda, t_act, tf);
-            let j_new = self.trial_cost(t0, t_act, tf, s, e, &u)?;
+            let j_new = self.trial_cost(t0, t_act, tf, s, e, &u, j_init + threshold)?;
             out.iterations = k + 1;
             if j_new - j_init < threshold {
                 out.j_pred = j_new;
@@ -473,7 +473,7 @@ where
     pub fn cost_with_action(&mut self, s: f64, e: f64, u: &Vector<M>) -> Result<f64, SacError> {
         let t0 = self.ws.nominal[0].t;
         let tf = self.ws.nominal[self.ws.nominal.len() - 1].t;
-        self.trial_cost(t0, t0 + self.config.t_calc, tf, s, e, u)
+        self.trial_cost(t0, t0 + self.config.t_calc, tf, s, e, u, f64::INFINITY)
     }
 
     fn check_input(&self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<(), SacError> {
@@ -495,6 +495,7 @@ where
             max_events: self.config.max_events,
             event_tol: 1e-12,
             jacobians,
+            budget: f64::INFINITY,
         }
     }
 
@@ -538,10 +539,20 @@ where
 
     /// J₁ with `u` applied on [s, e) and the schedule elsewhere, re-simulating only
     /// from the last nominal node at or before s.
-    fn trial_cost(&mut self, t0: f64, t_act: f64, tf: f64, s: f64, e: f64, u: &Vector<M>) -> Result<f64, SacError> {
+    /// Returns +∞ as soon as the cost passes `budget` (the trial cannot be accepted).
+    fn trial_cost(
+        &mut self,
+        t0: f64,
+        t_act: f64,
+        tf: f64,
+        s: f64,
+        e: f64,
+        u: &Vector<M>,
+        budget: f64,
+    ) -> Result<f64, SacError> {
         let k0 = self.node_at(s);
         let n0 = self.ws.nominal[k0];
-        let (opts, dt) = (self.options(false), self.config.dt);
+        let (opts, dt) = (Options { budget, ..self.options(false) }, self.config.dt);
         let ws = &mut self.ws;
         ws.breaks.clear();
         if t_act > n0.t {
@@ -561,7 +572,9 @@ where
         let schedule = &self.schedule;
         let p = &self.problem;
         let control = |t: f64| if t >= s && t < e { *u } else { schedule.at(t) };
-        rollout::rollout(&p.model, &p.cost, &ws.plan, start, control, opts, &mut ws.trial)?;
+        if rollout::rollout(&p.model, &p.cost, &ws.plan, start, control, opts, &mut ws.trial)?.over_budget {
+            return Ok(f64::INFINITY);
+        }
         let last = ws.trial[ws.trial.len() - 1];
         Ok(last.cost + p.cost.terminal(last.t, &last.x))
     }

@@ -1,0 +1,91 @@
+//! One SAC step per model against one bare nominal rollout over the same
+//! horizon with the same integrator, measured in the same run.
+//!
+//! States come from each case's own closed loop (its SAC phase, before any LQR
+//! catch), replayed in order through a controller with the terminal controller
+//! off, so a step does the same work it does in the case. After criterion's
+//! output a table prints the step / rollout ratio per model.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group};
+use sac_cases::{case, run_in_process};
+use sac_core::{DynController, DynOutcome, StepStatus};
+use sac_models::Value;
+
+const CASES: [&str; 6] = ["cp-10hz", "cp-1khz", "cp-740", "pendubot", "acrobot", "diff-drive"];
+
+struct Replay {
+    states: Vec<(f64, Vec<f64>)>,
+    controller: Box<dyn DynController>,
+    fresh: Box<dyn Fn() -> Box<dyn DynController>>,
+}
+
+fn replay(id: &str) -> Replay {
+    let c = if id == "cp-740" { sac_cases::case::ic_case(6, 20) } else { case(id).unwrap() };
+    let trace = run_in_process(&c.setup()).unwrap();
+    let states: Vec<(f64, Vec<f64>)> = trace
+        .steps
+        .iter()
+        .filter(|s| s.status != StepStatus::Terminal)
+        .take(2000)
+        .map(|s| (s.t0, s.x.clone()))
+        .collect();
+    let mut overrides = c.overrides.clone();
+    overrides.push(("terminal".into(), Value::Bool(false)));
+    let (entry, preset) = sac_models::resolve(c.model, Some(c.preset), &overrides).unwrap();
+    let fresh = move || entry.controller(&preset).unwrap();
+    Replay { states, controller: fresh(), fresh: Box::new(fresh) }
+}
+
+fn benches(c: &mut Criterion) {
+    for id in CASES {
+        let mut r = replay(id);
+        let mut out = DynOutcome::default();
+        let mut g = c.benchmark_group(id);
+        let mut k = 0;
+        g.bench_function("step", |b| {
+            b.iter(|| {
+                if k == r.states.len() {
+                    k = 0;
+                    r.controller = (r.fresh)();
+                }
+                let (t, x) = &r.states[k];
+                r.controller.step(*t, x, 0, &mut out).unwrap();
+                k += 1;
+                black_box(out.j_pred)
+            })
+        });
+        let mut probe = (r.fresh)();
+        let mut k = 0;
+        g.bench_function("rollout", |b| {
+            b.iter(|| {
+                let (t, x) = &r.states[k % r.states.len()];
+                k += 1;
+                black_box(probe.predict(*t, x, 0).unwrap())
+            })
+        });
+        g.finish();
+    }
+}
+
+criterion_group!(step, benches);
+
+fn mean_ns(group: &str, id: &str) -> Option<f64> {
+    let dir = std::env::var("CARGO_TARGET_DIR").unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../target").into());
+    let path = format!("{dir}/criterion/{group}/{id}/new/estimates.json");
+    let text = std::fs::read_to_string(path).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    v["mean"]["point_estimate"].as_f64()
+}
+
+fn main() {
+    step();
+    Criterion::default().configure_from_args().final_summary();
+    println!("\n{:<11} {:>12} {:>12} {:>8}", "model", "step us", "rollout us", "ratio");
+    for id in CASES {
+        if let (Some(s), Some(r)) = (mean_ns(id, "step"), mean_ns(id, "rollout")) {
+            println!("{:<11} {:>12.2} {:>12.2} {:>8.2}", id, s * 1e-3, r * 1e-3, s / r);
+        }
+    }
+}
