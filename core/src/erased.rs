@@ -5,7 +5,7 @@
 //! dimensions once and then forward to the typed code; [`DynOutcome`] is reused
 //! across steps so the erased step does not allocate either.
 
-use crate::error::SacError;
+use crate::error::{ConfigError, SacError};
 use crate::model::{Location, Model, Vector};
 use crate::plant::{ControlSource, Plant};
 use crate::rollout::RolloutEnd;
@@ -94,6 +94,10 @@ pub trait DynController: Send {
     fn state_dim(&self) -> usize;
     /// Control dimension m.
     fn control_dim(&self) -> usize;
+    /// Number of hybrid locations (1 for smooth models).
+    fn locations(&self) -> usize;
+    /// Changes t_calc between steps without rebuilding (0 ≤ t_calc < T).
+    fn set_t_calc(&mut self, t_calc: f64) -> Result<(), ConfigError>;
     /// One step of Algorithm 1; `out` is overwritten.
     fn step(&mut self, t0: f64, x0: &[f64], q0: Location, out: &mut DynOutcome) -> Result<(), SacError>;
     /// The bare nominal prediction, returning J₁,init.
@@ -131,6 +135,12 @@ where
     }
     fn control_dim(&self) -> usize {
         M
+    }
+    fn locations(&self) -> usize {
+        self.problem().model.locations()
+    }
+    fn set_t_calc(&mut self, t_calc: f64) -> Result<(), ConfigError> {
+        Sac::set_t_calc(self, t_calc)
     }
     fn step(&mut self, t0: f64, x0: &[f64], q0: Location, out: &mut DynOutcome) -> Result<(), SacError> {
         let x = to_vector::<N>(x0)?;

@@ -291,6 +291,16 @@ where
         Ok(())
     }
 
+    /// Changes t_calc between steps, without reallocating: the rest of the
+    /// configuration stays. A server raises it above its measured latency.
+    pub fn set_t_calc(&mut self, t_calc: f64) -> Result<(), ConfigError> {
+        let mut c = self.config;
+        c.t_calc = t_calc;
+        c.validate()?;
+        self.config = c;
+        Ok(())
+    }
+
     /// The problem being controlled.
     pub fn problem(&self) -> &Problem<P, N, M> {
         &self.problem
@@ -552,7 +562,13 @@ where
     ) -> Result<f64, SacError> {
         let k0 = self.node_at(s);
         let n0 = self.ws.nominal[k0];
-        let (opts, dt) = (Options { budget, ..self.options(false) }, self.config.dt);
+        let (opts, dt) = (
+            Options {
+                budget,
+                ..self.options(false)
+            },
+            self.config.dt,
+        );
         let ws = &mut self.ws;
         ws.breaks.clear();
         if t_act > n0.t {

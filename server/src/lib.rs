@@ -1,1 +1,289 @@
-//! stub
+//! # sac-server: `sacd`, the Zenoh host of SAC controller sessions
+//!
+//! Clients create sessions (a registry model plus overrides of its preset),
+//! publish plant states, and receive action triplets (u, λ, τ). The server
+//! answers status queries in JSON so any Zenoh CLI can read them.
+//!
+//! ## Layout
+//! - [`config`]: the configuration file and its documented defaults.
+//! - [`session`]: one session: inbox (newest state wins), controller, counters.
+//! - `ingest`: the state subscriber's callback: decode, validate, queue.
+//! - `control`: queries: models, create/list, status, update/close.
+//! - `convert`: wire types ↔ algorithm types (the only place naming both).
+//! - [`stats`]: percentile rings and rate buckets.
+//!
+//! ## Threads and ownership
+//! Zenoh's own threads run the state callback, which only decodes, checks and
+//! stores the newest state. A fixed pool of compute threads steps controllers;
+//! a session is in the work queue at most once, so exactly one thread steps it
+//! at a time. One async task (the control loop in [`run`]) owns session
+//! creation and removal and answers queries.
+
+#![deny(missing_docs)]
+
+pub mod config;
+mod control;
+mod convert;
+mod ingest;
+pub mod session;
+pub mod stats;
+
+use std::collections::HashMap;
+use std::future::Future;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, RwLock};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use sac_proto::{ErrorCode, ErrorReply, keys};
+use zenoh::bytes::Encoding;
+use zenoh::sample::SampleKind;
+
+pub use config::ServerConfig;
+use session::{EndReason, SessionRef, lock};
+
+/// State shared by the control loop, the ingest callback and the compute pool.
+#[derive(Debug)]
+pub(crate) struct Shared {
+    pub cfg: ServerConfig,
+    pub id: String,
+    pub ns: String,
+    pub zenoh: zenoh::Session,
+    pub sessions: RwLock<HashMap<String, SessionRef>>,
+    pub queue: crossbeam_channel::Sender<SessionRef>,
+    /// Errors raised inside zenoh callbacks, published by the control loop.
+    pub errors: tokio::sync::mpsc::Sender<(String, ErrorReply)>,
+    pub started: Instant,
+    pub draining: AtomicBool,
+    pub pool: Arc<PoolStats>,
+    pub total_states: AtomicU64,
+    /// Unknown session ids recently told so (throttling).
+    pub unknown_told: Mutex<HashMap<String, Instant>>,
+    pub rates: Mutex<Rates>,
+    pub bincode_encoding: Encoding,
+}
+
+/// What the compute threads add up. Kept apart from [`Shared`] so the threads
+/// do not keep the work queue's sender alive at shutdown.
+#[derive(Debug, Default)]
+pub(crate) struct PoolStats {
+    pub busy_ns: AtomicU64,
+    pub actions: AtomicU64,
+}
+
+/// Rates measured over the last second.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Rates {
+    pub load: f64,
+    pub states_per_s: f64,
+    pub actions_per_s: f64,
+}
+
+impl Shared {
+    pub fn session(&self, id: &str) -> Option<SessionRef> {
+        self.sessions.read().unwrap_or_else(|e| e.into_inner()).get(id).cloned()
+    }
+
+    pub fn session_count(&self) -> usize {
+        self.sessions.read().unwrap_or_else(|e| e.into_inner()).len()
+    }
+
+    pub fn all_sessions(&self) -> Vec<SessionRef> {
+        let mut v: Vec<SessionRef> = self
+            .sessions
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .values()
+            .cloned()
+            .collect();
+        v.sort_by(|a, b| a.id.cmp(&b.id));
+        v
+    }
+
+    /// Removes a session and tells its client why.
+    pub async fn end(&self, id: &str, reason: EndReason) {
+        let removed = self.sessions.write().unwrap_or_else(|e| e.into_inner()).remove(id);
+        if let Some(s) = removed {
+            s.closed.store(true, Ordering::Release);
+            tracing::info!(session = %id, model = s.entry.info.name, "session ended: {}", reason.describe());
+            if reason != EndReason::Closed {
+                let code = if reason == EndReason::Shutdown {
+                    ErrorCode::ShuttingDown
+                } else {
+                    ErrorCode::UnknownSession
+                };
+                let e = ErrorReply::new(code, format!("session ended: {}", reason.describe()));
+                let payload = sac_proto::codec::encode(&e, sac_proto::Format::Json);
+                let _ = s.error_pub.put(payload).encoding(sac_proto::codec::JSON_ENCODING).await;
+            }
+        }
+    }
+}
+
+fn compute_worker(rx: crossbeam_channel::Receiver<SessionRef>, stats: Arc<PoolStats>) {
+    while let Ok(s) = rx.recv() {
+        let (busy, actions) = s.process();
+        stats.busy_ns.fetch_add(busy.as_nanos() as u64, Ordering::Relaxed);
+        stats.actions.fetch_add(actions, Ordering::Relaxed);
+    }
+}
+
+/// Runs the server on `zenoh` until `shutdown` resolves, then stops cleanly:
+/// stops accepting sessions, tells every client, and closes the session.
+///
+/// # Errors
+/// Fails when a declaration on `zenoh` fails (at startup).
+pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future<Output = ()>) -> Result<()> {
+    cfg.validate()?;
+    let id = cfg.server_id();
+    let ns = cfg.namespace.clone();
+    let threads = match cfg.compute_threads {
+        0 => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        n => n,
+    };
+    let (qtx, qrx) = crossbeam_channel::unbounded();
+    let (etx, mut erx) = tokio::sync::mpsc::channel(1024);
+    let shared = Arc::new(Shared {
+        cfg,
+        id: id.clone(),
+        ns: ns.clone(),
+        zenoh: zenoh.clone(),
+        sessions: RwLock::new(HashMap::new()),
+        queue: qtx,
+        errors: etx,
+        started: Instant::now(),
+        draining: AtomicBool::new(false),
+        pool: Arc::new(PoolStats::default()),
+        total_states: AtomicU64::new(0),
+        unknown_told: Mutex::new(HashMap::new()),
+        rates: Mutex::new(Rates::default()),
+        bincode_encoding: Encoding::from(sac_proto::codec::BINCODE_ENCODING),
+    });
+    let workers: Vec<_> = (0..threads)
+        .map(|i| {
+            let (rx, stats) = (qrx.clone(), shared.pool.clone());
+            std::thread::Builder::new()
+                .name(format!("sac-compute-{i}"))
+                .spawn(move || compute_worker(rx, stats))
+        })
+        .collect::<std::io::Result<_>>()
+        .context("cannot start compute threads")?;
+    drop(qrx);
+
+    let z = |e: zenoh::Error| anyhow::anyhow!("{e}");
+    let sh = shared.clone();
+    let state_sub = zenoh
+        .declare_subscriber(keys::all_states(&ns))
+        .callback(move |sample| ingest::on_state(&sh, sample))
+        .await
+        .map_err(z)?;
+    let models_q = zenoh.declare_queryable(keys::models(&ns)).await.map_err(z)?;
+    let sessions_q = zenoh.declare_queryable(keys::sessions(&ns, &id)).await.map_err(z)?;
+    let status_q = zenoh
+        .declare_queryable(keys::server_status(&ns, &id))
+        .await
+        .map_err(z)?;
+    let ses_status_q = zenoh
+        .declare_queryable(keys::all_session_status(&ns))
+        .await
+        .map_err(z)?;
+    let control_q = zenoh.declare_queryable(keys::control(&ns, "*")).await.map_err(z)?;
+    let clients = zenoh
+        .liveliness()
+        .declare_subscriber(keys::all_clients_alive(&ns))
+        .await
+        .map_err(z)?;
+    let token = zenoh
+        .liveliness()
+        .declare_token(keys::server_alive(&ns, &id))
+        .await
+        .map_err(z)?;
+    tracing::info!(server = %id, namespace = %ns, compute_threads = threads, "sacd ready");
+
+    let models_json = control::models_json();
+    let mut lease_tick = tokio::time::interval(Duration::from_millis(50));
+    let mut rate_tick = tokio::time::interval(Duration::from_secs(1));
+    let mut last_rates = (Instant::now(), 0u64, 0u64, 0u64);
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => break,
+            Ok(q) = models_q.recv_async() => control::reply_raw(&q, &keys::models(&ns), &models_json).await,
+            Ok(q) = sessions_q.recv_async() => control::sessions(&shared, q).await,
+            Ok(q) = status_q.recv_async() => control::server_status(&shared, q).await,
+            Ok(q) = ses_status_q.recv_async() => control::session_status(&shared, q).await,
+            Ok(q) = control_q.recv_async() => control::control(&shared, q).await,
+            Ok(s) = clients.recv_async() => {
+                if s.kind() == SampleKind::Delete
+                    && let Some(client) = keys::client_of_alive_key(&ns, s.key_expr().as_str())
+                {
+                    let owned: Vec<String> = shared
+                        .all_sessions()
+                        .into_iter()
+                        .filter(|x| x.owner.as_deref() == Some(client))
+                        .map(|x| x.id.clone())
+                        .collect();
+                    for sid in owned {
+                        shared.end(&sid, EndReason::OwnerGone).await;
+                    }
+                }
+            }
+            Some((key, e)) = erx.recv() => {
+                let payload = sac_proto::codec::encode(&e, sac_proto::Format::Json);
+                if let Err(err) = zenoh.put(key, payload).encoding(sac_proto::codec::JSON_ENCODING).await {
+                    tracing::warn!("cannot publish error: {err}");
+                }
+            }
+            _ = lease_tick.tick() => {
+                let now = Instant::now();
+                let expired: Vec<String> = shared
+                    .all_sessions()
+                    .into_iter()
+                    .filter(|s| s.idle(now) > Duration::from_millis(s.lease_ms as u64))
+                    .map(|s| s.id.clone())
+                    .collect();
+                for sid in expired {
+                    shared.end(&sid, EndReason::LeaseExpired).await;
+                }
+            }
+            _ = rate_tick.tick() => {
+                let now = Instant::now();
+                let (busy, st, ac) = (
+                    shared.pool.busy_ns.load(Ordering::Relaxed),
+                    shared.total_states.load(Ordering::Relaxed),
+                    shared.pool.actions.load(Ordering::Relaxed),
+                );
+                let dt = now.saturating_duration_since(last_rates.0).as_secs_f64().max(1e-3);
+                *lock(&shared.rates) = Rates {
+                    load: (busy - last_rates.1) as f64 * 1e-9 / dt / threads as f64,
+                    states_per_s: (st - last_rates.2) as f64 / dt,
+                    actions_per_s: (ac - last_rates.3) as f64 / dt,
+                };
+                last_rates = (now, busy, st, ac);
+            }
+        }
+    }
+
+    // Stop accepting, tell every client, then let the compute pool drain.
+    tracing::info!(server = %id, "shutting down");
+    shared.draining.store(true, Ordering::Release);
+    drop(sessions_q);
+    drop(state_sub);
+    for s in shared.all_sessions() {
+        shared.end(&s.id, EndReason::Shutdown).await;
+    }
+    drop((models_q, status_q, ses_status_q, control_q, clients, token));
+    // The last `Shared` holds the work queue's sender: dropping it lets the
+    // compute threads finish what is queued and exit.
+    drop(shared);
+    let join = tokio::task::spawn_blocking(move || {
+        for w in workers {
+            let _ = w.join();
+        }
+    });
+    if tokio::time::timeout(Duration::from_secs(5), join).await.is_err() {
+        tracing::warn!("compute threads did not stop within 5 s");
+    }
+    zenoh.close().await.map_err(z)?;
+    Ok(())
+}

@@ -1,0 +1,224 @@
+//! The server's configuration: embedded documented defaults (`sacd.json5`), a
+//! file that overrides any subset of them, and the zenoh session built from it.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+
+/// The built-in defaults, with a comment on every field.
+pub const DEFAULTS: &str = include_str!("../sacd.json5");
+
+/// Everything `sacd` is configured with.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServerConfig {
+    /// Key-expression prefix.
+    pub namespace: String,
+    /// Server id; empty means "sacd-<host>-<pid>".
+    pub id: String,
+    /// Compute threads; 0 means one per core.
+    pub compute_threads: usize,
+    /// The zenoh session.
+    pub zenoh: ZenohSection,
+    /// Admission and input limits.
+    pub limits: Limits,
+    /// The timing contract.
+    pub timing: Timing,
+}
+
+/// The zenoh session's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZenohSection {
+    /// "peer" or "client".
+    pub mode: String,
+    /// Listen endpoints.
+    pub listen: Vec<String>,
+    /// Connect endpoints.
+    pub connect: Vec<String>,
+    /// A zenoh JSON5 file applied first ("" for none).
+    pub config_file: String,
+    /// Link lease in ms.
+    pub lease_ms: u64,
+}
+
+/// Limits, each with the error a client gets when it hits it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    /// Most sessions (too_many_sessions).
+    pub max_sessions: usize,
+    /// Largest payload (payload_too_large).
+    pub max_payload_bytes: usize,
+    /// Fastest state rate per session (rate_limited).
+    pub max_state_rate_hz: f64,
+    /// Smallest lease a session may ask for.
+    pub min_lease_ms: u32,
+    /// Largest lease a session may ask for.
+    pub max_lease_ms: u32,
+    /// Lease when a session asks for none.
+    pub default_lease_ms: u32,
+}
+
+/// The timing contract.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Timing {
+    /// Raise t_calc above the measured latency.
+    pub adapt_t_calc: bool,
+    /// Network allowance added to the measured latency, in ms.
+    pub network_allowance_ms: f64,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        json5::from_str(DEFAULTS).expect("the embedded sacd.json5 parses")
+    }
+}
+
+/// Merges `overlay` into `base` key by key (objects recursively).
+fn merge(base: &mut serde_json::Value, overlay: serde_json::Value) {
+    match (base, overlay) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+impl ServerConfig {
+    /// The defaults with `text` (JSON5, any subset of fields) applied over them.
+    pub fn from_json5(text: &str) -> Result<Self> {
+        let mut base: serde_json::Value = json5::from_str(DEFAULTS).context("embedded defaults")?;
+        let overlay: serde_json::Value = json5::from_str(text).context("config is not valid JSON5")?;
+        merge(&mut base, overlay);
+        let cfg: ServerConfig = serde_json::from_value(base).context("config has an unknown or mistyped field")?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The defaults with the file at `path` applied over them.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+        Self::from_json5(&text).with_context(|| format!("in {}", path.display()))
+    }
+
+    /// Checks ranges and names.
+    pub fn validate(&self) -> Result<()> {
+        sac_proto::keys::validate_ns(&self.namespace).map_err(|e| anyhow::anyhow!("namespace: {e}"))?;
+        if !self.id.is_empty() {
+            sac_proto::keys::validate_id(&self.id).map_err(|e| anyhow::anyhow!("id: {e}"))?;
+        }
+        if !matches!(self.zenoh.mode.as_str(), "peer" | "client" | "router") {
+            bail!(
+                "zenoh.mode must be \"peer\", \"client\" or \"router\", got {:?}",
+                self.zenoh.mode
+            );
+        }
+        let l = &self.limits;
+        if l.max_sessions == 0 {
+            bail!("limits.max_sessions must be at least 1");
+        }
+        if l.max_payload_bytes < 64 {
+            bail!("limits.max_payload_bytes must be at least 64");
+        }
+        if !(l.max_state_rate_hz > 0.0) {
+            bail!("limits.max_state_rate_hz must be positive");
+        }
+        if !(l.min_lease_ms <= l.default_lease_ms && l.default_lease_ms <= l.max_lease_ms && l.min_lease_ms > 0) {
+            bail!("limits: need 0 < min_lease_ms <= default_lease_ms <= max_lease_ms");
+        }
+        if !(self.timing.network_allowance_ms >= 0.0) {
+            bail!("timing.network_allowance_ms must be >= 0");
+        }
+        if self.zenoh.lease_ms < 100 {
+            bail!("zenoh.lease_ms must be at least 100");
+        }
+        Ok(())
+    }
+
+    /// The server id, generated when not configured.
+    pub fn server_id(&self) -> String {
+        if !self.id.is_empty() {
+            return self.id.clone();
+        }
+        let host = std::fs::read_to_string("/etc/hostname").unwrap_or_default();
+        let host: String = host
+            .trim()
+            .chars()
+            .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
+            .take(32)
+            .collect();
+        let host = if host.is_empty() { "host".to_string() } else { host };
+        format!("sacd-{host}-{}", std::process::id())
+    }
+
+    /// The zenoh configuration this server opens its session with.
+    pub fn zenoh_config(&self) -> Result<zenoh::Config> {
+        let z = &self.zenoh;
+        let mut c = if z.config_file.is_empty() {
+            zenoh::Config::default()
+        } else {
+            zenoh::Config::from_file(&z.config_file)
+                .map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", z.config_file))?
+        };
+        let set = |c: &mut zenoh::Config, k: &str, v: String| {
+            c.insert_json5(k, &v)
+                .map_err(|e| anyhow::anyhow!("zenoh config {k} = {v}: {e}"))
+        };
+        set(&mut c, "mode", serde_json::to_string(&z.mode)?)?;
+        set(&mut c, "listen/endpoints", serde_json::to_string(&z.listen)?)?;
+        set(&mut c, "connect/endpoints", serde_json::to_string(&z.connect)?)?;
+        if z.config_file.is_empty() {
+            set(&mut c, "scouting/multicast/enabled", "false".into())?;
+        }
+        set(&mut c, "transport/link/tx/lease", z.lease_ms.to_string())?;
+        // Stamp actions with HLC timestamps (the wire promises a server timestamp).
+        set(&mut c, "timestamping/enabled", "true".into())?;
+        // Reconnect to a restarted router quickly instead of backing off to 4 s.
+        set(
+            &mut c,
+            "connect/retry",
+            "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}".into(),
+        )?;
+        Ok(c)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_parse_and_validate() {
+        let c = ServerConfig::default();
+        c.validate().unwrap();
+        assert_eq!(c.namespace, "sac");
+        assert_eq!(c.zenoh.listen, vec!["tcp/127.0.0.1:7447".to_string()]);
+        c.zenoh_config().unwrap();
+    }
+
+    #[test]
+    fn a_file_overrides_a_subset() {
+        let c = ServerConfig::from_json5("{ namespace: 'lab', limits: { max_sessions: 3 } }").unwrap();
+        assert_eq!(c.namespace, "lab");
+        assert_eq!(c.limits.max_sessions, 3);
+        assert_eq!(c.limits.max_payload_bytes, 65536);
+    }
+
+    #[test]
+    fn unknown_fields_and_bad_values_are_errors() {
+        assert!(ServerConfig::from_json5("{ limitz: {} }").is_err());
+        assert!(ServerConfig::from_json5("{ limits: { max_sessions: 0 } }").is_err());
+        assert!(ServerConfig::from_json5("{ namespace: 'a/*' }").is_err());
+        assert!(ServerConfig::from_json5("{ zenoh: { mode: 'satellite' } }").is_err());
+    }
+}

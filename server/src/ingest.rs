@@ -1,0 +1,102 @@
+//! The hot path in: every state sample arrives here, on a zenoh thread. It is
+//! decoded, checked and stored as its session's newest state; nothing blocks,
+//! nothing computes. Rejections are counted and reported (throttled) through
+//! the control loop, never published from inside the callback.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use sac_proto::codec::{self, Format};
+use sac_proto::{ErrorCode, ErrorReply, StateMsg, keys};
+use zenoh::bytes::Encoding;
+use zenoh::sample::Sample;
+
+use crate::Shared;
+use crate::session::{SessionRef, lock};
+
+/// How often one unknown session id is told so.
+const UNKNOWN_INTERVAL: Duration = Duration::from_millis(500);
+
+fn report(shared: &Shared, s: &SessionRef, e: ErrorReply, now: Instant) {
+    if s.may_report(e.code, now) {
+        // A full channel means the control loop is swamped: drop the report,
+        // the counter already has it.
+        let _ = shared.errors.try_send((keys::error(&shared.ns, &s.id), e));
+    }
+}
+
+fn format_of(shared: &Shared, enc: &Encoding, payload: &[u8]) -> Result<Format, ErrorReply> {
+    if *enc == shared.bincode_encoding {
+        return Ok(Format::Bincode);
+    }
+    if *enc == Encoding::APPLICATION_JSON {
+        return Ok(Format::Json);
+    }
+    codec::format_for_encoding(&enc.to_string(), payload).map_err(|e| ErrorReply::new(e.error_code(), e.to_string()))
+}
+
+/// The state subscriber's callback.
+pub(crate) fn on_state(shared: &Arc<Shared>, sample: Sample) {
+    let now = Instant::now();
+    let Some(id) = keys::session_of_state_key(&shared.ns, sample.key_expr().as_str()) else {
+        return;
+    };
+    let Some(s) = shared.session(id) else {
+        let mut told = lock(&shared.unknown_told);
+        if told.len() > 4096 {
+            told.clear();
+        }
+        let fresh = told
+            .get(id)
+            .is_none_or(|t| now.saturating_duration_since(*t) > UNKNOWN_INTERVAL);
+        if fresh {
+            told.insert(id.to_string(), now);
+            let e = ErrorReply::new(
+                ErrorCode::UnknownSession,
+                format!("no session {id} on server {}", shared.id),
+            );
+            let _ = shared.errors.try_send((keys::error(&shared.ns, id), e));
+        }
+        return;
+    };
+    let payload = sample.payload().to_bytes();
+    let max = shared.cfg.limits.max_payload_bytes;
+    if payload.len() > max {
+        s.count.rejected.fetch_add(1, Ordering::Relaxed);
+        let e = ErrorReply::new(
+            ErrorCode::PayloadTooLarge,
+            format!("state of {} bytes exceeds {max}", payload.len()),
+        );
+        report(shared, &s, e, now);
+        return;
+    }
+    let msg = format_of(shared, sample.encoding(), &payload).and_then(|f| {
+        codec::decode::<StateMsg>(&payload, f).map_err(|e| ErrorReply::new(e.error_code(), e.to_string()))
+    });
+    let msg = match msg {
+        Ok(m) => m,
+        Err(e) => {
+            s.count.rejected.fetch_add(1, Ordering::Relaxed);
+            report(shared, &s, e, now);
+            return;
+        }
+    };
+    if shared.draining.load(Ordering::Acquire) {
+        return;
+    }
+    match s.offer(msg, now) {
+        Ok(enqueue) => {
+            shared.total_states.fetch_add(1, Ordering::Relaxed);
+            if enqueue {
+                let _ = shared.queue.send(s);
+            }
+        }
+        Err(e) => {
+            if e.code != ErrorCode::OutOfOrder {
+                s.count.rejected.fetch_add(1, Ordering::Relaxed);
+            }
+            report(shared, &s, e, now);
+        }
+    }
+}

@@ -1,0 +1,160 @@
+//! `sacd`: the SAC control server daemon.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use sac_server::ServerConfig;
+use tracing_subscriber::EnvFilter;
+
+/// sacd hosts Sequential Action Control sessions over Zenoh.
+///
+/// Clients create sessions (a registry model plus overrides of its preset),
+/// publish plant states on `<ns>/ses/<id>/state` and receive actions (u, λ, τ)
+/// on `<ns>/ses/<id>/action`. Status is JSON on `<ns>/srv/<id>/status` and
+/// `<ns>/ses/<id>/status`, readable with any Zenoh `get`. With no arguments
+/// sacd runs as a Zenoh peer listening on tcp/127.0.0.1:7447; no router is
+/// needed. Logs go to stderr, filtered by RUST_LOG (default: info).
+#[derive(Parser, Debug)]
+#[command(version, about, long_about)]
+struct Args {
+    /// Configuration file (JSON5; any subset of the defaults, see --print-config).
+    #[arg(long, short, value_name = "FILE", env = "SACD_CONFIG")]
+    config: Option<PathBuf>,
+    /// Print the built-in default configuration, with comments, and exit.
+    #[arg(long)]
+    print_config: bool,
+    /// Print the configuration in effect (defaults + file + flags) and exit.
+    #[arg(long)]
+    check_config: bool,
+    /// Server id (default: sacd-<host>-<pid>).
+    #[arg(long)]
+    id: Option<String>,
+    /// Key-expression namespace shared with clients (default: sac).
+    #[arg(long, env = "SAC_NAMESPACE")]
+    namespace: Option<String>,
+    /// Zenoh mode: peer (default) or client (through routers).
+    #[arg(long)]
+    mode: Option<String>,
+    /// Endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; replaces the config's list).
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// Router or peer to connect to, e.g. tcp/10.0.0.2:7447 (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// A zenoh JSON5 config applied before the settings above (TLS, credentials).
+    #[arg(long, value_name = "FILE")]
+    zenoh_config: Option<PathBuf>,
+    /// Most sessions this server hosts.
+    #[arg(long)]
+    max_sessions: Option<usize>,
+    /// Compute threads (0: one per core).
+    #[arg(long)]
+    compute_threads: Option<usize>,
+}
+
+fn config(args: &Args) -> Result<ServerConfig> {
+    let mut c = match &args.config {
+        Some(p) => ServerConfig::from_file(p)?,
+        None => ServerConfig::default(),
+    };
+    if let Some(v) = &args.id {
+        c.id = v.clone();
+    }
+    if let Some(v) = &args.namespace {
+        c.namespace = v.clone();
+    }
+    if let Some(v) = &args.mode {
+        c.zenoh.mode = v.clone();
+    }
+    if !args.listen.is_empty() {
+        c.zenoh.listen = args.listen.clone();
+    }
+    if !args.connect.is_empty() {
+        c.zenoh.connect = args.connect.clone();
+    }
+    if let Some(v) = &args.zenoh_config {
+        c.zenoh.config_file = v.display().to_string();
+    }
+    if let Some(v) = args.max_sessions {
+        c.limits.max_sessions = v;
+    }
+    if let Some(v) = args.compute_threads {
+        c.compute_threads = v;
+    }
+    c.validate()?;
+    Ok(c)
+}
+
+/// Resolves on the first SIGINT or SIGTERM; a second one exits at once.
+async fn shutdown_signal() {
+    use tokio::signal::unix::{SignalKind, signal};
+    let (Ok(mut term), Ok(mut int)) = (signal(SignalKind::terminate()), signal(SignalKind::interrupt())) else {
+        tracing::error!("cannot install signal handlers; stop sacd with SIGKILL");
+        return std::future::pending().await;
+    };
+    tokio::select! {
+        _ = term.recv() => tracing::info!("SIGTERM: stopping"),
+        _ = int.recv() => tracing::info!("SIGINT: stopping"),
+    }
+    tokio::spawn(async move {
+        tokio::select! {
+            _ = term.recv() => {},
+            _ = int.recv() => {},
+        }
+        tracing::warn!("second signal: exiting now");
+        std::process::exit(130);
+    });
+}
+
+async fn serve(cfg: ServerConfig) -> Result<()> {
+    let zcfg = cfg.zenoh_config()?;
+    let zenoh = zenoh::open(zcfg)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .context("cannot open the zenoh session")?;
+    sac_server::run(zenoh, cfg, shutdown_signal()).await
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    if args.print_config {
+        print!("{}", sac_server::config::DEFAULTS);
+        return ExitCode::SUCCESS;
+    }
+    tracing_subscriber::fmt()
+        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,zenoh=warn")))
+        .with_writer(std::io::stderr)
+        .init();
+    let cfg = match config(&args) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("sacd: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    if args.check_config {
+        println!("{}", serde_json::to_string_pretty(&cfg).unwrap_or_default());
+        return ExitCode::SUCCESS;
+    }
+    // Zenoh runs its own runtimes; two async workers are plenty for queries.
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("sacd: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match rt.block_on(serve(cfg)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,548 @@
+//! One controller session: its inbox (the newest state), its controller core,
+//! its publishers and its counters.
+//!
+//! Ownership: the ingest callback writes the inbox; exactly one compute thread
+//! at a time drains it (the `queued` flag keeps a session in the work queue at
+//! most once) and steps the controller under the core lock; control requests
+//! take the same lock between steps, so an update never drops a step.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use sac_core::{DynController, DynOutcome, SacError};
+use sac_models::{ModelEntry, Preset};
+use sac_proto::codec::{self, Format};
+use sac_proto::{ActionMsg, Counters, ErrorCode, ErrorReply, LastStep, SessionStatus, SessionSummary, StateMsg};
+use zenoh::Wait;
+use zenoh::pubsub::Publisher;
+
+use crate::convert;
+use crate::stats::{Bucket, Ring};
+
+/// Locks a mutex, recovering the data if a thread panicked while holding it:
+/// a panic in one session must not take the daemon down.
+pub fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A state waiting to be computed.
+#[derive(Debug)]
+pub struct Pending {
+    /// The plant's sequence number.
+    pub seq: u64,
+    /// Plant time.
+    pub t: f64,
+    /// State.
+    pub x: Vec<f64>,
+    /// Location.
+    pub q: u16,
+    /// When the sample reached the server.
+    pub arrived: Instant,
+}
+
+/// The ingest side of a session.
+#[derive(Debug)]
+pub struct Inbox {
+    /// The newest state not yet computed (newer states replace it).
+    pub pending: Option<Pending>,
+    /// The largest accepted seq.
+    pub last_seq: Option<u64>,
+    /// The rate limit.
+    pub bucket: Bucket,
+    /// A spare state vector, so steady-state ingest does not allocate.
+    pub spare: Vec<f64>,
+}
+
+/// The compute side of a session.
+pub struct Core {
+    /// The controller.
+    pub controller: Box<dyn DynController>,
+    /// The resolved parameters it was built from.
+    pub preset: Preset,
+    /// Reused step outcome.
+    pub outcome: DynOutcome,
+    /// Reused action message and its encoding buffer.
+    pub action: ActionMsg,
+    buf: Vec<u8>,
+    /// The preset's own t_calc, the floor of the adaptive one.
+    pub t_calc_base: f64,
+    /// The t_calc in use.
+    pub t_calc: f64,
+    /// Whether t_calc follows the measured latency.
+    pub adapt: bool,
+}
+
+impl std::fmt::Debug for Core {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Core")
+            .field("t_calc", &self.t_calc)
+            .field("adapt", &self.adapt)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Counters, updated lock-free.
+#[derive(Debug, Default)]
+pub struct Count {
+    /// States accepted.
+    pub states: AtomicU64,
+    /// Actions published.
+    pub actions: AtomicU64,
+    /// States replaced by a newer one before they were computed.
+    pub skipped: AtomicU64,
+    /// States dropped for a seq not above the last one.
+    pub stale: AtomicU64,
+    /// States rejected (malformed, wrong size, non-finite, rate limited, too large).
+    pub rejected: AtomicU64,
+    /// Steps that found no improving action.
+    pub no_action: AtomicU64,
+    /// Actions published later than their deadline.
+    pub deadline_misses: AtomicU64,
+    /// Steps that failed.
+    pub errors: AtomicU64,
+}
+
+/// What the status reply reports about recent steps.
+#[derive(Debug, Default)]
+pub struct Recent {
+    /// Step compute times, µs.
+    pub compute: Ring,
+    /// State arrival to action publication, µs.
+    pub latency: Ring,
+    /// The last step.
+    pub last: Option<LastStep>,
+}
+
+/// Why a session ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EndReason {
+    /// Its client asked.
+    Closed,
+    /// No state within the lease.
+    LeaseExpired,
+    /// Its client's liveliness token disappeared.
+    OwnerGone,
+    /// The server is stopping.
+    Shutdown,
+}
+
+impl EndReason {
+    /// Human-readable reason.
+    pub fn describe(self) -> &'static str {
+        match self {
+            EndReason::Closed => "closed by its client",
+            EndReason::LeaseExpired => "lease expired without states",
+            EndReason::OwnerGone => "its client's liveliness token disappeared",
+            EndReason::Shutdown => "the server is shutting down",
+        }
+    }
+}
+
+/// Error samples per code per session at most this often (a flood of bad
+/// states must not become a flood of errors).
+const ERROR_INTERVAL: Duration = Duration::from_millis(100);
+
+/// One session.
+pub struct Session {
+    /// Unguessable id (128 random bits, hex).
+    pub id: String,
+    /// The registry entry.
+    pub entry: &'static ModelEntry,
+    /// The preset it started from.
+    pub preset_name: String,
+    /// The creating client's id, if it gave one.
+    pub owner: Option<String>,
+    /// State and control dimensions, locations.
+    pub nx: usize,
+    /// Control dimension.
+    pub nu: usize,
+    /// Number of hybrid locations.
+    pub locations: usize,
+    /// The encoding of its actions.
+    pub format: Format,
+    /// Lease without states, ms.
+    pub lease_ms: u32,
+    /// The plant's sampling time, s (the deadline when t_calc = 0).
+    pub sample_time: f64,
+    /// Creation time.
+    pub created: Instant,
+    /// Server start, for `last_state_ns`.
+    pub epoch: Instant,
+    /// Nanoseconds after `epoch` of the last accepted state.
+    pub last_state_ns: AtomicU64,
+    /// In the work queue.
+    pub queued: AtomicBool,
+    /// Ended: no more work.
+    pub closed: AtomicBool,
+    /// The inbox.
+    pub inbox: Mutex<Inbox>,
+    /// The controller.
+    pub core: Mutex<Core>,
+    /// Counters.
+    pub count: Count,
+    /// Recent steps.
+    pub recent: Mutex<Recent>,
+    errors: Mutex<[Option<Instant>; 18]>,
+    /// Publisher of actions.
+    pub action_pub: Publisher<'static>,
+    /// Publisher of errors.
+    pub error_pub: Publisher<'static>,
+    /// The zenoh session, for timestamps.
+    pub zenoh: zenoh::Session,
+    /// Network allowance added to the latency for adaptive t_calc, s.
+    pub allowance_s: f64,
+}
+
+impl std::fmt::Debug for Session {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session")
+            .field("id", &self.id)
+            .field("model", &self.entry.info.name)
+            .finish_non_exhaustive()
+    }
+}
+
+/// What a session is built from.
+pub struct Spec {
+    /// Session id.
+    pub id: String,
+    /// Registry entry.
+    pub entry: &'static ModelEntry,
+    /// Preset name.
+    pub preset_name: String,
+    /// Resolved preset.
+    pub preset: Preset,
+    /// The controller built from it.
+    pub controller: Box<dyn DynController>,
+    /// Owner client id.
+    pub owner: Option<String>,
+    /// Action encoding.
+    pub format: Format,
+    /// Lease, ms.
+    pub lease_ms: u32,
+    /// Max state rate, Hz.
+    pub max_rate_hz: f64,
+    /// Adaptive t_calc.
+    pub adapt: bool,
+    /// Allowance, s.
+    pub allowance_s: f64,
+}
+
+impl std::fmt::Debug for Spec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Spec")
+            .field("id", &self.id)
+            .field("model", &self.entry.info.name)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Session {
+    /// A new session with its publishers declared.
+    pub fn new(
+        spec: Spec,
+        epoch: Instant,
+        zenoh: zenoh::Session,
+        action_pub: Publisher<'static>,
+        error_pub: Publisher<'static>,
+    ) -> Self {
+        let nx = spec.controller.state_dim();
+        let nu = spec.controller.control_dim();
+        let t_calc = spec.preset.sac.t_calc;
+        let sample_time = spec.preset.sac.sample_time;
+        let now = Instant::now();
+        Session {
+            id: spec.id,
+            entry: spec.entry,
+            preset_name: spec.preset_name,
+            owner: spec.owner,
+            nx,
+            nu,
+            locations: spec.controller.locations(),
+            format: spec.format,
+            lease_ms: spec.lease_ms,
+            sample_time,
+            created: now,
+            epoch,
+            last_state_ns: AtomicU64::new(now.saturating_duration_since(epoch).as_nanos() as u64),
+            queued: AtomicBool::new(false),
+            closed: AtomicBool::new(false),
+            inbox: Mutex::new(Inbox {
+                pending: None,
+                last_seq: None,
+                bucket: Bucket::new(spec.max_rate_hz),
+                spare: Vec::with_capacity(nx),
+            }),
+            core: Mutex::new(Core {
+                controller: spec.controller,
+                preset: spec.preset,
+                outcome: DynOutcome::default(),
+                action: convert::empty_action(),
+                buf: Vec::with_capacity(256),
+                t_calc_base: t_calc,
+                t_calc,
+                adapt: spec.adapt,
+            }),
+            count: Count::default(),
+            recent: Mutex::new(Recent::default()),
+            errors: Mutex::new([None; 18]),
+            action_pub,
+            error_pub,
+            zenoh,
+            allowance_s: spec.allowance_s,
+        }
+    }
+
+    /// Seconds since the last accepted state (or creation).
+    pub fn idle(&self, now: Instant) -> Duration {
+        let last = Duration::from_nanos(self.last_state_ns.load(Ordering::Relaxed));
+        now.saturating_duration_since(self.epoch).saturating_sub(last)
+    }
+
+    /// Accepts a decoded state into the inbox, or says why not. Returns whether
+    /// the session must be queued for compute.
+    pub fn offer(&self, msg: StateMsg, now: Instant) -> Result<bool, ErrorReply> {
+        let reject = |code, text: String| ErrorReply::new(code, text).with_seq(msg.seq);
+        if msg.x.len() != self.nx {
+            return Err(reject(
+                ErrorCode::DimensionMismatch,
+                format!(
+                    "state has {} entries, model {} needs {}",
+                    msg.x.len(),
+                    self.entry.info.name,
+                    self.nx
+                ),
+            ));
+        }
+        if msg.q as usize >= self.locations {
+            return Err(reject(
+                ErrorCode::DimensionMismatch,
+                format!("location {} does not exist", msg.q),
+            ));
+        }
+        if !msg.t.is_finite() {
+            return Err(reject(ErrorCode::NonFinite, "state time is not finite".into()));
+        }
+        if let Some(i) = msg.x.iter().position(|v| !v.is_finite()) {
+            return Err(reject(
+                ErrorCode::NonFinite,
+                format!("state component {i} is not finite"),
+            ));
+        }
+        let mut inbox = lock(&self.inbox);
+        if let Some(last) = inbox.last_seq
+            && msg.seq <= last
+        {
+            self.count.stale.fetch_add(1, Ordering::Relaxed);
+            return Err(reject(
+                ErrorCode::OutOfOrder,
+                format!("seq {} is not above the last accepted {last}", msg.seq),
+            ));
+        }
+        if !inbox.bucket.take(now) {
+            return Err(reject(
+                ErrorCode::RateLimited,
+                "states arrive faster than this server's limit".into(),
+            ));
+        }
+        inbox.last_seq = Some(msg.seq);
+        let mut x = std::mem::take(&mut inbox.spare);
+        x.clear();
+        x.extend_from_slice(&msg.x);
+        if let Some(old) = inbox.pending.replace(Pending {
+            seq: msg.seq,
+            t: msg.t,
+            x,
+            q: msg.q,
+            arrived: now,
+        }) {
+            self.count.skipped.fetch_add(1, Ordering::Relaxed);
+            inbox.spare = old.x;
+        }
+        drop(inbox);
+        self.count.states.fetch_add(1, Ordering::Relaxed);
+        self.last_state_ns.store(
+            now.saturating_duration_since(self.epoch).as_nanos() as u64,
+            Ordering::Relaxed,
+        );
+        Ok(!self.queued.swap(true, Ordering::AcqRel))
+    }
+
+    /// Whether an error of this code may be published now (throttling), recording it.
+    pub fn may_report(&self, code: ErrorCode, now: Instant) -> bool {
+        let mut last = lock(&self.errors);
+        let slot = &mut last[(code.code() as usize).min(17)];
+        match slot {
+            Some(t) if now.saturating_duration_since(*t) < ERROR_INTERVAL => false,
+            _ => {
+                *slot = Some(now);
+                true
+            }
+        }
+    }
+
+    /// Publishes an error sample on the session's error key (throttled). Safe to
+    /// call from compute threads; ingest callbacks go through the error task.
+    pub fn publish_error(&self, e: &ErrorReply) {
+        if self.may_report(e.code, Instant::now()) {
+            let payload = codec::encode(e, Format::Json);
+            if let Err(err) = self.error_pub.put(payload).encoding(codec::JSON_ENCODING).wait() {
+                tracing::warn!(session = %self.id, "cannot publish error: {err}");
+            }
+        }
+    }
+
+    /// Drains the inbox, stepping the controller for each newest state, until it
+    /// is empty. Runs on a compute thread. Returns the busy time and the number
+    /// of actions published.
+    pub fn process(&self) -> (Duration, u64) {
+        let mut busy = Duration::ZERO;
+        let mut actions = 0;
+        loop {
+            if self.closed.load(Ordering::Acquire) {
+                self.queued.store(false, Ordering::Release);
+                return (busy, actions);
+            }
+            let next = lock(&self.inbox).pending.take();
+            match next {
+                Some(p) => {
+                    let tic = Instant::now();
+                    actions += self.compute(&p) as u64;
+                    busy += tic.elapsed();
+                    let mut inbox = lock(&self.inbox);
+                    if inbox.spare.capacity() < p.x.capacity() {
+                        inbox.spare = p.x;
+                    }
+                }
+                None => {
+                    self.queued.store(false, Ordering::Release);
+                    // A state may have landed between take() and the store.
+                    if lock(&self.inbox).pending.is_some() && !self.queued.swap(true, Ordering::AcqRel) {
+                        continue;
+                    }
+                    return (busy, actions);
+                }
+            }
+        }
+    }
+
+    /// One step for one state; whether an action was published.
+    fn compute(&self, p: &Pending) -> bool {
+        let mut guard = lock(&self.core);
+        let core = &mut *guard;
+        let tic = Instant::now();
+        let result = core.controller.step(p.t, &p.x, p.q, &mut core.outcome);
+        let compute = tic.elapsed();
+        if let Err(e) = result {
+            self.count.errors.fetch_add(1, Ordering::Relaxed);
+            let code = match e {
+                SacError::NonFiniteState { .. } | SacError::NonFiniteTime => ErrorCode::NonFinite,
+                SacError::StateDimension { .. } | SacError::UnknownLocation(_) => ErrorCode::DimensionMismatch,
+                SacError::Diverged { .. } => ErrorCode::Internal,
+            };
+            drop(guard);
+            self.publish_error(&ErrorReply::new(code, format!("step failed: {e}")).with_seq(p.seq));
+            return false;
+        }
+        let compute_us = compute.as_micros().min(u32::MAX as u128) as u32;
+        convert::action_into(&mut core.action, p.seq, p.t, &core.outcome, core.t_calc, compute_us);
+        codec::encode_into(&core.action, self.format, &mut core.buf);
+        let put = self
+            .action_pub
+            .put(core.buf.clone())
+            .encoding(self.format.encoding())
+            .timestamp(self.zenoh.new_timestamp())
+            .wait();
+        let latency = p.arrived.elapsed();
+        if let Err(e) = put {
+            tracing::warn!(session = %self.id, "cannot publish action: {e}");
+            return false;
+        }
+        self.count.actions.fetch_add(1, Ordering::Relaxed);
+        if !core.outcome.status.applied() {
+            self.count.no_action.fetch_add(1, Ordering::Relaxed);
+        }
+        // The action must be out before its window can start (t0 + t_calc), or
+        // before the next sample when t_calc is 0.
+        let deadline = if core.t_calc > 0.0 {
+            core.t_calc
+        } else {
+            self.sample_time
+        };
+        if latency.as_secs_f64() > deadline {
+            self.count.deadline_misses.fetch_add(1, Ordering::Relaxed);
+        }
+        let mut recent = lock(&self.recent);
+        recent.compute.push(compute.as_secs_f64() as f32 * 1e6);
+        recent.latency.push(latency.as_secs_f64() as f32 * 1e6);
+        recent.last = Some(LastStep::from(&core.action));
+        if core.adapt && recent.latency.count() % 32 == 0 {
+            // Keep t_calc above the observed p99 latency plus the allowance; grow
+            // at once, shrink only after a clear margin (no thrashing).
+            let need = recent.latency.percentile(99.0) * 1e-6 + self.allowance_s;
+            let target = core.t_calc_base.max((need * 1e4).ceil() * 1e-4);
+            if target > core.t_calc || target < 0.7 * core.t_calc {
+                let horizon = core.preset.sac.horizon;
+                let t = target.min(0.5 * horizon);
+                if core.controller.set_t_calc(t).is_ok() {
+                    core.t_calc = t;
+                }
+            }
+        }
+        true
+    }
+
+    /// The status reply.
+    pub fn status(&self, server: &str, now: Instant) -> SessionStatus {
+        let c = &self.count;
+        let counters = Counters {
+            states: c.states.load(Ordering::Relaxed),
+            actions: c.actions.load(Ordering::Relaxed),
+            skipped: c.skipped.load(Ordering::Relaxed),
+            stale: c.stale.load(Ordering::Relaxed),
+            rejected: c.rejected.load(Ordering::Relaxed),
+            no_action: c.no_action.load(Ordering::Relaxed),
+            deadline_misses: c.deadline_misses.load(Ordering::Relaxed),
+            errors: c.errors.load(Ordering::Relaxed),
+        };
+        let (params, t_calc) = {
+            let core = lock(&self.core);
+            (convert::params_out(&core.preset), core.t_calc)
+        };
+        let recent = lock(&self.recent);
+        SessionStatus {
+            version: sac_proto::PROTOCOL_VERSION,
+            session: self.id.clone(),
+            server: server.to_string(),
+            model: self.entry.info.name.to_string(),
+            preset: self.preset_name.clone(),
+            owner: self.owner.clone(),
+            params,
+            counters,
+            compute_us: recent.compute.summary(),
+            latency_us: recent.latency.summary(),
+            t_calc_s: t_calc,
+            lease_ms: self.lease_ms,
+            age_s: now.saturating_duration_since(self.created).as_secs_f64(),
+            idle_s: self.idle(now).as_secs_f64(),
+            last: recent.last.clone(),
+        }
+    }
+
+    /// The list entry.
+    pub fn summary(&self, now: Instant) -> SessionSummary {
+        SessionSummary {
+            session: self.id.clone(),
+            model: self.entry.info.name.to_string(),
+            preset: self.preset_name.clone(),
+            owner: self.owner.clone(),
+            age_s: now.saturating_duration_since(self.created).as_secs_f64(),
+            states: self.count.states.load(Ordering::Relaxed),
+            actions: self.count.actions.load(Ordering::Relaxed),
+        }
+    }
+}
+
+/// A shared session.
+pub type SessionRef = Arc<Session>;
