@@ -110,7 +110,8 @@ pub fn details(rows: &[Row]) -> String {
     s
 }
 
-fn status_name(s: StepStatus) -> &'static str {
+/// The wire name of a step status (as in the CSV and on the wire).
+pub fn status_name(s: StepStatus) -> &'static str {
     match s {
         StepStatus::Applied => "applied",
         StepStatus::Deferred => "deferred",

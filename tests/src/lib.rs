@@ -1,1 +1,298 @@
-//! stub
+//! # sac-e2e: the test kit for end-to-end tests
+//!
+//! Tests start the real `sacd` binary (and routers, plants) as child processes
+//! on loopback, each on its own port and namespace so tests run in parallel
+//! without seeing each other, and talk to them from a separate Zenoh session.
+//! Every child is killed by PID when its handle drops; every wait has a deadline.
+
+#![deny(missing_docs)]
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+/// Bounds every await in a test.
+#[macro_export]
+macro_rules! within {
+    ($secs:expr, $fut:expr) => {
+        tokio::time::timeout(std::time::Duration::from_secs_f64($secs as f64), $fut)
+            .await
+            .unwrap_or_else(|_| panic!("timed out after {} s: {}", $secs, stringify!($fut)))
+    };
+}
+
+/// The directory holding the workspace's built binaries (the test's profile).
+pub fn bin_dir() -> PathBuf {
+    // Test executables live in target/<profile>/deps; binaries one level up.
+    let exe = std::env::current_exe().expect("test executable path");
+    let deps = exe.parent().expect("deps dir");
+    deps.parent().expect("profile dir").to_path_buf()
+}
+
+/// A workspace binary by name, built by `cargo test --workspace`.
+pub fn bin(name: &str) -> PathBuf {
+    let p = bin_dir().join(name);
+    assert!(p.exists(), "{} is not built; run the tests with `cargo test --workspace --release`", p.display());
+    p
+}
+
+/// The workspace root.
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
+}
+
+/// A free TCP port on 127.0.0.1 (bound, read, released).
+pub fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("free port")
+}
+
+static NEXT: AtomicU32 = AtomicU32::new(0);
+
+/// A namespace no other test or run uses.
+pub fn unique_ns(test: &str) -> String {
+    let t: String = test.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
+    format!("t{}-{}-{}", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed), t)
+}
+
+/// A child process killed (by PID) when dropped.
+#[derive(Debug)]
+pub struct Proc {
+    /// The child.
+    pub child: Child,
+    /// What it is, for messages.
+    pub name: String,
+    /// Where its stderr goes.
+    pub log: PathBuf,
+}
+
+impl Proc {
+    /// Spawns `cmd`, sending its stdout and stderr to a log file.
+    pub fn spawn(name: &str, mut cmd: Command) -> Proc {
+        let dir = std::env::temp_dir().join("sac-e2e-logs");
+        std::fs::create_dir_all(&dir).expect("log dir");
+        let log = dir.join(format!("{name}-{}-{}.log", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed)));
+        let f = std::fs::File::create(&log).expect("log file");
+        let child = cmd
+            .stdout(Stdio::from(f.try_clone().expect("log")))
+            .stderr(Stdio::from(f))
+            .stdin(Stdio::null())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        Proc { child, name: name.to_string(), log }
+    }
+
+    /// The process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Sends a signal by PID.
+    pub fn signal(&self, sig: &str) {
+        let _ = Command::new("kill").arg(format!("-{sig}")).arg(self.pid().to_string()).status();
+    }
+
+    /// Waits for the process to exit, up to `secs`.
+    pub fn wait_exit(&mut self, secs: f64) -> Option<ExitStatus> {
+        let deadline = Instant::now() + Duration::from_secs_f64(secs);
+        while Instant::now() < deadline {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                return Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+
+    /// Its log so far.
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// A running `sacd`.
+#[derive(Debug)]
+pub struct Daemon {
+    /// The process.
+    pub proc: Proc,
+    /// The endpoint it listens on.
+    pub endpoint: String,
+    /// Its namespace.
+    pub ns: String,
+    /// Its server id.
+    pub id: String,
+}
+
+impl Daemon {
+    /// Starts `sacd` as a peer on a free loopback port in namespace `ns`, with
+    /// extra arguments, and waits until it answers its status query.
+    pub async fn start(ns: &str, extra: &[&str]) -> Daemon {
+        let port = free_port();
+        Self::start_on(ns, &format!("tcp/127.0.0.1:{port}"), extra).await
+    }
+
+    /// Starts `sacd` listening on `endpoint`.
+    pub async fn start_on(ns: &str, endpoint: &str, extra: &[&str]) -> Daemon {
+        let id = format!("srv{}", NEXT.fetch_add(1, Ordering::Relaxed));
+        let d = Self::spawn(ns, endpoint, &id, extra);
+        d.wait_ready(20.0).await;
+        d
+    }
+
+    /// Spawns `sacd` without waiting for it.
+    pub fn spawn(ns: &str, endpoint: &str, id: &str, extra: &[&str]) -> Daemon {
+        let mut cmd = Command::new(bin("sacd"));
+        cmd.args(["--namespace", ns, "--id", id, "--listen", endpoint]).args(extra);
+        cmd.env("RUST_LOG", std::env::var("SACD_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()));
+        Daemon { proc: Proc::spawn("sacd", cmd), endpoint: endpoint.to_string(), ns: ns.to_string(), id: id.to_string() }
+    }
+
+    /// Waits until the daemon answers its status query.
+    pub async fn wait_ready(&self, secs: f64) {
+        let z = client_session(&self.endpoint).await;
+        let key = sac_proto::keys::server_status(&self.ns, &self.id);
+        let deadline = Instant::now() + Duration::from_secs_f64(secs);
+        loop {
+            if let Ok(r) = z.get(&key).timeout(Duration::from_millis(500)).await {
+                while let Ok(reply) = r.recv_async().await {
+                    if reply.result().is_ok() {
+                        let _ = z.close().await;
+                        return;
+                    }
+                }
+            }
+            assert!(Instant::now() < deadline, "sacd did not become ready; log:\n{}", self.proc.log_text());
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+}
+
+/// A zenoh peer session on loopback that connects to `endpoint` (multicast off,
+/// no listener, a short lease so the daemon notices when it goes away).
+pub async fn client_session(endpoint: &str) -> zenoh::Session {
+    zenoh::open(client_config(endpoint)).await.expect("zenoh session")
+}
+
+/// The zenoh configuration of a test client.
+pub fn client_config(endpoint: &str) -> zenoh::Config {
+    let mut c = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"peer\"".to_string()),
+        ("listen/endpoints", "[]".to_string()),
+        ("connect/endpoints", format!("[\"{endpoint}\"]")),
+        ("scouting/multicast/enabled", "false".to_string()),
+        ("transport/link/tx/lease", "1000".to_string()),
+        ("connect/retry", "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2}".to_string()),
+    ] {
+        c.insert_json5(k, &v).unwrap_or_else(|e| panic!("{k}: {e}"));
+    }
+    c
+}
+
+/// Speaking the wire directly (no SDK), as a client in another language would.
+pub mod raw {
+    use std::time::Duration;
+
+    use sac_proto::codec::{self, Format};
+    use sac_proto::{ControlReply, ControlRequest, CreateRequest, ErrorReply, Param, SessionInfo, StateMsg, keys};
+    use zenoh::bytes::Encoding;
+    use zenoh::handlers::FifoChannelHandler;
+    use zenoh::pubsub::Subscriber;
+    use zenoh::sample::Sample;
+
+    /// A raw client: a zenoh session and a namespace.
+    #[derive(Debug, Clone)]
+    pub struct Raw {
+        /// The session.
+        pub z: zenoh::Session,
+        /// The namespace.
+        pub ns: String,
+    }
+
+    /// A reply: the decoded payload or the server's error.
+    pub type Reply<T> = Result<T, ErrorReply>;
+
+    impl Raw {
+        /// Connects to `endpoint`.
+        pub async fn connect(endpoint: &str, ns: &str) -> Raw {
+            Raw { z: crate::client_session(endpoint).await, ns: ns.to_string() }
+        }
+
+        /// A get with an optional JSON payload; the first reply, decoded.
+        pub async fn get<T: serde::de::DeserializeOwned>(&self, key: &str, payload: Option<Vec<u8>>) -> Option<Reply<T>> {
+            let mut g = self.z.get(key).timeout(Duration::from_secs(5));
+            if let Some(p) = payload {
+                g = g.payload(p).encoding(Encoding::APPLICATION_JSON);
+            }
+            let replies = g.await.expect("get");
+            let reply = replies.recv_async().await.ok()?;
+            Some(match reply.result() {
+                Ok(s) => Ok(codec::decode(&s.payload().to_bytes(), Format::Json).expect("reply decodes")),
+                Err(e) => Err(codec::decode(&e.payload().to_bytes(), Format::Json).expect("error decodes")),
+            })
+        }
+
+        /// Every reply to a get without payload, decoded.
+        pub async fn get_all<T: serde::de::DeserializeOwned>(&self, key: &str) -> Vec<T> {
+            let replies = self.z.get(key).timeout(Duration::from_secs(3)).await.expect("get");
+            let mut out = vec![];
+            while let Ok(r) = replies.recv_async().await {
+                if let Ok(s) = r.result() {
+                    out.push(codec::decode(&s.payload().to_bytes(), Format::Json).expect("reply decodes"));
+                }
+            }
+            out
+        }
+
+        /// Creates a session on `server`.
+        pub async fn create(&self, server: &str, model: &str, preset: Option<&str>, overrides: Vec<Param>) -> Reply<SessionInfo> {
+            let req = CreateRequest {
+                version: sac_proto::PROTOCOL_VERSION,
+                model: model.into(),
+                preset: preset.map(Into::into),
+                overrides,
+                client: None,
+                lease_ms: None,
+                action_format: None,
+            };
+            self.create_with(server, &req).await
+        }
+
+        /// Creates a session from a full request.
+        pub async fn create_with(&self, server: &str, req: &CreateRequest) -> Reply<SessionInfo> {
+            let payload = codec::encode(req, Format::Json);
+            self.get(&keys::sessions(&self.ns, server), Some(payload)).await.expect("the server replies to a create")
+        }
+
+        /// Sends a control request.
+        pub async fn control(&self, session: &str, req: &ControlRequest) -> Option<Reply<ControlReply>> {
+            self.get(&keys::control(&self.ns, session), Some(codec::encode(req, Format::Json))).await
+        }
+
+        /// Subscribes to a key with a FIFO handler.
+        pub async fn subscribe(&self, key: &str) -> Subscriber<FifoChannelHandler<Sample>> {
+            self.z.declare_subscriber(key.to_string()).await.expect("subscriber")
+        }
+
+        /// Puts raw bytes with an encoding.
+        pub async fn put_raw(&self, key: &str, bytes: Vec<u8>, encoding: &str) {
+            self.z.put(key, bytes).encoding(encoding.to_string()).await.expect("put");
+        }
+
+        /// Puts a state in bincode.
+        pub async fn put_state(&self, session: &str, s: &StateMsg) {
+            self.put_raw(&keys::state(&self.ns, session), codec::encode(s, Format::Bincode), codec::BINCODE_ENCODING)
+                .await;
+        }
+    }
+}
