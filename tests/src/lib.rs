@@ -222,6 +222,9 @@ pub mod raw {
     /// A reply: the decoded payload or the server's error.
     pub type Reply<T> = Result<T, ErrorReply>;
 
+    /// A subscriber with a FIFO handler.
+    pub type Sub = Subscriber<FifoChannelHandler<Sample>>;
+
     impl Raw {
         /// Connects to `endpoint`.
         pub async fn connect(endpoint: &str, ns: &str) -> Raw {
@@ -293,6 +296,85 @@ pub mod raw {
         pub async fn put_state(&self, session: &str, s: &StateMsg) {
             self.put_raw(&keys::state(&self.ns, session), codec::encode(s, Format::Bincode), codec::BINCODE_ENCODING)
                 .await;
+        }
+    }
+}
+
+/// A healthy session running beside a test's misbehaviour: it drives a
+/// cp-1khz session in lockstep and checks every action against an in-process
+/// controller fed the same states, until stopped.
+pub mod healthy {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::time::Duration;
+
+    use sac_core::{DynOutcome, ScheduleOf};
+    use sac_proto::{ActionMsg, Param, StateMsg, Value, codec};
+
+    use crate::raw::Raw;
+
+    /// A running healthy session.
+    #[derive(Debug)]
+    pub struct Healthy {
+        stop: Arc<AtomicBool>,
+        task: tokio::task::JoinHandle<Result<usize, String>>,
+    }
+
+    impl Healthy {
+        /// Starts it on `server`, pacing steps at least `pace` apart.
+        pub async fn start(endpoint: &str, ns: &str, server: &str, pace: Duration) -> Healthy {
+            let raw = Raw::connect(endpoint, ns).await;
+            let (entry, preset) = sac_models::resolve("cart-pendulum-reduced", Some("paper-1khz"), &[]).unwrap();
+            let over = vec![Param { key: "server.adapt_t_calc".into(), value: Value::Bool(false) }];
+            let info = raw.create(server, "cart-pendulum-reduced", Some("paper-1khz"), over).await.expect("healthy session");
+            let actions = raw.subscribe(&info.keys.action).await;
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = stop.clone();
+            let task = tokio::spawn(async move {
+                let mut local = entry.controller(&preset).unwrap();
+                let mut plant = entry.plant(&preset, &Default::default()).unwrap();
+                let ts = preset.sac.sample_time;
+                let mut out = DynOutcome::default();
+                let mut k = 0u64;
+                while !flag.load(Ordering::Relaxed) {
+                    let t = k as f64 * ts;
+                    let x = plant.state().to_vec();
+                    raw.put_state(&info.session, &StateMsg { seq: k + 1, t, x: x.clone(), q: 0 }).await;
+                    local.step(t, &x, 0, &mut out).unwrap();
+                    let sample = tokio::time::timeout(Duration::from_secs(5), actions.recv_async())
+                        .await
+                        .map_err(|_| format!("healthy session: no action for step {k} within 5 s"))?
+                        .map_err(|e| e.to_string())?;
+                    let a: ActionMsg = codec::decode(&sample.payload().to_bytes(), codec::Format::Bincode)
+                        .map_err(|e| e.to_string())?;
+                    if a.seq != k + 1 {
+                        return Err(format!("healthy session: action answers seq {} instead of {}", a.seq, k + 1));
+                    }
+                    let same = if out.has_applied {
+                        a.tau.to_bits() == out.applied.tau.to_bits()
+                            && a.u.iter().zip(&out.applied.u).all(|(r, l)| r.to_bits() == l.to_bits())
+                    } else {
+                        a.u.is_empty()
+                    };
+                    if !same {
+                        return Err(format!("healthy session: wrong action at step {k}"));
+                    }
+                    plant.advance((k + 1) as f64 * ts, &ScheduleOf(&*local)).map_err(|e| e.to_string())?;
+                    k += 1;
+                    tokio::time::sleep(pace).await;
+                }
+                Ok(k as usize)
+            });
+            Healthy { stop, task }
+        }
+
+        /// Stops it and returns how many actions it verified; panics if any was wrong.
+        pub async fn finish(self) -> usize {
+            self.stop.store(true, Ordering::Relaxed);
+            match self.task.await.expect("healthy task") {
+                Ok(n) => n,
+                Err(e) => panic!("{e}"),
+            }
         }
     }
 }
