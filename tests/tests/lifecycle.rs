@@ -1,0 +1,104 @@
+//! Sessions end when they should and the daemon stops cleanly: a lease without
+//! states, a client that vanishes (its liveliness token goes with it), an
+//! explicit close, and SIGTERM (exit code 0, clients told).
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use sac_e2e::raw::Raw;
+use sac_e2e::{Daemon, Proc, bin, unique_ns, within};
+use sac_proto::codec::{self, Format};
+use sac_proto::{ControlRequest, CreateRequest, ErrorCode, ErrorReply, SessionList, SessionStatus, StateMsg, keys};
+
+async fn sessions_on(raw: &Raw, d: &Daemon) -> Vec<String> {
+    let lists: Vec<SessionList> = raw.get_all(&keys::sessions(&d.ns, &d.id)).await;
+    lists.into_iter().flat_map(|l| l.sessions.into_iter().map(|s| s.session)).collect()
+}
+
+async fn wait_gone(raw: &Raw, d: &Daemon, id: &str, secs: f64) -> Duration {
+    let t0 = Instant::now();
+    while sessions_on(raw, d).await.iter().any(|s| s == id) {
+        assert!(t0.elapsed().as_secs_f64() < secs, "session {id} still alive after {secs} s");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    t0.elapsed()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lease_without_states_frees_the_session() {
+    let ns = unique_ns("lease");
+    let d = Daemon::start(&ns, &[]).await;
+    let raw = Raw::connect(&d.endpoint, &ns).await;
+    let req = CreateRequest { lease_ms: Some(400), ..CreateRequest::new("cart-pendulum-reduced") };
+    let info = raw.create_with(&d.id, &req).await.unwrap();
+    let errors = raw.subscribe(&info.keys.error).await;
+    // States keep it alive past its lease...
+    for k in 0..8u64 {
+        raw.put_state(&info.session, &StateMsg { seq: k + 1, t: k as f64, x: vec![3.0, 0.0], q: 0 }).await;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert!(sessions_on(&raw, &d).await.contains(&info.session));
+    // ...and silence ends it, with a last word on its error key.
+    wait_gone(&raw, &d, &info.session, 3.0).await;
+    let e: ErrorReply = codec::decode(&within!(2, errors.recv_async()).unwrap().payload().to_bytes(), Format::Json).unwrap();
+    assert_eq!(e.code, ErrorCode::UnknownSession);
+    assert!(e.message.contains("lease"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_vanished_client_frees_its_sessions() {
+    let ns = unique_ns("vanish");
+    let d = Daemon::start(&ns, &[]).await;
+    let raw = Raw::connect(&d.endpoint, &ns).await;
+    let mut cmd = Command::new(bin("sac-e2e-holder"));
+    cmd.args([&d.endpoint, &ns, &d.id, "holder-1"]);
+    let holder = Proc::spawn("holder", cmd);
+    let t0 = Instant::now();
+    let id = loop {
+        let out = holder.log_text();
+        if let Some(line) = out.lines().find(|l| l.len() == 32) {
+            break line.to_string();
+        }
+        assert!(t0.elapsed() < Duration::from_secs(15), "holder did not create its session:\n{out}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert!(sessions_on(&raw, &d).await.contains(&id));
+    let st: SessionStatus = raw.get(&keys::session_status(&ns, &id), None).await.unwrap().unwrap();
+    assert_eq!(st.owner.as_deref(), Some("holder-1"));
+    holder.signal("KILL");
+    // Its lease is ten minutes: only the liveliness token can end it this fast.
+    let took = wait_gone(&raw, &d, &id, 5.0).await;
+    eprintln!("session freed {took:?} after the client was killed");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn close_ends_a_session_at_once() {
+    let ns = unique_ns("close");
+    let d = Daemon::start(&ns, &[]).await;
+    let raw = Raw::connect(&d.endpoint, &ns).await;
+    let info = raw.create(&d.id, "pendubot", None, vec![]).await.unwrap();
+    let r = raw.control(&info.session, &ControlRequest::Close).await.unwrap().unwrap();
+    assert!(r.closed);
+    assert!(!sessions_on(&raw, &d).await.contains(&info.session));
+    let e = raw.control(&info.session, &ControlRequest::Close).await.unwrap().unwrap_err();
+    assert_eq!(e.code, ErrorCode::UnknownSession);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_stops_the_daemon_cleanly_with_exit_code_0() {
+    let ns = unique_ns("sigterm");
+    let mut d = Daemon::start(&ns, &[]).await;
+    let raw = Raw::connect(&d.endpoint, &ns).await;
+    let info = raw.create(&d.id, "acrobot", None, vec![]).await.unwrap();
+    let errors = raw.subscribe(&info.keys.error).await;
+    let alive = raw.z.liveliness().declare_subscriber(keys::server_alive(&ns, &d.id)).history(true).await.unwrap();
+    within!(5, alive.recv_async()).unwrap();
+    d.proc.signal("TERM");
+    let status = d.proc.wait_exit(10.0).expect("sacd exits after SIGTERM");
+    assert_eq!(status.code(), Some(0), "log:\n{}", d.proc.log_text());
+    // Clients were told, and the server's token is gone.
+    let e: ErrorReply = codec::decode(&within!(2, errors.recv_async()).unwrap().payload().to_bytes(), Format::Json).unwrap();
+    assert_eq!(e.code, ErrorCode::ShuttingDown);
+    let gone = within!(5, alive.recv_async()).unwrap();
+    assert_eq!(gone.kind(), zenoh::sample::SampleKind::Delete);
+}
