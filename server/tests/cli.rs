@@ -13,12 +13,18 @@ fn print_config_is_the_documented_defaults() {
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.contains("max_sessions"));
-    assert_eq!(sac_server::ServerConfig::from_json5(&text).unwrap(), sac_server::ServerConfig::default());
+    assert_eq!(
+        sac_server::ServerConfig::from_json5(&text).unwrap(),
+        sac_server::ServerConfig::default()
+    );
 }
 
 #[test]
 fn flags_override_the_file_and_bad_configs_exit_2() {
-    let out = sacd().args(["--check-config", "--max-sessions", "7", "--namespace", "lab"]).output().unwrap();
+    let out = sacd()
+        .args(["--check-config", "--max-sessions", "7", "--namespace", "lab"])
+        .output()
+        .unwrap();
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["limits"]["max_sessions"], 7);

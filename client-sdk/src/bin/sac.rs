@@ -1,0 +1,580 @@
+//! `sac`: inspect and manage the SAC servers (`sacd`) of a namespace.
+//!
+//! Run `sac --help` for the commands, `sac <command> --help` for their flags.
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::io::{IsTerminal as _, Write as _};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use clap::{Parser, Subcommand};
+use sac_client::proto::{self, ModelList, Value};
+use sac_client::{Client, CommonArgs, ConnectConfig, Percentiles, SessionStatus};
+
+/// Inspect and manage SAC servers (sacd) and their sessions over Zenoh.
+///
+/// Every command queries the servers of one namespace (--namespace, or the
+/// SAC_NAMESPACE environment variable) through the Zenoh endpoints given with
+/// --connect (default tcp/127.0.0.1:7447, sacd's default listen endpoint).
+/// Logs go to stderr; set RUST_LOG (e.g. RUST_LOG=debug) for more than warnings.
+#[derive(Parser, Debug)]
+#[command(name = "sac", version, propagate_version = true)]
+struct Cli {
+    #[command(flatten)]
+    common: CommonArgs,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// List the models a server offers: states, controls with their default
+    /// bounds, presets (the first, marked *, is the default).
+    Models {
+        /// Print the raw ModelList JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List every server's sessions: owner, age, states received, actions sent.
+    Sessions {
+        /// Print the SessionList JSON of every server (a JSON array) instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the servers: sessions hosted / maximum, compute load, state and
+    /// action rates, uptime.
+    Servers {
+        /// Print the ServerStatus JSON of every server (a JSON array) instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Show one session's status: parameters, counters, compute time and
+    /// latency percentiles, last step.
+    Status {
+        /// The session id (see `sac sessions`).
+        session: String,
+        /// Print the SessionStatus JSON instead.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Live table of every session, refreshed until Ctrl-C: states/s and
+    /// actions/s, compute p50/p99, latency p99 (microseconds), deadline
+    /// misses, skipped and rejected states.
+    ///
+    /// Rates are counter differences between two refreshes; on the first
+    /// refresh they are averages since each session started.
+    Watch {
+        /// Time between refreshes, milliseconds.
+        #[arg(long = "interval-ms", value_name = "MS", default_value_t = 1000)]
+        interval_ms: u64,
+        /// Print one refresh (without clearing the screen) and exit.
+        #[arg(long)]
+        once: bool,
+    },
+    /// Close a session now (the server stops computing for it).
+    Close {
+        /// The session id (see `sac sessions`).
+        session: String,
+    },
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+    match run(cli).await {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("sac: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+async fn run(cli: Cli) -> anyhow::Result<()> {
+    let client = Client::connect(ConnectConfig::from(&cli.common)).await?;
+    let result = command(&client, cli.command).await;
+    if let Err(e) = client.close().await {
+        tracing::debug!(error = %e, "closing the client");
+    }
+    result
+}
+
+async fn command(client: &Client, command: Command) -> anyhow::Result<()> {
+    let mut out = String::new();
+    match command {
+        Command::Models { json } => {
+            let models = client.models().await?;
+            if json {
+                out = proto::to_json_string(&ModelList { models });
+                out.push('\n');
+            } else {
+                out = models_table(&models);
+            }
+        }
+        Command::Sessions { json } => {
+            let lists = client.sessions().await?;
+            if json {
+                out = proto::to_json_string(&lists);
+                out.push('\n');
+            } else {
+                out = sessions_table(&lists);
+            }
+        }
+        Command::Servers { json } => {
+            let servers = client.servers().await?;
+            if json {
+                out = proto::to_json_string(&servers);
+                out.push('\n');
+            } else {
+                out = servers_table(&servers);
+            }
+        }
+        Command::Status { session, json } => {
+            let s = client.session_status(&session).await?;
+            if json {
+                out = proto::to_json_string(&s);
+                out.push('\n');
+            } else {
+                out = status_text(&s);
+            }
+        }
+        Command::Close { session } => {
+            let reply = client.close_session(&session).await?;
+            if !reply.closed {
+                anyhow::bail!("server answered but did not close session {session}");
+            }
+            let _ = writeln!(out, "closed {}", reply.session);
+        }
+        Command::Watch { interval_ms, once } => return watch(client, Duration::from_millis(interval_ms), once).await,
+    }
+    print!("{out}");
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------
+// watch
+
+/// Counters of one session at one refresh.
+struct Seen {
+    at: Instant,
+    states: u64,
+    actions: u64,
+}
+
+async fn watch(client: &Client, interval: Duration, once: bool) -> anyhow::Result<()> {
+    let mut seen: HashMap<(String, String), Seen> = HashMap::new();
+    let mut ticker = tokio::time::interval(interval.max(Duration::from_millis(50)));
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tokio::select! {
+            _ = ticker.tick() => {}
+            _ = tokio::signal::ctrl_c() => return Ok(()),
+        }
+        let statuses = match client.session_statuses().await {
+            Ok(s) => s,
+            Err(e) if once => return Err(e.into()),
+            Err(e) => {
+                eprintln!("sac: {e}");
+                continue;
+            }
+        };
+        let now = Instant::now();
+        let table = watch_table(&statuses, &seen, now);
+        seen = statuses
+            .iter()
+            .map(|s| {
+                let seen = Seen {
+                    at: now,
+                    states: s.counters.states,
+                    actions: s.counters.actions,
+                };
+                ((s.server.clone(), s.session.clone()), seen)
+            })
+            .collect();
+        let mut screen = String::new();
+        if !once {
+            screen.push_str("\x1b[2J\x1b[H"); // clear, cursor home
+        }
+        let _ = writeln!(
+            screen,
+            "sac watch  namespace {}  {} session(s){}",
+            client.namespace(),
+            statuses.len(),
+            if once { "" } else { "  (Ctrl-C to quit)" }
+        );
+        screen.push_str(&table);
+        let mut stdout = std::io::stdout().lock();
+        stdout.write_all(screen.as_bytes())?;
+        stdout.flush()?;
+        if once {
+            return Ok(());
+        }
+    }
+}
+
+fn watch_table(statuses: &[SessionStatus], seen: &HashMap<(String, String), Seen>, now: Instant) -> String {
+    if statuses.is_empty() {
+        return "(no sessions)\n".to_owned();
+    }
+    let mut t = Table::new(&[
+        ("SERVER", false),
+        ("SESSION", false),
+        ("MODEL", false),
+        ("STATES/S", true),
+        ("ACTIONS/S", true),
+        ("COMPUTE_P50_US", true),
+        ("COMPUTE_P99_US", true),
+        ("LATENCY_P99_US", true),
+        ("MISSES", true),
+        ("SKIPPED", true),
+        ("REJECTED", true),
+    ]);
+    for s in statuses {
+        let c = &s.counters;
+        let (states_rate, actions_rate) = match seen.get(&(s.server.clone(), s.session.clone())) {
+            Some(p) => {
+                let dt = now.duration_since(p.at).as_secs_f64();
+                (
+                    rate(c.states.saturating_sub(p.states), dt),
+                    rate(c.actions.saturating_sub(p.actions), dt),
+                )
+            }
+            None => (rate(c.states, s.age_s), rate(c.actions, s.age_s)),
+        };
+        t.row(vec![
+            s.server.clone(),
+            s.session.clone(),
+            s.model.clone(),
+            states_rate,
+            actions_rate,
+            us(&s.compute_us, s.compute_us.p50),
+            us(&s.compute_us, s.compute_us.p99),
+            us(&s.latency_us, s.latency_us.p99),
+            c.deadline_misses.to_string(),
+            c.skipped.to_string(),
+            c.rejected.to_string(),
+        ]);
+    }
+    t.render()
+}
+
+fn rate(count: u64, seconds: f64) -> String {
+    if seconds > 0.0 && seconds.is_finite() {
+        format!("{:.1}", count as f64 / seconds)
+    } else {
+        "-".to_owned()
+    }
+}
+
+fn us(p: &Percentiles, v: f64) -> String {
+    if p.count == 0 {
+        "-".to_owned()
+    } else {
+        format!("{v:.0}")
+    }
+}
+
+// ---------------------------------------------------------------------------
+// tables
+
+fn models_table(models: &[proto::ModelInfo]) -> String {
+    if models.is_empty() {
+        return "(no models)\n".to_owned();
+    }
+    let mut t = Table::new(&[
+        ("NAME", false),
+        ("HYBRID", false),
+        ("STATES", false),
+        ("CONTROLS", false),
+        ("PRESETS", false),
+    ]);
+    for m in models {
+        let states = m.states.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(",");
+        let controls = m
+            .controls
+            .iter()
+            .map(|c| format!("{}[{},{}]", c.name, num(c.min), num(c.max)))
+            .collect::<Vec<_>>()
+            .join(" ");
+        let presets = m
+            .presets
+            .iter()
+            .enumerate()
+            .map(|(i, p)| if i == 0 { format!("{}*", p.name) } else { p.name.clone() })
+            .collect::<Vec<_>>()
+            .join(",");
+        t.row(vec![
+            m.name.clone(),
+            if m.hybrid { "yes" } else { "no" }.to_owned(),
+            format!("{} ({states})", m.states.len()),
+            controls,
+            presets,
+        ]);
+    }
+    t.render()
+}
+
+fn sessions_table(lists: &[proto::SessionList]) -> String {
+    if lists.iter().all(|l| l.sessions.is_empty()) {
+        return format!("(no sessions on {} server(s))\n", lists.len());
+    }
+    let mut t = Table::new(&[
+        ("SERVER", false),
+        ("SESSION", false),
+        ("MODEL", false),
+        ("PRESET", false),
+        ("OWNER", false),
+        ("AGE", true),
+        ("STATES", true),
+        ("ACTIONS", true),
+    ]);
+    for l in lists {
+        for s in &l.sessions {
+            t.row(vec![
+                l.server.clone(),
+                s.session.clone(),
+                s.model.clone(),
+                s.preset.clone(),
+                s.owner.clone().unwrap_or_else(|| "-".to_owned()),
+                duration(s.age_s),
+                s.states.to_string(),
+                s.actions.to_string(),
+            ]);
+        }
+    }
+    t.render()
+}
+
+fn servers_table(servers: &[proto::ServerStatus]) -> String {
+    if servers.is_empty() {
+        return "(no servers answered)\n".to_owned();
+    }
+    let mut t = Table::new(&[
+        ("SERVER", false),
+        ("SESSIONS", true),
+        ("LOAD", true),
+        ("STATES/S", true),
+        ("ACTIONS/S", true),
+        ("UPTIME", true),
+        ("BUILD", false),
+    ]);
+    for s in servers {
+        t.row(vec![
+            s.server.clone(),
+            format!("{}/{}", s.sessions, s.max_sessions),
+            format!("{:.2}", s.load),
+            format!("{:.1}", s.states_per_s),
+            format!("{:.1}", s.actions_per_s),
+            duration(s.uptime_s),
+            s.build.clone(),
+        ]);
+    }
+    t.render()
+}
+
+fn status_text(s: &SessionStatus) -> String {
+    let mut o = String::new();
+    let c = &s.counters;
+    let _ = writeln!(o, "session    {}", s.session);
+    let _ = writeln!(o, "server     {}", s.server);
+    let _ = writeln!(o, "model      {} (preset {})", s.model, s.preset);
+    let _ = writeln!(o, "owner      {}", s.owner.as_deref().unwrap_or("-"));
+    let _ = writeln!(o, "age        {} (idle {})", duration(s.age_s), duration(s.idle_s));
+    let _ = writeln!(o, "lease      {} ms", s.lease_ms);
+    let _ = writeln!(o, "t_calc     {} s", num(s.t_calc_s));
+    let _ = writeln!(
+        o,
+        "counters   states {}  actions {}  skipped {}  stale {}  rejected {}  no_action {}  deadline_misses {}  errors {}",
+        c.states, c.actions, c.skipped, c.stale, c.rejected, c.no_action, c.deadline_misses, c.errors
+    );
+    let _ = writeln!(o, "compute    {}", percentiles(&s.compute_us));
+    let _ = writeln!(o, "latency    {}", percentiles(&s.latency_us));
+    match &s.last {
+        None => {
+            let _ = writeln!(o, "last       -");
+        }
+        Some(l) => {
+            let u = l.u.iter().map(|v| num(*v)).collect::<Vec<_>>().join(", ");
+            let _ = writeln!(
+                o,
+                "last       seq {}  t0 {}  {}  u [{u}]  window [{}, {})  J {} -> {}  dJ/dlambda {}",
+                l.seq,
+                num(l.t0),
+                l.status,
+                num(l.tau - 0.5 * l.lambda),
+                num(l.tau + 0.5 * l.lambda),
+                num(l.j_init),
+                num(l.j_pred),
+                num(l.dj_dlambda)
+            );
+        }
+    }
+    let _ = writeln!(o, "params");
+    let width = s.params.iter().map(|p| p.key.len()).max().unwrap_or(0);
+    for p in &s.params {
+        let _ = writeln!(o, "  {:width$} = {}", p.key, value(&p.value));
+    }
+    o
+}
+
+fn percentiles(p: &Percentiles) -> String {
+    if p.count == 0 {
+        return "-".to_owned();
+    }
+    format!(
+        "p50 {:.0} us  p90 {:.0} us  p99 {:.0} us  max {:.0} us  (n = {})",
+        p.p50, p.p90, p.p99, p.max, p.count
+    )
+}
+
+fn value(v: &Value) -> String {
+    match v {
+        Value::Num(x) => num(*x),
+        Value::List(l) => format!("[{}]", l.iter().map(|x| num(*x)).collect::<Vec<_>>().join(", ")),
+        Value::Text(s) => format!("{s:?}"),
+        Value::Bool(b) => b.to_string(),
+    }
+}
+
+/// A float in its shortest round-trip form (`inf`, `-inf`, `nan` spelled out).
+fn num(x: f64) -> String {
+    if x.is_nan() {
+        "nan".to_owned()
+    } else if x.is_infinite() {
+        if x > 0.0 { "inf" } else { "-inf" }.to_owned()
+    } else {
+        format!("{x}")
+    }
+}
+
+/// Seconds as `12.5s`, `3m04s`, `2h05m`, `3d04h`.
+fn duration(s: f64) -> String {
+    if !s.is_finite() || s < 0.0 {
+        return "-".to_owned();
+    }
+    if s < 60.0 {
+        return format!("{s:.1}s");
+    }
+    let total = s as u64;
+    let (d, h, m, sec) = (total / 86400, total / 3600 % 24, total / 60 % 60, total % 60);
+    if d > 0 {
+        format!("{d}d{h:02}h")
+    } else if h > 0 {
+        format!("{h}h{m:02}m")
+    } else {
+        format!("{m}m{sec:02}s")
+    }
+}
+
+/// A plain-text table with aligned columns.
+struct Table {
+    header: Vec<(&'static str, bool)>,
+    rows: Vec<Vec<String>>,
+}
+
+impl Table {
+    /// Columns as (title, right-aligned).
+    fn new(header: &[(&'static str, bool)]) -> Self {
+        Table {
+            header: header.to_vec(),
+            rows: Vec::new(),
+        }
+    }
+
+    fn row(&mut self, cells: Vec<String>) {
+        self.rows.push(cells);
+    }
+
+    fn render(&self) -> String {
+        let mut width: Vec<usize> = self.header.iter().map(|(h, _)| h.chars().count()).collect();
+        for r in &self.rows {
+            for (w, c) in width.iter_mut().zip(r) {
+                *w = (*w).max(c.chars().count());
+            }
+        }
+        let mut out = String::new();
+        let titles: Vec<String> = self.header.iter().map(|(h, _)| (*h).to_owned()).collect();
+        for cells in std::iter::once(&titles).chain(&self.rows) {
+            let mut line = String::new();
+            for (i, c) in cells.iter().enumerate() {
+                let w = width.get(i).copied().unwrap_or(0);
+                let right = self.header.get(i).is_some_and(|h| h.1);
+                if i > 0 {
+                    line.push_str("  ");
+                }
+                if right {
+                    let _ = write!(line, "{c:>w$}");
+                } else {
+                    let _ = write!(line, "{c:<w$}");
+                }
+            }
+            out.push_str(line.trim_end());
+            out.push('\n');
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn cli_is_well_formed() {
+        Cli::command().debug_assert();
+        let cli = Cli::try_parse_from([
+            "sac",
+            "status",
+            "s-1",
+            "--json",
+            "--namespace",
+            "t1",
+            "--timeout-ms",
+            "100",
+        ])
+        .unwrap();
+        assert_eq!(cli.common.namespace, "t1");
+        assert_eq!(cli.common.timeout_ms, 100);
+        assert!(matches!(cli.command, Command::Status { ref session, json: true } if session == "s-1"));
+        let cli = Cli::try_parse_from(["sac", "--connect", "tcp/127.0.0.1:1", "watch", "--once"]).unwrap();
+        assert_eq!(cli.common.connect, vec!["tcp/127.0.0.1:1"]);
+        assert!(matches!(
+            cli.command,
+            Command::Watch {
+                interval_ms: 1000,
+                once: true
+            }
+        ));
+    }
+
+    #[test]
+    fn table_aligns_columns() {
+        let mut t = Table::new(&[("A", false), ("NUM", true)]);
+        t.row(vec!["xyz".into(), "1".into()]);
+        t.row(vec!["q".into(), "1234".into()]);
+        assert_eq!(t.render(), "A     NUM\nxyz     1\nq    1234\n");
+    }
+
+    #[test]
+    fn formatting_helpers() {
+        assert_eq!(duration(12.54), "12.5s");
+        assert_eq!(duration(184.0), "3m04s");
+        assert_eq!(duration(7500.0), "2h05m");
+        assert_eq!(duration(3.0 * 86400.0 + 4.0 * 3600.0), "3d04h");
+        assert_eq!(num(f64::NEG_INFINITY), "-inf");
+        assert_eq!(num(0.1), "0.1");
+        assert_eq!(rate(10, 2.0), "5.0");
+        assert_eq!(rate(10, 0.0), "-");
+        assert_eq!(value(&Value::List(vec![1.0, f64::INFINITY])), "[1, inf]");
+    }
+}

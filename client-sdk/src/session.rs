@@ -1,0 +1,695 @@
+//! [`Session`]: one controlled plant, its hot path (states out, actions in)
+//! and its control requests.
+
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use sac_proto::{
+    ActionMsg, ControlRequest, ErrorReply, Format, Param, Percentiles, SessionInfo, SessionStatus, StateMsg, keys,
+};
+use zenoh::bytes::Encoding;
+use zenoh::handlers::{FifoChannel, FifoChannelHandler};
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::{Sample, SampleKind};
+
+use crate::client::{Client, decode_sample};
+use crate::error::{ClientError, Result, ends_session};
+
+/// Capacity of the action and error channels: a plant that stops reading
+/// actions stalls its Zenoh session once this many are queued.
+const CHANNEL_CAPACITY: usize = 1024;
+
+/// How many round-trip latencies [`Session::latency_stats`] summarises.
+pub const LATENCY_WINDOW: usize = 4096;
+
+/// What [`Session::next_event`] received.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Event {
+    /// An action on the session's action key.
+    Action(ActionMsg),
+    /// An error sample on the session's error key: a state was rejected
+    /// (`out_of_order`, `rate_limited`, `dimension_mismatch` ...; `seq` names
+    /// it when known), or the session ended (`unknown_session`,
+    /// `shutting_down`: the following calls then report
+    /// [`Event::ServerGone`]).
+    Error(ErrorReply),
+    /// The server's liveliness token disappeared, or it reported that the
+    /// session no longer exists: no more actions will come.
+    ServerGone,
+}
+
+/// One session on a server: created by [`Client::create`].
+///
+/// It holds a publisher on the session's state key and subscribers on its
+/// action and error keys, plus a liveliness subscriber on the hosting server's
+/// token, so that waiting for an action never hangs once the server is gone.
+/// Dropping it undeclares them all; the server ends the session when its
+/// lease expires or the client's token disappears. [`Session::close`] ends it
+/// at once.
+pub struct Session {
+    client: Client,
+    info: SessionInfo,
+    publisher: Publisher<'static>,
+    state_format: Format,
+    state_encoding: Encoding,
+    bincode_encoding: Encoding,
+    actions: Subscriber<FifoChannelHandler<Sample>>,
+    errors: Subscriber<FifoChannelHandler<Sample>>,
+    alive: Subscriber<FifoChannelHandler<Sample>>,
+    /// Reused state message, so publishing allocates only the payload.
+    scratch: Mutex<StateMsg>,
+    gone: bool,
+    error_samples: u64,
+    latency: LatencyRing,
+}
+
+impl std::fmt::Debug for Session {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session")
+            .field("session", &self.info.session)
+            .field("server", &self.info.server)
+            .field("model", &self.info.model)
+            .field("state_format", &self.state_format)
+            .field("gone", &self.gone)
+            .field("error_samples", &self.error_samples)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Session {
+    /// Declares the session's publisher and subscribers.
+    pub(crate) async fn open(client: Client, info: SessionInfo, state_format: Format) -> Result<Session> {
+        let z = client.zenoh();
+        let k = &info.keys;
+        let state_encoding = Encoding::from(state_format.encoding());
+        let publisher = z
+            .declare_publisher(k.state.clone())
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::RealTime)
+            .express(true)
+            .encoding(state_encoding.clone())
+            .await
+            .map_err(|e| ClientError::zenoh(format!("declare publisher on {}", k.state), e))?;
+        let actions = z
+            .declare_subscriber(k.action.clone())
+            .with(FifoChannel::new(CHANNEL_CAPACITY))
+            .await
+            .map_err(|e| ClientError::zenoh(format!("declare subscriber on {}", k.action), e))?;
+        let errors = z
+            .declare_subscriber(k.error.clone())
+            .with(FifoChannel::new(CHANNEL_CAPACITY))
+            .await
+            .map_err(|e| ClientError::zenoh(format!("declare subscriber on {}", k.error), e))?;
+        let alive_key = keys::server_alive(client.namespace(), &info.server);
+        let alive = z
+            .liveliness()
+            .declare_subscriber(alive_key.clone())
+            .history(true)
+            .await
+            .map_err(|e| ClientError::zenoh(format!("declare liveliness subscriber on {alive_key}"), e))?;
+        let scratch = Mutex::new(StateMsg {
+            seq: 0,
+            t: 0.0,
+            x: Vec::with_capacity(info.nx as usize),
+            q: 0,
+        });
+        Ok(Session {
+            client,
+            info,
+            publisher,
+            state_format,
+            state_encoding,
+            bincode_encoding: Encoding::from(sac_proto::BINCODE_ENCODING),
+            actions,
+            errors,
+            alive,
+            scratch,
+            gone: false,
+            error_samples: 0,
+            latency: LatencyRing::new(LATENCY_WINDOW),
+        })
+    }
+
+    /// What the server said when it created the session (dimensions, names,
+    /// resolved parameters, keys).
+    pub fn info(&self) -> &SessionInfo {
+        &self.info
+    }
+
+    /// The session id.
+    pub fn id(&self) -> &str {
+        &self.info.session
+    }
+
+    /// The id of the hosting server.
+    pub fn server(&self) -> &str {
+        &self.info.server
+    }
+
+    /// The client this session belongs to.
+    pub fn client(&self) -> &Client {
+        &self.client
+    }
+
+    /// Whether the server is known to be gone (its token disappeared, or it
+    /// reported `unknown_session` / `shutting_down`).
+    pub fn is_server_gone(&self) -> bool {
+        self.gone
+    }
+
+    /// Error samples received on the session's error key so far (including
+    /// those [`Session::next_action`] skipped).
+    pub fn error_samples(&self) -> u64 {
+        self.error_samples
+    }
+
+    /// Puts one state: `seq` (strictly increasing), plant time `t`, state `x`
+    /// (`nx` entries), location `q` (0 for smooth models).
+    ///
+    /// Sent in bincode (`application/x-sac-bincode;v1`), or JSON if the
+    /// session was created with [`Format::Json`].
+    pub async fn publish(&self, seq: u64, t: f64, x: &[f64], q: u16) -> Result<()> {
+        let payload = {
+            let mut s = self.scratch.lock().unwrap_or_else(|p| p.into_inner());
+            s.seq = seq;
+            s.t = t;
+            s.x.clear();
+            s.x.extend_from_slice(x);
+            s.q = q;
+            sac_proto::encode(&*s, self.state_format)
+        };
+        self.publisher
+            .put(payload)
+            .encoding(self.state_encoding.clone())
+            .await
+            .map_err(|e| ClientError::zenoh(format!("put on {}", self.info.keys.state), e))
+    }
+
+    /// Waits for the next action.
+    ///
+    /// Error samples that do not end the session are skipped (counted in
+    /// [`Session::error_samples`]; use [`Session::next_event`] to see them).
+    /// Returns [`ClientError::ServerGone`] once the server's liveliness token
+    /// is deleted or it reports `unknown_session` / `shutting_down` (actions
+    /// already received are delivered first), and [`ClientError::Closed`] if
+    /// the Zenoh session ended.
+    pub async fn next_action(&mut self) -> Result<ActionMsg> {
+        loop {
+            match self.next_event().await? {
+                Event::Action(a) => return Ok(a),
+                Event::Error(e) if ends_session(e.code) => return Err(self.gone_error()),
+                Event::Error(e) => tracing::debug!(session = %self.info.session, error = %e, "error sample skipped"),
+                Event::ServerGone => return Err(self.gone_error()),
+            }
+        }
+    }
+
+    /// Waits for the next action, error sample or loss of the server.
+    ///
+    /// Once the server is gone, every call returns the actions still queued,
+    /// then [`Event::ServerGone`] at once.
+    pub async fn next_event(&mut self) -> Result<Event> {
+        enum Raw {
+            Action(Sample),
+            Error(Sample),
+            Alive(Sample),
+        }
+        loop {
+            if self.gone {
+                return match self.actions.try_recv() {
+                    Ok(Some(s)) => Ok(Event::Action(self.decode_action(&s)?)),
+                    _ => Ok(Event::ServerGone),
+                };
+            }
+            let raw = tokio::select! {
+                biased;
+                r = self.actions.recv_async() => r.map(Raw::Action),
+                r = self.errors.recv_async() => r.map(Raw::Error),
+                r = self.alive.recv_async() => r.map(Raw::Alive),
+            }
+            .map_err(|_| ClientError::Closed)?;
+            match raw {
+                Raw::Action(s) => return Ok(Event::Action(self.decode_action(&s)?)),
+                Raw::Error(s) => {
+                    self.error_samples += 1;
+                    let e: ErrorReply = decode_sample(s.encoding(), &s.payload().to_bytes())?;
+                    if ends_session(e.code) {
+                        tracing::debug!(session = %self.info.session, error = %e, "session ended by the server");
+                        self.gone = true;
+                    }
+                    return Ok(Event::Error(e));
+                }
+                Raw::Alive(s) if s.kind() == SampleKind::Delete => {
+                    tracing::debug!(server = %self.info.server, "server liveliness token deleted");
+                    self.gone = true;
+                }
+                Raw::Alive(_) => {}
+            }
+        }
+    }
+
+    fn decode_action(&self, s: &Sample) -> Result<ActionMsg> {
+        let bytes = s.payload().to_bytes();
+        // Fast path for the usual encoding; the general rules otherwise.
+        let f = if *s.encoding() == self.bincode_encoding {
+            Format::Bincode
+        } else {
+            sac_proto::format_for_encoding(&s.encoding().to_string(), &bytes)?
+        };
+        Ok(sac_proto::decode(&bytes, f)?)
+    }
+
+    fn gone_error(&self) -> ClientError {
+        ClientError::ServerGone {
+            server: self.info.server.clone(),
+        }
+    }
+
+    /// Lockstep helper: publishes a state, then waits for the action
+    /// answering it (`seq` equal to this one), discarding other actions.
+    ///
+    /// Errors: [`ClientError::Rejected`] for an error sample carrying this
+    /// `seq` (or no `seq`: a state the server could not even decode),
+    /// [`ClientError::Timeout`] after `timeout`, [`ClientError::ServerGone`].
+    /// The publish-to-action time is recorded for
+    /// [`Session::latency_stats`].
+    pub async fn step(&mut self, seq: u64, t: f64, x: &[f64], q: u16, timeout: Duration) -> Result<ActionMsg> {
+        let sent = Instant::now();
+        self.publish(seq, t, x, q).await?;
+        let deadline = tokio::time::Instant::from_std(sent) + timeout;
+        loop {
+            let ev = tokio::time::timeout_at(deadline, self.next_event())
+                .await
+                .map_err(|_| ClientError::timeout(format!("the action answering seq {seq} on {}", self.id())))??;
+            match ev {
+                Event::Action(a) if a.seq == seq => {
+                    self.latency.push(sent.elapsed());
+                    return Ok(a);
+                }
+                Event::Action(a) => {
+                    tracing::debug!(want = seq, got = a.seq, "discarding an action for another state");
+                }
+                Event::Error(e) if ends_session(e.code) => return Err(self.gone_error()),
+                Event::Error(e) if e.seq.is_none() || e.seq == Some(seq) => return Err(ClientError::Rejected(e)),
+                Event::Error(e) => tracing::debug!(error = %e, "error sample about another state"),
+                Event::ServerGone => return Err(self.gone_error()),
+            }
+        }
+    }
+
+    /// Summary of the round-trip latencies [`Session::step`] measured (from
+    /// publishing the state to receiving its action), in microseconds, over
+    /// the last [`LATENCY_WINDOW`] steps; `count` is the number summarised.
+    pub fn latency_stats(&self) -> Percentiles {
+        self.latency.stats()
+    }
+
+    /// Changes parameters from the next state on (`update` on the control
+    /// key) and returns the full resolved set now in force. An invalid set is
+    /// refused as a whole ([`ClientError::Rejected`] with `invalid_params`).
+    pub async fn update(&self, overrides: Vec<Param>) -> Result<Vec<Param>> {
+        let reply = self
+            .client
+            .control_at(&self.info.keys.control, &ControlRequest::Update { overrides })
+            .await?;
+        Ok(reply.params)
+    }
+
+    /// The session's status (counters, compute and latency percentiles, last
+    /// step) as the server sees it.
+    pub async fn status(&self) -> Result<SessionStatus> {
+        self.client.status_at(&self.info.keys.status).await
+    }
+
+    /// Ends the session (`close` on the control key) and undeclares the
+    /// publisher and subscribers. When the server is already gone only the
+    /// local part is done. The first error is returned, after everything was
+    /// attempted.
+    pub async fn close(self) -> Result<()> {
+        let mut result = if self.gone {
+            Ok(())
+        } else {
+            self.client
+                .control_at(&self.info.keys.control, &ControlRequest::Close)
+                .await
+                .map(|_| ())
+        };
+        let Session {
+            info,
+            publisher,
+            actions,
+            errors,
+            alive,
+            ..
+        } = self;
+        let undeclared = [
+            publisher.undeclare().await,
+            actions.undeclare().await,
+            errors.undeclare().await,
+            alive.undeclare().await,
+        ];
+        for r in undeclared {
+            if let Err(e) = r
+                && result.is_ok()
+            {
+                result = Err(ClientError::zenoh(format!("undeclare session {}", info.session), e));
+            }
+        }
+        result
+    }
+}
+
+/// The last `cap` latencies, in microseconds.
+#[derive(Clone, Debug)]
+pub(crate) struct LatencyRing {
+    samples: Vec<f64>,
+    next: usize,
+    cap: usize,
+}
+
+impl LatencyRing {
+    pub(crate) fn new(cap: usize) -> Self {
+        LatencyRing {
+            samples: Vec::with_capacity(cap),
+            next: 0,
+            cap: cap.max(1),
+        }
+    }
+
+    pub(crate) fn push(&mut self, d: Duration) {
+        self.push_us(d.as_secs_f64() * 1e6);
+    }
+
+    pub(crate) fn push_us(&mut self, us: f64) {
+        if self.samples.len() < self.cap {
+            self.samples.push(us);
+        } else {
+            self.samples[self.next] = us;
+        }
+        self.next = (self.next + 1) % self.cap;
+    }
+
+    /// Nearest-rank percentiles; all zero when empty.
+    pub(crate) fn stats(&self) -> Percentiles {
+        if self.samples.is_empty() {
+            return Percentiles::default();
+        }
+        let mut v = self.samples.clone();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        let rank = |p: f64| v[((p * n as f64).ceil() as usize).clamp(1, n) - 1];
+        Percentiles {
+            count: n as u64,
+            p50: rank(0.50),
+            p90: rank(0.90),
+            p99: rank(0.99),
+            max: v[n - 1],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_ring_percentiles() {
+        let mut r = LatencyRing::new(LATENCY_WINDOW);
+        assert_eq!(r.stats(), Percentiles::default());
+        r.push_us(7.0);
+        let s = r.stats();
+        assert_eq!((s.count, s.p50, s.p90, s.p99, s.max), (1, 7.0, 7.0, 7.0, 7.0));
+        let mut r = LatencyRing::new(LATENCY_WINDOW);
+        for k in (1..=100).rev() {
+            r.push_us(k as f64);
+        }
+        let s = r.stats();
+        assert_eq!((s.count, s.p50, s.p90, s.p99, s.max), (100, 50.0, 90.0, 99.0, 100.0));
+        r.push(Duration::from_millis(2));
+        assert_eq!(r.stats().max, 2000.0);
+    }
+
+    #[test]
+    fn latency_ring_keeps_only_the_last_samples() {
+        let mut r = LatencyRing::new(4);
+        for k in 0..10 {
+            r.push_us(k as f64);
+        }
+        let s = r.stats();
+        assert_eq!(s.count, 4);
+        assert_eq!(s.max, 9.0);
+        assert_eq!(s.p50, 7.0); // of 6, 7, 8, 9
+        assert_eq!(r.samples.len(), 4);
+    }
+}
+
+/// The session's sample handling against hand-written samples put by a
+/// second Zenoh session (no server involved: nothing answers queries).
+#[cfg(test)]
+mod wire_tests {
+    use super::*;
+    use crate::config::ConnectConfig;
+    use sac_proto::{ActionStatus, ErrorCode, SessionKeys};
+
+    const SERVER: &str = "srv-test";
+    const SESSION: &str = "s-test";
+
+    struct Rig {
+        net: zenoh::Session,
+        ns: String,
+        client: Client,
+        token: Option<zenoh::liveliness::LivelinessToken>,
+        states: Subscriber<FifoChannelHandler<Sample>>,
+    }
+
+    async fn setup(state_format: Format) -> (Rig, Session) {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let mut c = zenoh::Config::default();
+        for (k, v) in [
+            ("mode", r#""peer""#.to_owned()),
+            ("listen/endpoints", format!(r#"["tcp/127.0.0.1:{port}"]"#)),
+            ("connect/endpoints", "[]".to_owned()),
+            ("scouting/multicast/enabled", "false".to_owned()),
+        ] {
+            c.insert_json5(k, &v).unwrap();
+        }
+        let net = zenoh::open(c).await.unwrap();
+        let ns = format!("test-wire-{}-{:08x}", std::process::id(), rand::random::<u32>());
+        let token = net
+            .liveliness()
+            .declare_token(keys::server_alive(&ns, SERVER))
+            .await
+            .unwrap();
+        let states = net.declare_subscriber(keys::state(&ns, SESSION)).await.unwrap();
+        let client = Client::connect(ConnectConfig {
+            namespace: ns.clone(),
+            timeout: Duration::from_millis(500),
+            ..ConnectConfig::endpoint(&format!("tcp/127.0.0.1:{port}"))
+        })
+        .await
+        .unwrap();
+        let info = SessionInfo {
+            version: 1,
+            session: SESSION.into(),
+            server: SERVER.into(),
+            model: "m".into(),
+            preset: "p".into(),
+            nx: 2,
+            nu: 1,
+            state_names: vec!["a".into(), "b".into()],
+            control_names: vec!["u".into()],
+            params: vec![],
+            lease_ms: 1000,
+            action_format: Format::Bincode,
+            keys: SessionKeys::new(&ns, SESSION),
+        };
+        let session = Session::open(client.clone(), info, state_format).await.unwrap();
+        // Publish until the network side hears a state: from then on it also
+        // knows the session's subscriptions (declared before the puts).
+        let mut seq = 0;
+        loop {
+            seq += 1;
+            assert!(seq < 200, "the two sessions never connected");
+            session.publish(seq, 0.0, &[0.0, 0.0], 0).await.unwrap();
+            if states.recv_timeout(Duration::from_millis(50)).unwrap().is_some() {
+                break;
+            }
+        }
+        while states.try_recv().unwrap().is_some() {}
+        let rig = Rig {
+            net,
+            ns,
+            client,
+            token: Some(token),
+            states,
+        };
+        (rig, session)
+    }
+
+    fn action(seq: u64) -> ActionMsg {
+        ActionMsg {
+            seq,
+            t0: seq as f64 * 0.5,
+            status: ActionStatus::Applied,
+            u: vec![-3.5],
+            tau: 2.5625,
+            lambda: 0.0625,
+            j_init: 12.5,
+            j_pred: 11.75,
+            dj_dlambda: -24.0,
+            t_calc: 0.015625,
+            compute_us: 850,
+        }
+    }
+
+    impl Rig {
+        async fn put_action(&self, a: &ActionMsg, f: Format) {
+            self.net
+                .put(keys::action(&self.ns, SESSION), sac_proto::encode(a, f))
+                .encoding(f.encoding())
+                .await
+                .unwrap();
+        }
+
+        async fn put_error(&self, e: &ErrorReply) {
+            self.net
+                .put(keys::error(&self.ns, SESSION), sac_proto::encode(e, Format::Json))
+                .encoding(Encoding::APPLICATION_JSON)
+                .await
+                .unwrap();
+        }
+    }
+
+    async fn bounded<T>(f: impl Future<Output = T>) -> T {
+        tokio::time::timeout(Duration::from_secs(10), f)
+            .await
+            .expect("timed out")
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn actions_errors_and_server_loss() {
+        let (mut rig, mut s) = bounded(setup(Format::Bincode)).await;
+        assert_eq!((s.id(), s.server()), (SESSION, SERVER));
+
+        // States go out in bincode with the SAC encoding.
+        s.publish(1000, 2.5, &[0.25, -0.5], 3).await.unwrap();
+        let smp = bounded(rig.states.recv_async()).await.unwrap();
+        assert_eq!(smp.encoding().to_string(), sac_proto::BINCODE_ENCODING);
+        let st: StateMsg = sac_proto::decode(&smp.payload().to_bytes(), Format::Bincode).unwrap();
+        assert_eq!(
+            st,
+            StateMsg {
+                seq: 1000,
+                t: 2.5,
+                x: vec![0.25, -0.5],
+                q: 3
+            }
+        );
+
+        // Actions in either encoding, errors as events.
+        rig.put_action(&action(1), Format::Bincode).await;
+        assert_eq!(bounded(s.next_event()).await.unwrap(), Event::Action(action(1)));
+        rig.put_action(&action(2), Format::Json).await;
+        assert_eq!(bounded(s.next_event()).await.unwrap(), Event::Action(action(2)));
+        let oo = ErrorReply::new(ErrorCode::OutOfOrder, "old").with_seq(2);
+        rig.put_error(&oo).await;
+        assert_eq!(bounded(s.next_event()).await.unwrap(), Event::Error(oo));
+
+        // next_action skips errors that do not end the session.
+        // (When both are queued, actions are served first: so the action is
+        // put only once next_action is waiting.)
+        rig.put_error(&ErrorReply::new(ErrorCode::RateLimited, "slow down").with_seq(3))
+            .await;
+        let (got, ()) = tokio::join!(bounded(s.next_action()), async {
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            rig.put_action(&action(4), Format::Bincode).await;
+        });
+        assert_eq!(got.unwrap(), action(4));
+        assert_eq!(s.error_samples(), 2);
+
+        // step: an error about this state is a rejection...
+        rig.put_error(&ErrorReply::new(ErrorCode::NonFinite, "nan").with_seq(10))
+            .await;
+        match bounded(s.step(10, 1.0, &[0.0, 0.0], 0, Duration::from_secs(5))).await {
+            Err(ClientError::Rejected(e)) => assert_eq!((e.code, e.seq), (ErrorCode::NonFinite, Some(10))),
+            other => panic!("{other:?}"),
+        }
+        // ...older actions are discarded, the matching one is returned...
+        rig.put_action(&action(5), Format::Bincode).await;
+        rig.put_action(&action(12), Format::Bincode).await;
+        let a = bounded(s.step(12, 1.0, &[0.0, 0.0], 0, Duration::from_secs(5)))
+            .await
+            .unwrap();
+        assert_eq!(a.seq, 12);
+        assert_eq!(s.latency_stats().count, 1);
+        // ...and nothing in time is a timeout.
+        let t = Instant::now();
+        assert!(matches!(
+            s.step(13, 1.0, &[0.0, 0.0], 0, Duration::from_millis(200)).await,
+            Err(ClientError::Timeout { .. })
+        ));
+        assert!(t.elapsed() < Duration::from_secs(2));
+
+        // The server's token disappears: waiting ends with ServerGone.
+        drop(rig.token.take());
+        assert_eq!(
+            bounded(s.next_action()).await,
+            Err(ClientError::ServerGone { server: SERVER.into() })
+        );
+        assert!(s.is_server_gone());
+        assert_eq!(bounded(s.next_event()).await.unwrap(), Event::ServerGone);
+        assert!(matches!(
+            bounded(s.step(14, 1.0, &[0.0, 0.0], 0, Duration::from_secs(5))).await,
+            Err(ClientError::ServerGone { .. })
+        ));
+        // Closing a session whose server is gone only cleans up locally.
+        bounded(s.close()).await.unwrap();
+        rig.client.close().await.unwrap();
+        rig.net.close().await.unwrap();
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn json_states_and_unknown_session() {
+        let (rig, mut s) = bounded(setup(Format::Json)).await;
+        s.publish(7, 0.5, &[1.0, f64::INFINITY], 0).await.unwrap();
+        let smp = bounded(rig.states.recv_async()).await.unwrap();
+        assert_eq!(smp.encoding().to_string(), sac_proto::JSON_ENCODING);
+        let st: StateMsg = sac_proto::decode(&smp.payload().to_bytes(), Format::Json).unwrap();
+        assert_eq!((st.seq, st.t, st.x[1]), (7, 0.5, f64::INFINITY));
+
+        // An action queued before the session ends is still delivered.
+        rig.put_action(&action(7), Format::Bincode).await;
+        let gone = ErrorReply::new(ErrorCode::UnknownSession, "closed");
+        rig.put_error(&gone).await;
+        assert_eq!(bounded(s.next_action()).await.unwrap(), action(7));
+        assert_eq!(
+            bounded(s.next_action()).await,
+            Err(ClientError::ServerGone { server: SERVER.into() })
+        );
+        assert_eq!(bounded(s.next_event()).await.unwrap(), Event::ServerGone);
+
+        // A malformed action is a decode error, not a hang.
+        let (rig, mut s) = bounded(setup(Format::Bincode)).await;
+        rig.net
+            .put(keys::action(&rig.ns, SESSION), vec![1u8, 2, 3])
+            .encoding(sac_proto::BINCODE_ENCODING)
+            .await
+            .unwrap();
+        assert!(matches!(bounded(s.next_event()).await, Err(ClientError::Decode(_))));
+        rig.net
+            .put(keys::action(&rig.ns, SESSION), vec![1u8, 2, 3])
+            .encoding("application/x-sac-bincode;v2")
+            .await
+            .unwrap();
+        assert!(matches!(
+            bounded(s.next_event()).await,
+            Err(ClientError::Decode(sac_proto::DecodeError::UnsupportedVersion(_)))
+        ));
+        assert!(format!("{s:?}").contains("s-test"));
+    }
+}
