@@ -22,7 +22,11 @@ struct Replay {
 }
 
 fn replay(id: &str) -> Replay {
-    let c = if id == "cp-740" { sac_cases::case::ic_case(6, 20) } else { case(id).unwrap() };
+    let c = if id == "cp-740" {
+        sac_cases::case::ic_case(6, 20)
+    } else {
+        case(id).unwrap()
+    };
     let trace = run_in_process(&c.setup()).unwrap();
     let states: Vec<(f64, Vec<f64>)> = trace
         .steps
@@ -35,7 +39,11 @@ fn replay(id: &str) -> Replay {
     overrides.push(("terminal".into(), Value::Bool(false)));
     let (entry, preset) = sac_models::resolve(c.model, Some(c.preset), &overrides).unwrap();
     let fresh = move || entry.controller(&preset).unwrap();
-    Replay { states, controller: fresh(), fresh: Box::new(fresh) }
+    Replay {
+        states,
+        controller: fresh(),
+        fresh: Box::new(fresh),
+    }
 }
 
 fn benches(c: &mut Criterion) {
@@ -72,7 +80,8 @@ fn benches(c: &mut Criterion) {
 criterion_group!(step, benches);
 
 fn mean_ns(group: &str, id: &str) -> Option<f64> {
-    let dir = std::env::var("CARGO_TARGET_DIR").unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../target").into());
+    let dir =
+        std::env::var("CARGO_TARGET_DIR").unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../target").into());
     let path = format!("{dir}/criterion/{group}/{id}/new/estimates.json");
     let text = std::fs::read_to_string(path).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
@@ -82,7 +91,10 @@ fn mean_ns(group: &str, id: &str) -> Option<f64> {
 fn main() {
     step();
     Criterion::default().configure_from_args().final_summary();
-    println!("\n{:<11} {:>12} {:>12} {:>8}", "model", "step us", "rollout us", "ratio");
+    println!(
+        "\n{:<11} {:>12} {:>12} {:>8}",
+        "model", "step us", "rollout us", "ratio"
+    );
     for id in CASES {
         if let (Some(s), Some(r)) = (mean_ns(id, "step"), mean_ns(id, "rollout")) {
             println!("{:<11} {:>12.2} {:>12.2} {:>8.2}", id, s * 1e-3, r * 1e-3, s / r);

@@ -127,6 +127,24 @@ impl Trace {
         self.plant.last().expect("a run records at least one sample")
     }
 
+    /// A 64-bit FNV-1a digest of every committed action's bits (u, τ, λ) in
+    /// order: equal digests mean bit-identical action sequences.
+    pub fn actions_digest(&self) -> u64 {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |v: f64| {
+            for b in v.to_bits().to_le_bytes() {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x0100_0000_01b3);
+            }
+        };
+        for (u, tau, lambda) in self.steps.iter().filter_map(|s| s.action.as_ref()) {
+            u.iter().for_each(|v| eat(*v));
+            eat(*tau);
+            eat(*lambda);
+        }
+        h
+    }
+
     /// The committed actions in order, as (u, τ, λ): what "the same actions"
     /// means when two runs are compared.
     pub fn actions(&self) -> Vec<(Vec<f64>, f64, f64)> {

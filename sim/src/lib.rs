@@ -1,1 +1,331 @@
-//! stub
+//! # sac-sim: the remote plant simulator
+//!
+//! A plant simulated with its own integrator (a registry model, optionally with
+//! physical parameters different from the controller's), closing its loop over
+//! Zenoh through `sacd` with the client SDK. Two modes:
+//!
+//! - **lockstep**: each state waits for its action before the plant moves on:
+//!   deterministic, bit-identical to an in-process run, for tests;
+//! - **real time**: the plant runs on the wall clock; actions apply when they
+//!   arrive, the nominal (zero) control applies where none has, and actions
+//!   that arrive after their window are dropped and counted.
+//!
+//! Runs are recorded with `sac-cases`' trace and judged with the same criteria
+//! as `paper-cases`.
+
+#![deny(missing_docs)]
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use sac_cases::{Case, StepRecord, Trace, Verdict};
+use sac_client::proto::{ActionMsg, ActionStatus, Percentiles};
+use sac_client::{ActionSchedule, Client, ClientError, Event, SessionRequest};
+use sac_core::{ControlSource, StepStatus};
+use sac_models::{Metric, Value};
+
+/// How the plant's clock relates to the wall clock.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Wait for every action.
+    Lockstep,
+    /// Run in real time.
+    RealTime,
+}
+
+/// What a plant runs.
+#[derive(Clone, Debug)]
+pub struct PlantSpec {
+    /// The paper case it reproduces, if any (duration, metric, criterion).
+    pub case: Option<Case>,
+    /// Registry model.
+    pub model: String,
+    /// Registry preset (`None`: the model's default).
+    pub preset: Option<String>,
+    /// Overrides of the controller's preset (and the plant's, unless overridden below).
+    pub overrides: Vec<(String, Value)>,
+    /// Overrides for the plant only (e.g. `params.h` for a robustness run).
+    pub plant_overrides: Vec<(String, Value)>,
+    /// The metric the plant integrates.
+    pub metric: Metric,
+    /// Simulated seconds.
+    pub duration: f64,
+    /// Lockstep or real time.
+    pub mode: Mode,
+    /// How long a lockstep step may wait for its action.
+    pub step_timeout: Duration,
+    /// Server to use (`None`: the least loaded).
+    pub server: Option<String>,
+}
+
+impl PlantSpec {
+    /// The spec of a paper case.
+    pub fn for_case(case: Case, mode: Mode) -> Self {
+        PlantSpec {
+            model: case.model.to_string(),
+            preset: Some(case.preset.to_string()),
+            overrides: case.overrides.clone(),
+            plant_overrides: vec![],
+            metric: case.metric.clone(),
+            duration: case.duration,
+            mode,
+            step_timeout: Duration::from_secs(5),
+            server: None,
+            case: Some(case),
+        }
+    }
+}
+
+/// What a run produced.
+#[derive(Debug)]
+pub struct PlantReport {
+    /// The session it used.
+    pub session: String,
+    /// The server that hosted it.
+    pub server: String,
+    /// The recorded run (step `compute_ns` holds the state-to-action round trip).
+    pub trace: Trace,
+    /// The case's verdict, when running a case.
+    pub verdict: Option<Verdict>,
+    /// State-to-action round trips, µs.
+    pub rtt_us: Percentiles,
+    /// Actions inserted whole, partly late, and dropped as late.
+    pub applied: u64,
+    /// Actions that arrived after their window started (applied from arrival).
+    pub partly_late: u64,
+    /// Actions that arrived after their window ended (dropped).
+    pub late: u64,
+    /// Error samples the server sent.
+    pub errors: u64,
+}
+
+impl PlantReport {
+    /// Whether the run counts as a success: the case's criterion held (or, with
+    /// no case, the run finished without errors).
+    pub fn success(&self) -> bool {
+        match &self.verdict {
+            Some(v) => v.pass,
+            None => self.errors == 0,
+        }
+    }
+}
+
+/// Why a run stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The server or the network.
+    #[error(transparent)]
+    Client(#[from] ClientError),
+    /// The preset does not build a plant.
+    #[error(transparent)]
+    Preset(#[from] sac_models::PresetError),
+    /// The plant's integration failed.
+    #[error("plant: {0}")]
+    Plant(#[from] sac_core::SacError),
+}
+
+/// The SDK's schedule as the control a `sac-core` plant applies.
+struct Applied<'a>(&'a ActionSchedule);
+
+impl ControlSource for Applied<'_> {
+    fn control(&self, t: f64, u: &mut [f64]) {
+        self.0.control(t, u);
+    }
+    fn switches(&self, a: f64, b: f64, f: &mut dyn FnMut(f64)) {
+        self.0.switch_times(a, b, f);
+    }
+}
+
+fn status_in(s: ActionStatus) -> StepStatus {
+    match s {
+        ActionStatus::Applied => StepStatus::Applied,
+        ActionStatus::Deferred => StepStatus::Deferred,
+        ActionStatus::NoImprovement => StepStatus::NoImprovement,
+        ActionStatus::NoDescent => StepStatus::NoDescent,
+        ActionStatus::Terminal => StepStatus::Terminal,
+    }
+}
+
+fn record(a: &ActionMsg, x: &[f64], q: u16, rtt: Duration) -> StepRecord {
+    StepRecord {
+        t0: a.t0,
+        x: x.to_vec(),
+        q,
+        status: status_in(a.status),
+        action: (!a.u.is_empty()).then(|| (a.u.clone(), a.tau, a.lambda)),
+        j_init: a.j_init,
+        j_pred: a.j_pred,
+        dj_dlambda: a.dj_dlambda,
+        iterations: 0,
+        compute_ns: rtt.as_nanos() as u64,
+    }
+}
+
+fn to_proto(v: &Value) -> sac_client::proto::Value {
+    use sac_client::proto::Value as W;
+    match v {
+        Value::Num(x) => W::Num(*x),
+        Value::List(x) => W::List(x.clone()),
+        Value::Text(s) => W::Text(s.clone()),
+        Value::Bool(b) => W::Bool(*b),
+    }
+}
+
+fn percentiles(mut v: Vec<f64>) -> Percentiles {
+    if v.is_empty() {
+        return Percentiles {
+            count: 0,
+            p50: 0.0,
+            p90: 0.0,
+            p99: 0.0,
+            max: 0.0,
+        };
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |p: f64| v[((p / 100.0) * (v.len() - 1) as f64).round() as usize];
+    Percentiles {
+        count: v.len() as u64,
+        p50: at(50.0),
+        p90: at(90.0),
+        p99: at(99.0),
+        max: v[v.len() - 1],
+    }
+}
+
+/// Runs one plant against a server through `client`.
+pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport, SimError> {
+    let started = Instant::now();
+    let (entry, preset) = sac_models::resolve(&spec.model, spec.preset.as_deref(), &spec.overrides)?;
+    let mut plant_preset = preset.clone();
+    plant_preset.apply(&spec.plant_overrides)?;
+    let mut plant = entry.plant(&plant_preset, &spec.metric)?;
+
+    let mut req = SessionRequest::new(spec.model.clone());
+    if let Some(p) = &spec.preset {
+        req = req.preset(p.clone());
+    }
+    for (k, v) in &spec.overrides {
+        req = req.set(k.clone(), to_proto(v));
+    }
+    // t_calc is part of the math: a lockstep run keeps the preset's, so it is
+    // reproducible; a real-time plant lets the server keep it above its latency.
+    req = req.set("server.adapt_t_calc", spec.mode == Mode::RealTime);
+    if let Some(s) = &spec.server {
+        req = req.server(s.clone());
+    }
+    let mut session = client.create(req).await?;
+    let info = session.info().clone();
+    let nu = info.nu as usize;
+    let ts = preset.sac.sample_time;
+    let n = (spec.duration / ts).round() as u64;
+
+    let mut trace = Trace {
+        state_names: info.state_names.clone(),
+        control_names: info.control_names.clone(),
+        angles: entry.info.states.iter().map(|s| s.angle).collect(),
+        ..Trace::default()
+    };
+    trace.plant.push(sac_cases::PlantSample {
+        t: plant.time(),
+        q: plant.location(),
+        x: plant.state().to_vec(),
+        u: vec![0.0; nu],
+    });
+    let mut schedule = ActionSchedule::new(nu);
+    let mut rtts = Vec::with_capacity(n as usize);
+    let mut errors = 0;
+    let mut x = vec![0.0; plant.state_dim()];
+
+    match spec.mode {
+        Mode::Lockstep => {
+            for k in 0..n {
+                let t = k as f64 * ts;
+                x.copy_from_slice(plant.state());
+                let q = plant.location();
+                let tic = Instant::now();
+                let a = match session.step(k + 1, t, &x, q, spec.step_timeout).await {
+                    Ok(a) => a,
+                    Err(ClientError::Rejected(_)) => {
+                        errors += 1;
+                        plant.advance((k + 1) as f64 * ts, &Applied(&schedule))?;
+                        trace.record_plant(&*plant);
+                        continue;
+                    }
+                    Err(e) => return Err(e.into()),
+                };
+                let rtt = tic.elapsed();
+                rtts.push(rtt.as_secs_f64() * 1e6);
+                schedule.insert(&a, t);
+                trace.steps.push(record(&a, &x, q, rtt));
+                let end = plant.advance((k + 1) as f64 * ts, &Applied(&schedule))?;
+                trace.events += end.events;
+                trace.zeno |= end.zeno;
+                trace.grazing |= end.grazing;
+                trace.record_plant(&*plant);
+                schedule.prune_before(t);
+            }
+        }
+        Mode::RealTime => {
+            let epoch = tokio::time::Instant::now();
+            let mut sent: VecDeque<(u64, Instant, Vec<f64>, u16)> = VecDeque::new();
+            for k in 0..n {
+                let t = k as f64 * ts;
+                let tick = epoch + Duration::from_secs_f64(t);
+                tokio::time::sleep_until(tick).await;
+                x.copy_from_slice(plant.state());
+                let q = plant.location();
+                session.publish(k + 1, t, &x, q).await?;
+                sent.push_back((k + 1, Instant::now(), x.clone(), q));
+                if sent.len() > 256 {
+                    sent.pop_front();
+                }
+                // Take actions as they come until the next sample is due.
+                let next = epoch + Duration::from_secs_f64((k + 1) as f64 * ts);
+                loop {
+                    tokio::select! {
+                        ev = session.next_event() => match ev? {
+                            Event::Action(a) => {
+                                let now = t + (tokio::time::Instant::now() - tick).as_secs_f64().min(ts);
+                                schedule.insert(&a, now);
+                                if let Some((_, at, xs, qs)) = sent.iter().find(|(s, ..)| *s == a.seq) {
+                                    let rtt = at.elapsed();
+                                    rtts.push(rtt.as_secs_f64() * 1e6);
+                                    trace.steps.push(record(&a, xs, *qs, rtt));
+                                }
+                            }
+                            Event::Error(_) => errors += 1,
+                            Event::ServerGone => {
+                                return Err(ClientError::ServerGone { server: info.server.clone() }.into());
+                            }
+                        },
+                        _ = tokio::time::sleep_until(next) => break,
+                    }
+                }
+                let end = plant.advance((k + 1) as f64 * ts, &Applied(&schedule))?;
+                trace.events += end.events;
+                trace.zeno |= end.zeno;
+                trace.grazing |= end.grazing;
+                trace.record_plant(&*plant);
+                schedule.prune_before(t);
+            }
+        }
+    }
+    trace.metric = plant.metric();
+    trace.wall_s = started.elapsed().as_secs_f64();
+    let (applied, partly_late, late) = (schedule.applied(), schedule.partly_late(), schedule.late());
+    let errors = errors.max(session.error_samples());
+    let session_id = info.session.clone();
+    let _ = session.close().await;
+    let verdict = spec.case.as_ref().map(|c| c.judge(&trace));
+    Ok(PlantReport {
+        session: session_id,
+        server: info.server,
+        trace,
+        verdict,
+        rtt_us: percentiles(rtts),
+        applied,
+        partly_late,
+        late,
+        errors,
+    })
+}

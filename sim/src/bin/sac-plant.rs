@@ -1,0 +1,263 @@
+//! `sac-plant`: simulates plants controlled over Zenoh by `sacd`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Parser, ValueEnum};
+use sac_cases::{plot, report};
+use sac_client::{Client, CommonArgs, ConnectConfig};
+use sac_models::Value;
+use sac_sim::{Mode, PlantReport, PlantSpec, run_plant};
+use tracing_subscriber::EnvFilter;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum RunMode {
+    /// Wait for each action (deterministic; what the tests use).
+    Lockstep,
+    /// Run on the wall clock; late actions are dropped and counted.
+    Realtime,
+}
+
+/// Simulate a plant (a registry model with its own integrator) whose controller
+/// runs in sacd, over Zenoh.
+///
+/// `--case ID` runs one of the paper's cases (cp-10hz, cp-1khz, pendubot,
+/// acrobot, diff-drive, cp-740/I/J) and judges it like `paper-cases`; or give
+/// `--model` (and `--preset`). The exit code is 0 only when every plant meets
+/// its case's success criterion (without a case: finishes without errors).
+/// Writes the trajectory as CSV and an SVG plot, and prints a summary with the
+/// state-to-action round-trip percentiles.
+#[derive(Parser, Debug)]
+#[command(name = "sac-plant", version, about, long_about)]
+struct Args {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Paper case to run.
+    #[arg(long, conflicts_with = "model")]
+    case: Option<String>,
+    /// Registry model to run (instead of a case).
+    #[arg(long)]
+    model: Option<String>,
+    /// Registry preset of --model (default: the model's first).
+    #[arg(long, requires = "model")]
+    preset: Option<String>,
+    /// Override a preset field for controller and plant, KEY=VALUE (repeatable),
+    /// e.g. `--set sac.horizon=0.3`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Override a field for the plant only (robustness), e.g. `--plant-set params.h=2.1`.
+    #[arg(long = "plant-set", value_name = "KEY=VALUE")]
+    plant_sets: Vec<String>,
+    /// Simulated seconds (default: the case's, or 10).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Lockstep or real time.
+    #[arg(long = "run", value_enum, default_value_t = RunMode::Lockstep)]
+    run: RunMode,
+    /// Plants to run at once in this process, each with its own session.
+    #[arg(long, default_value_t = 1)]
+    count: usize,
+    /// Server to use (default: the least loaded live one).
+    #[arg(long)]
+    server: Option<String>,
+    /// How long to wait for a server to appear, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    wait_s: f64,
+    /// How long a lockstep step waits for its action, ms.
+    #[arg(long, default_value_t = 5000)]
+    step_timeout_ms: u64,
+    /// Directory for CSVs and plots.
+    #[arg(long, default_value = "out/sac-plant")]
+    out: PathBuf,
+    /// Write no CSV and no plot.
+    #[arg(long)]
+    no_files: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_value(v: &str) -> Value {
+    match v {
+        "true" | "false" => Value::Bool(v == "true"),
+        _ => match v.parse::<f64>() {
+            Ok(x) => Value::Num(x),
+            Err(_) => match v.strip_prefix('[').and_then(|s| s.strip_suffix(']')) {
+                Some(inner) => Value::List(inner.split(',').filter_map(|s| s.trim().parse().ok()).collect()),
+                None => Value::Text(v.to_string()),
+            },
+        },
+    }
+}
+
+fn parse_sets(sets: &[String]) -> Result<Vec<(String, Value)>, String> {
+    sets.iter()
+        .map(|s| {
+            s.split_once('=')
+                .map(|(k, v)| (k.to_string(), parse_value(v)))
+                .ok_or_else(|| format!("expected KEY=VALUE, got {s:?}"))
+        })
+        .collect()
+}
+
+fn summary_json(i: usize, r: &PlantReport) -> serde_json::Value {
+    serde_json::json!({
+        "plant": i,
+        "session": r.session,
+        "server": r.server,
+        "success": r.success(),
+        "cost": r.trace.metric,
+        "steps": r.trace.steps.len(),
+        "rtt_us": { "p50": r.rtt_us.p50, "p90": r.rtt_us.p90, "p99": r.rtt_us.p99, "max": r.rtt_us.max },
+        "applied": r.applied, "partly_late": r.partly_late, "late": r.late, "errors": r.errors,
+        "wall_s": r.trace.wall_s,
+        "actions_digest": format!("{:016x}", r.trace.actions_digest()),
+        "checks": r.verdict.as_ref().map(|v| v.checks.clone()).unwrap_or_default(),
+    })
+}
+
+async fn run(args: Args) -> Result<bool, String> {
+    let sets = parse_sets(&args.sets)?;
+    let plant_sets = parse_sets(&args.plant_sets)?;
+    let mode = if args.run == RunMode::Lockstep {
+        Mode::Lockstep
+    } else {
+        Mode::RealTime
+    };
+    let mut spec = match (&args.case, &args.model) {
+        (Some(id), _) => PlantSpec::for_case(sac_cases::case(id).ok_or_else(|| format!("unknown case {id:?}"))?, mode),
+        (None, Some(m)) => PlantSpec {
+            case: None,
+            model: m.clone(),
+            preset: args.preset.clone(),
+            overrides: vec![],
+            plant_overrides: vec![],
+            metric: Default::default(),
+            duration: 10.0,
+            mode,
+            step_timeout: Duration::from_secs(5),
+            server: None,
+        },
+        (None, None) => return Err("give --case or --model (see --help)".into()),
+    };
+    spec.overrides.extend(sets);
+    if let Some(c) = spec.case.as_mut() {
+        c.overrides = spec.overrides.clone();
+    }
+    spec.plant_overrides = plant_sets;
+    if let Some(d) = args.duration {
+        spec.duration = d;
+        if let Some(c) = spec.case.as_mut() {
+            c.duration = d;
+        }
+    }
+    spec.step_timeout = Duration::from_millis(args.step_timeout_ms);
+    spec.server = args.server.clone();
+
+    let client = Client::connect(ConnectConfig::from(&args.common))
+        .await
+        .map_err(|e| e.to_string())?;
+    let server = client
+        .wait_for_server(Duration::from_secs_f64(args.wait_s))
+        .await
+        .map_err(|e| e.to_string())?;
+    if !args.json {
+        eprintln!(
+            "server {} is up ({} sessions); running {} plant(s), {:?}",
+            server.server, server.sessions, args.count, mode
+        );
+    }
+    let mut tasks = Vec::new();
+    for _ in 0..args.count {
+        let (c, s) = (client.clone(), spec.clone());
+        tasks.push(tokio::spawn(async move { run_plant(&c, &s).await }));
+    }
+    let mut all_ok = true;
+    let mut json = Vec::new();
+    for (i, t) in tasks.into_iter().enumerate() {
+        let r = match t.await.map_err(|e| e.to_string())? {
+            Ok(r) => r,
+            Err(e) => {
+                all_ok = false;
+                eprintln!("plant {i}: {e}");
+                json.push(serde_json::json!({ "plant": i, "success": false, "error": e.to_string() }));
+                continue;
+            }
+        };
+        all_ok &= r.success();
+        if !args.no_files && (i == 0 || args.count <= 4) {
+            let id = match &args.case {
+                Some(c) => c.replace('/', "_"),
+                None => spec.model.clone(),
+            };
+            let id = if args.count > 1 { format!("{id}-{i}") } else { id };
+            if let Err(e) = report::write_csv(&args.out, &id, &r.trace) {
+                eprintln!("plant {i}: cannot write CSV: {e}");
+            }
+            let title = format!(
+                "{id} over the network ({:?}): {}",
+                mode,
+                if r.success() { "success" } else { "FAILED" }
+            );
+            if let Err(e) = plot::trace(&args.out.join(format!("{id}.svg")), &title, &r.trace) {
+                eprintln!("plant {i}: cannot plot: {e}");
+            }
+        }
+        if args.json {
+            json.push(summary_json(i, &r));
+        } else {
+            println!(
+                "plant {i}: session {} on {}: {} — cost {:.1}, {} steps, round trip p50 {:.0} us p99 {:.0} us, late {} (partly {}), errors {}, {:.2} s",
+                r.session,
+                r.server,
+                if r.success() { "success" } else { "FAILED" },
+                r.trace.metric,
+                r.trace.steps.len(),
+                r.rtt_us.p50,
+                r.rtt_us.p99,
+                r.late,
+                r.partly_late,
+                r.errors,
+                r.trace.wall_s
+            );
+            if let Some(v) = &r.verdict {
+                for c in &v.checks {
+                    println!("  {c}");
+                }
+            }
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&json).unwrap_or_default());
+    }
+    let _ = client.close().await;
+    Ok(all_ok)
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("warn")))
+        .with_writer(std::io::stderr)
+        .init();
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("sac-plant: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match rt.block_on(run(args)) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("sac-plant: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
