@@ -183,6 +183,12 @@ impl ServerConfig {
         set(&mut c, "transport/link/tx/lease", z.lease_ms.to_string())?;
         // Stamp actions with HLC timestamps (the wire promises a server timestamp).
         set(&mut c, "timestamping/enabled", "true".into())?;
+        // Many sessions publish at once: give the action priority room for a
+        // burst (zenoh's default is 2 batches) and wait a little before dropping.
+        // Actions are droppable so a stalled client cannot block a compute thread.
+        set(&mut c, "transport/link/tx/queue/size/real_time", "16".into())?;
+        set(&mut c, "transport/link/tx/queue/size/data", "16".into())?;
+        set(&mut c, "transport/link/tx/queue/congestion_control/drop/wait_before_drop", "20000".into())?;
         // Reconnect to a restarted router quickly instead of backing off to 4 s.
         set(
             &mut c,

@@ -177,12 +177,13 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
     let format = req.action_format.unwrap_or(Format::Bincode);
     let z = |e: zenoh::Error| ErrorReply::new(ErrorCode::Internal, format!("zenoh: {e}"));
     // Drop, not Block: a stalled client must never stall a compute thread.
+    // Not express: under load zenoh batches actions instead of queueing one
+    // batch per action (its queues hold only a few batches).
     let action_pub = shared
         .zenoh
         .declare_publisher(keys::action(&shared.ns, &id))
         .congestion_control(CongestionControl::Drop)
         .priority(Priority::RealTime)
-        .express(true)
         .await
         .map_err(z)?;
     let error_pub = shared

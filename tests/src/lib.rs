@@ -34,25 +34,38 @@ pub fn bin_dir() -> PathBuf {
 /// A workspace binary by name, built by `cargo test --workspace`.
 pub fn bin(name: &str) -> PathBuf {
     let p = bin_dir().join(name);
-    assert!(p.exists(), "{} is not built; run the tests with `cargo test --workspace --release`", p.display());
+    assert!(
+        p.exists(),
+        "{} is not built; run the tests with `cargo test --workspace --release`",
+        p.display()
+    );
     p
 }
 
 /// The workspace root.
 pub fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
 }
 
 /// A free TCP port on 127.0.0.1 (bound, read, released).
 pub fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("free port")
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("free port")
 }
 
 static NEXT: AtomicU32 = AtomicU32::new(0);
 
 /// A namespace no other test or run uses.
 pub fn unique_ns(test: &str) -> String {
-    let t: String = test.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect();
+    let t: String = test
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .collect();
     format!("t{}-{}-{}", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed), t)
 }
 
@@ -72,7 +85,11 @@ impl Proc {
     pub fn spawn(name: &str, mut cmd: Command) -> Proc {
         let dir = std::env::temp_dir().join("sac-e2e-logs");
         std::fs::create_dir_all(&dir).expect("log dir");
-        let log = dir.join(format!("{name}-{}-{}.log", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed)));
+        let log = dir.join(format!(
+            "{name}-{}-{}.log",
+            std::process::id(),
+            NEXT.fetch_add(1, Ordering::Relaxed)
+        ));
         let f = std::fs::File::create(&log).expect("log file");
         let child = cmd
             .stdout(Stdio::from(f.try_clone().expect("log")))
@@ -80,7 +97,11 @@ impl Proc {
             .stdin(Stdio::null())
             .spawn()
             .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
-        Proc { child, name: name.to_string(), log }
+        Proc {
+            child,
+            name: name.to_string(),
+            log,
+        }
     }
 
     /// The process id.
@@ -90,7 +111,10 @@ impl Proc {
 
     /// Sends a signal by PID.
     pub fn signal(&self, sig: &str) {
-        let _ = Command::new("kill").arg(format!("-{sig}")).arg(self.pid().to_string()).status();
+        let _ = Command::new("kill")
+            .arg(format!("-{sig}"))
+            .arg(self.pid().to_string())
+            .status();
     }
 
     /// Waits for the process to exit, up to `secs`.
@@ -152,9 +176,18 @@ impl Daemon {
     /// Spawns `sacd` without waiting for it.
     pub fn spawn(ns: &str, endpoint: &str, id: &str, extra: &[&str]) -> Daemon {
         let mut cmd = Command::new(bin("sacd"));
-        cmd.args(["--namespace", ns, "--id", id, "--listen", endpoint]).args(extra);
-        cmd.env("RUST_LOG", std::env::var("SACD_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()));
-        Daemon { proc: Proc::spawn("sacd", cmd), endpoint: endpoint.to_string(), ns: ns.to_string(), id: id.to_string() }
+        cmd.args(["--namespace", ns, "--id", id, "--listen", endpoint])
+            .args(extra);
+        cmd.env(
+            "RUST_LOG",
+            std::env::var("SACD_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()),
+        );
+        Daemon {
+            proc: Proc::spawn("sacd", cmd),
+            endpoint: endpoint.to_string(),
+            ns: ns.to_string(),
+            id: id.to_string(),
+        }
     }
 
     /// Waits until the daemon answers its status query.
@@ -171,7 +204,11 @@ impl Daemon {
                     }
                 }
             }
-            assert!(Instant::now() < deadline, "sacd did not become ready; log:\n{}", self.proc.log_text());
+            assert!(
+                Instant::now() < deadline,
+                "sacd did not become ready; log:\n{}",
+                self.proc.log_text()
+            );
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
     }
@@ -192,7 +229,10 @@ pub fn client_config(endpoint: &str) -> zenoh::Config {
         ("connect/endpoints", format!("[\"{endpoint}\"]")),
         ("scouting/multicast/enabled", "false".to_string()),
         ("transport/link/tx/lease", "1000".to_string()),
-        ("connect/retry", "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2}".to_string()),
+        (
+            "connect/retry",
+            "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2}".to_string(),
+        ),
     ] {
         c.insert_json5(k, &v).unwrap_or_else(|e| panic!("{k}: {e}"));
     }
@@ -228,11 +268,18 @@ pub mod raw {
     impl Raw {
         /// Connects to `endpoint`.
         pub async fn connect(endpoint: &str, ns: &str) -> Raw {
-            Raw { z: crate::client_session(endpoint).await, ns: ns.to_string() }
+            Raw {
+                z: crate::client_session(endpoint).await,
+                ns: ns.to_string(),
+            }
         }
 
         /// A get with an optional JSON payload; the first reply, decoded.
-        pub async fn get<T: serde::de::DeserializeOwned>(&self, key: &str, payload: Option<Vec<u8>>) -> Option<Reply<T>> {
+        pub async fn get<T: serde::de::DeserializeOwned>(
+            &self,
+            key: &str,
+            payload: Option<Vec<u8>>,
+        ) -> Option<Reply<T>> {
             let mut g = self.z.get(key).timeout(Duration::from_secs(5));
             if let Some(p) = payload {
                 g = g.payload(p).encoding(Encoding::APPLICATION_JSON);
@@ -258,7 +305,13 @@ pub mod raw {
         }
 
         /// Creates a session on `server`.
-        pub async fn create(&self, server: &str, model: &str, preset: Option<&str>, overrides: Vec<Param>) -> Reply<SessionInfo> {
+        pub async fn create(
+            &self,
+            server: &str,
+            model: &str,
+            preset: Option<&str>,
+            overrides: Vec<Param>,
+        ) -> Reply<SessionInfo> {
             let req = CreateRequest {
                 version: sac_proto::PROTOCOL_VERSION,
                 model: model.into(),
@@ -274,12 +327,18 @@ pub mod raw {
         /// Creates a session from a full request.
         pub async fn create_with(&self, server: &str, req: &CreateRequest) -> Reply<SessionInfo> {
             let payload = codec::encode(req, Format::Json);
-            self.get(&keys::sessions(&self.ns, server), Some(payload)).await.expect("the server replies to a create")
+            self.get(&keys::sessions(&self.ns, server), Some(payload))
+                .await
+                .expect("the server replies to a create")
         }
 
         /// Sends a control request.
         pub async fn control(&self, session: &str, req: &ControlRequest) -> Option<Reply<ControlReply>> {
-            self.get(&keys::control(&self.ns, session), Some(codec::encode(req, Format::Json))).await
+            self.get(
+                &keys::control(&self.ns, session),
+                Some(codec::encode(req, Format::Json)),
+            )
+            .await
         }
 
         /// Subscribes to a key with a FIFO handler.
@@ -289,13 +348,21 @@ pub mod raw {
 
         /// Puts raw bytes with an encoding.
         pub async fn put_raw(&self, key: &str, bytes: Vec<u8>, encoding: &str) {
-            self.z.put(key, bytes).encoding(encoding.to_string()).await.expect("put");
+            self.z
+                .put(key, bytes)
+                .encoding(encoding.to_string())
+                .await
+                .expect("put");
         }
 
         /// Puts a state in bincode.
         pub async fn put_state(&self, session: &str, s: &StateMsg) {
-            self.put_raw(&keys::state(&self.ns, session), codec::encode(s, Format::Bincode), codec::BINCODE_ENCODING)
-                .await;
+            self.put_raw(
+                &keys::state(&self.ns, session),
+                codec::encode(s, Format::Bincode),
+                codec::BINCODE_ENCODING,
+            )
+            .await;
         }
     }
 }
@@ -325,8 +392,14 @@ pub mod healthy {
         pub async fn start(endpoint: &str, ns: &str, server: &str, pace: Duration) -> Healthy {
             let raw = Raw::connect(endpoint, ns).await;
             let (entry, preset) = sac_models::resolve("cart-pendulum-reduced", Some("paper-1khz"), &[]).unwrap();
-            let over = vec![Param { key: "server.adapt_t_calc".into(), value: Value::Bool(false) }];
-            let info = raw.create(server, "cart-pendulum-reduced", Some("paper-1khz"), over).await.expect("healthy session");
+            let over = vec![Param {
+                key: "server.adapt_t_calc".into(),
+                value: Value::Bool(false),
+            }];
+            let info = raw
+                .create(server, "cart-pendulum-reduced", Some("paper-1khz"), over)
+                .await
+                .expect("healthy session");
             let actions = raw.subscribe(&info.keys.action).await;
             let stop = Arc::new(AtomicBool::new(false));
             let flag = stop.clone();
@@ -339,7 +412,16 @@ pub mod healthy {
                 while !flag.load(Ordering::Relaxed) {
                     let t = k as f64 * ts;
                     let x = plant.state().to_vec();
-                    raw.put_state(&info.session, &StateMsg { seq: k + 1, t, x: x.clone(), q: 0 }).await;
+                    raw.put_state(
+                        &info.session,
+                        &StateMsg {
+                            seq: k + 1,
+                            t,
+                            x: x.clone(),
+                            q: 0,
+                        },
+                    )
+                    .await;
                     local.step(t, &x, 0, &mut out).unwrap();
                     let sample = tokio::time::timeout(Duration::from_secs(5), actions.recv_async())
                         .await
@@ -348,7 +430,11 @@ pub mod healthy {
                     let a: ActionMsg = codec::decode(&sample.payload().to_bytes(), codec::Format::Bincode)
                         .map_err(|e| e.to_string())?;
                     if a.seq != k + 1 {
-                        return Err(format!("healthy session: action answers seq {} instead of {}", a.seq, k + 1));
+                        return Err(format!(
+                            "healthy session: action answers seq {} instead of {}",
+                            a.seq,
+                            k + 1
+                        ));
                     }
                     let same = if out.has_applied {
                         a.tau.to_bits() == out.applied.tau.to_bits()
@@ -359,7 +445,9 @@ pub mod healthy {
                     if !same {
                         return Err(format!("healthy session: wrong action at step {k}"));
                     }
-                    plant.advance((k + 1) as f64 * ts, &ScheduleOf(&*local)).map_err(|e| e.to_string())?;
+                    plant
+                        .advance((k + 1) as f64 * ts, &ScheduleOf(&*local))
+                        .map_err(|e| e.to_string())?;
                     k += 1;
                     tokio::time::sleep(pace).await;
                 }

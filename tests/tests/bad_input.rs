@@ -37,16 +37,25 @@ impl Setup {
     /// and that the healthy session verified actions all along.
     async fn finish(self) {
         tokio::time::sleep(Duration::from_millis(300)).await;
-        let st: Option<Result<ServerStatus, ErrorReply>> = self.raw.get(&keys::server_status(&self.d.ns, &self.d.id), None).await;
+        let st: Option<Result<ServerStatus, ErrorReply>> =
+            self.raw.get(&keys::server_status(&self.d.ns, &self.d.id), None).await;
         assert!(matches!(st, Some(Ok(_))), "the daemon stopped answering");
         let verified = within!(10, self.healthy.finish());
         assert!(verified >= 50, "the healthy session verified only {verified} actions");
         let mut d = self.d;
-        assert!(d.proc.child.try_wait().unwrap().is_none(), "sacd exited:\n{}", d.proc.log_text());
+        assert!(
+            d.proc.child.try_wait().unwrap().is_none(),
+            "sacd exited:\n{}",
+            d.proc.log_text()
+        );
     }
 
     async fn victim(&self) -> (sac_proto::SessionInfo, sac_e2e::raw::Sub) {
-        let info = self.raw.create(&self.d.id, "cart-pendulum-reduced", None, vec![]).await.expect("victim session");
+        let info = self
+            .raw
+            .create(&self.d.id, "cart-pendulum-reduced", None, vec![])
+            .await
+            .expect("victim session");
         let errors = self.raw.subscribe(&info.keys.error).await;
         (info, errors)
     }
@@ -61,10 +70,14 @@ async fn next_error(errors: &sac_e2e::raw::Sub) -> ErrorReply {
 async fn malformed_payloads_get_malformed() {
     let s = setup("malformed", None).await;
     let (info, errors) = s.victim().await;
-    s.raw.put_raw(&info.keys.state, vec![1, 2, 3], codec::BINCODE_ENCODING).await;
+    s.raw
+        .put_raw(&info.keys.state, vec![1, 2, 3], codec::BINCODE_ENCODING)
+        .await;
     assert_eq!(next_error(&errors).await.code, ErrorCode::Malformed);
     tokio::time::sleep(Duration::from_millis(150)).await; // past the error throttle
-    s.raw.put_raw(&info.keys.state, b"{\"seq\": 1, \"t\": ".to_vec(), codec::JSON_ENCODING).await;
+    s.raw
+        .put_raw(&info.keys.state, b"{\"seq\": 1, \"t\": ".to_vec(), codec::JSON_ENCODING)
+        .await;
     assert_eq!(next_error(&errors).await.code, ErrorCode::Malformed);
     tokio::time::sleep(Duration::from_millis(150)).await;
     s.raw.put_raw(&info.keys.state, b"hello".to_vec(), "text/plain").await;
@@ -76,12 +89,32 @@ async fn malformed_payloads_get_malformed() {
 async fn wrong_dimensions_get_dimension_mismatch() {
     let s = setup("dimension", None).await;
     let (info, errors) = s.victim().await;
-    s.raw.put_state(&info.session, &StateMsg { seq: 1, t: 0.0, x: vec![1.0, 2.0, 3.0], q: 0 }).await;
+    s.raw
+        .put_state(
+            &info.session,
+            &StateMsg {
+                seq: 1,
+                t: 0.0,
+                x: vec![1.0, 2.0, 3.0],
+                q: 0,
+            },
+        )
+        .await;
     let e = next_error(&errors).await;
     assert_eq!(e.code, ErrorCode::DimensionMismatch);
     assert_eq!(e.seq, Some(1));
     tokio::time::sleep(Duration::from_millis(150)).await;
-    s.raw.put_state(&info.session, &StateMsg { seq: 2, t: 0.0, x: vec![1.0, 2.0], q: 5 }).await;
+    s.raw
+        .put_state(
+            &info.session,
+            &StateMsg {
+                seq: 2,
+                t: 0.0,
+                x: vec![1.0, 2.0],
+                q: 5,
+            },
+        )
+        .await;
     assert_eq!(next_error(&errors).await.code, ErrorCode::DimensionMismatch);
     s.finish().await;
 }
@@ -91,13 +124,43 @@ async fn nan_and_infinite_states_get_non_finite() {
     let s = setup("nan", None).await;
     let (info, errors) = s.victim().await;
     let actions = s.raw.subscribe(&info.keys.action).await;
-    s.raw.put_state(&info.session, &StateMsg { seq: 1, t: 0.0, x: vec![f64::NAN, 0.0], q: 0 }).await;
+    s.raw
+        .put_state(
+            &info.session,
+            &StateMsg {
+                seq: 1,
+                t: 0.0,
+                x: vec![f64::NAN, 0.0],
+                q: 0,
+            },
+        )
+        .await;
     assert_eq!(next_error(&errors).await.code, ErrorCode::NonFinite);
     tokio::time::sleep(Duration::from_millis(150)).await;
-    s.raw.put_state(&info.session, &StateMsg { seq: 2, t: f64::INFINITY, x: vec![0.0, 0.0], q: 0 }).await;
+    s.raw
+        .put_state(
+            &info.session,
+            &StateMsg {
+                seq: 2,
+                t: f64::INFINITY,
+                x: vec![0.0, 0.0],
+                q: 0,
+            },
+        )
+        .await;
     assert_eq!(next_error(&errors).await.code, ErrorCode::NonFinite);
     // The session itself is not poisoned: a good state still gets an action.
-    s.raw.put_state(&info.session, &StateMsg { seq: 3, t: 0.0, x: vec![3.0, 0.0], q: 0 }).await;
+    s.raw
+        .put_state(
+            &info.session,
+            &StateMsg {
+                seq: 3,
+                t: 0.0,
+                x: vec![3.0, 0.0],
+                q: 0,
+            },
+        )
+        .await;
     within!(5, actions.recv_async()).unwrap();
     s.finish().await;
 }
@@ -107,7 +170,11 @@ async fn unknown_models_and_presets_are_refused() {
     let s = setup("unknown-model", None).await;
     let e = s.raw.create(&s.d.id, "warp-drive", None, vec![]).await.unwrap_err();
     assert_eq!(e.code, ErrorCode::UnknownModel);
-    let e = s.raw.create(&s.d.id, "pendubot", Some("nope"), vec![]).await.unwrap_err();
+    let e = s
+        .raw
+        .create(&s.d.id, "pendubot", Some("nope"), vec![])
+        .await
+        .unwrap_err();
     assert_eq!(e.code, ErrorCode::UnknownPreset);
     s.finish().await;
 }
@@ -115,7 +182,12 @@ async fn unknown_models_and_presets_are_refused() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn invalid_parameters_are_refused_with_the_field() {
     let s = setup("invalid-params", None).await;
-    let p = |k: &str, v: Value| vec![Param { key: k.into(), value: v }];
+    let p = |k: &str, v: Value| {
+        vec![Param {
+            key: k.into(),
+            value: v,
+        }]
+    };
     for (over, field) in [
         (p("sac.horizon", Value::Num(-1.0)), None),
         (p("cost.r", Value::List(vec![-0.3])), None),
@@ -126,7 +198,11 @@ async fn invalid_parameters_are_refused_with_the_field() {
         (p("server.warp", Value::Bool(true)), Some("server.warp")),
     ] {
         let key = over[0].key.clone();
-        let e = s.raw.create(&s.d.id, "cart-pendulum-reduced", None, over).await.unwrap_err();
+        let e = s
+            .raw
+            .create(&s.d.id, "cart-pendulum-reduced", None, over)
+            .await
+            .unwrap_err();
         assert_eq!(e.code, ErrorCode::InvalidParams, "{key}: {e}");
         if let Some(f) = field {
             assert_eq!(e.field.as_deref(), Some(f), "{key}");
@@ -134,7 +210,15 @@ async fn invalid_parameters_are_refused_with_the_field() {
     }
     // A live update is validated the same way and leaves the session as it was.
     let (info, _) = s.victim().await;
-    let r = s.raw.control(&info.session, &sac_proto::ControlRequest::Update { overrides: p("sac.omega", Value::Num(2.0)) }).await;
+    let r = s
+        .raw
+        .control(
+            &info.session,
+            &sac_proto::ControlRequest::Update {
+                overrides: p("sac.omega", Value::Num(2.0)),
+            },
+        )
+        .await;
     assert_eq!(r.unwrap().unwrap_err().code, ErrorCode::InvalidParams);
     s.finish().await;
 }
@@ -143,7 +227,12 @@ async fn invalid_parameters_are_refused_with_the_field() {
 async fn oversized_payloads_get_payload_too_large() {
     let s = setup("oversized", None).await;
     let (info, errors) = s.victim().await;
-    let big = StateMsg { seq: 1, t: 0.0, x: vec![0.0; 10_000], q: 0 };
+    let big = StateMsg {
+        seq: 1,
+        t: 0.0,
+        x: vec![0.0; 10_000],
+        q: 0,
+    };
     s.raw.put_state(&info.session, &big).await;
     assert_eq!(next_error(&errors).await.code, ErrorCode::PayloadTooLarge);
     let huge = vec![b' '; 100_000];
@@ -158,7 +247,17 @@ async fn states_for_unknown_sessions_get_unknown_session() {
     let s = setup("unknown-session", None).await;
     let ghost = "0123456789abcdef0123456789abcdef";
     let errors = s.raw.subscribe(&keys::error(&s.d.ns, ghost)).await;
-    s.raw.put_state(ghost, &StateMsg { seq: 1, t: 0.0, x: vec![0.0, 0.0], q: 0 }).await;
+    s.raw
+        .put_state(
+            ghost,
+            &StateMsg {
+                seq: 1,
+                t: 0.0,
+                x: vec![0.0, 0.0],
+                q: 0,
+            },
+        )
+        .await;
     assert_eq!(next_error(&errors).await.code, ErrorCode::UnknownSession);
     let r = s.raw.control(ghost, &sac_proto::ControlRequest::Close).await;
     assert_eq!(r.unwrap().unwrap_err().code, ErrorCode::UnknownSession);
@@ -170,9 +269,29 @@ async fn out_of_order_states_are_dropped_and_counted() {
     let s = setup("out-of-order", None).await;
     let (info, errors) = s.victim().await;
     let actions = s.raw.subscribe(&info.keys.action).await;
-    s.raw.put_state(&info.session, &StateMsg { seq: 5, t: 0.5, x: vec![3.0, 0.0], q: 0 }).await;
+    s.raw
+        .put_state(
+            &info.session,
+            &StateMsg {
+                seq: 5,
+                t: 0.5,
+                x: vec![3.0, 0.0],
+                q: 0,
+            },
+        )
+        .await;
     within!(5, actions.recv_async()).unwrap();
-    s.raw.put_state(&info.session, &StateMsg { seq: 3, t: 0.3, x: vec![3.0, 0.0], q: 0 }).await;
+    s.raw
+        .put_state(
+            &info.session,
+            &StateMsg {
+                seq: 3,
+                t: 0.3,
+                x: vec![3.0, 0.0],
+                q: 0,
+            },
+        )
+        .await;
     let e = next_error(&errors).await;
     assert_eq!(e.code, ErrorCode::OutOfOrder);
     assert_eq!(e.seq, Some(3));
@@ -187,7 +306,17 @@ async fn a_flood_beyond_the_rate_limit_gets_rate_limited() {
     let s = setup("flood", Some("{ limits: { max_state_rate_hz: 1000 } }")).await;
     let (info, errors) = s.victim().await;
     for k in 0..3000u64 {
-        s.raw.put_state(&info.session, &StateMsg { seq: k + 1, t: k as f64 * 1e-3, x: vec![3.0, 0.0], q: 0 }).await;
+        s.raw
+            .put_state(
+                &info.session,
+                &StateMsg {
+                    seq: k + 1,
+                    t: k as f64 * 1e-3,
+                    x: vec![3.0, 0.0],
+                    q: 0,
+                },
+            )
+            .await;
     }
     let mut codes = vec![];
     while let Ok(Ok(sample)) = tokio::time::timeout(Duration::from_millis(500), errors.recv_async()).await {

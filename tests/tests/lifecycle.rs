@@ -12,13 +12,19 @@ use sac_proto::{ControlRequest, CreateRequest, ErrorCode, ErrorReply, SessionLis
 
 async fn sessions_on(raw: &Raw, d: &Daemon) -> Vec<String> {
     let lists: Vec<SessionList> = raw.get_all(&keys::sessions(&d.ns, &d.id)).await;
-    lists.into_iter().flat_map(|l| l.sessions.into_iter().map(|s| s.session)).collect()
+    lists
+        .into_iter()
+        .flat_map(|l| l.sessions.into_iter().map(|s| s.session))
+        .collect()
 }
 
 async fn wait_gone(raw: &Raw, d: &Daemon, id: &str, secs: f64) -> Duration {
     let t0 = Instant::now();
     while sessions_on(raw, d).await.iter().any(|s| s == id) {
-        assert!(t0.elapsed().as_secs_f64() < secs, "session {id} still alive after {secs} s");
+        assert!(
+            t0.elapsed().as_secs_f64() < secs,
+            "session {id} still alive after {secs} s"
+        );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     t0.elapsed()
@@ -29,18 +35,34 @@ async fn a_lease_without_states_frees_the_session() {
     let ns = unique_ns("lease");
     let d = Daemon::start(&ns, &[]).await;
     let raw = Raw::connect(&d.endpoint, &ns).await;
-    let req = CreateRequest { lease_ms: Some(400), ..CreateRequest::new("cart-pendulum-reduced") };
+    let req = CreateRequest {
+        lease_ms: Some(400),
+        ..CreateRequest::new("cart-pendulum-reduced")
+    };
     let info = raw.create_with(&d.id, &req).await.unwrap();
     let errors = raw.subscribe(&info.keys.error).await;
     // States keep it alive past its lease...
     for k in 0..8u64 {
-        raw.put_state(&info.session, &StateMsg { seq: k + 1, t: k as f64, x: vec![3.0, 0.0], q: 0 }).await;
+        raw.put_state(
+            &info.session,
+            &StateMsg {
+                seq: k + 1,
+                t: k as f64,
+                x: vec![3.0, 0.0],
+                q: 0,
+            },
+        )
+        .await;
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     assert!(sessions_on(&raw, &d).await.contains(&info.session));
     // ...and silence ends it, with a last word on its error key.
     wait_gone(&raw, &d, &info.session, 3.0).await;
-    let e: ErrorReply = codec::decode(&within!(2, errors.recv_async()).unwrap().payload().to_bytes(), Format::Json).unwrap();
+    let e: ErrorReply = codec::decode(
+        &within!(2, errors.recv_async()).unwrap().payload().to_bytes(),
+        Format::Json,
+    )
+    .unwrap();
     assert_eq!(e.code, ErrorCode::UnknownSession);
     assert!(e.message.contains("lease"));
 }
@@ -59,7 +81,10 @@ async fn a_vanished_client_frees_its_sessions() {
         if let Some(line) = out.lines().find(|l| l.len() == 32) {
             break line.to_string();
         }
-        assert!(t0.elapsed() < Duration::from_secs(15), "holder did not create its session:\n{out}");
+        assert!(
+            t0.elapsed() < Duration::from_secs(15),
+            "holder did not create its session:\n{out}"
+        );
         tokio::time::sleep(Duration::from_millis(50)).await;
     };
     assert!(sessions_on(&raw, &d).await.contains(&id));
@@ -77,10 +102,18 @@ async fn close_ends_a_session_at_once() {
     let d = Daemon::start(&ns, &[]).await;
     let raw = Raw::connect(&d.endpoint, &ns).await;
     let info = raw.create(&d.id, "pendubot", None, vec![]).await.unwrap();
-    let r = raw.control(&info.session, &ControlRequest::Close).await.unwrap().unwrap();
+    let r = raw
+        .control(&info.session, &ControlRequest::Close)
+        .await
+        .unwrap()
+        .unwrap();
     assert!(r.closed);
     assert!(!sessions_on(&raw, &d).await.contains(&info.session));
-    let e = raw.control(&info.session, &ControlRequest::Close).await.unwrap().unwrap_err();
+    let e = raw
+        .control(&info.session, &ControlRequest::Close)
+        .await
+        .unwrap()
+        .unwrap_err();
     assert_eq!(e.code, ErrorCode::UnknownSession);
 }
 
@@ -91,13 +124,23 @@ async fn sigterm_stops_the_daemon_cleanly_with_exit_code_0() {
     let raw = Raw::connect(&d.endpoint, &ns).await;
     let info = raw.create(&d.id, "acrobot", None, vec![]).await.unwrap();
     let errors = raw.subscribe(&info.keys.error).await;
-    let alive = raw.z.liveliness().declare_subscriber(keys::server_alive(&ns, &d.id)).history(true).await.unwrap();
+    let alive = raw
+        .z
+        .liveliness()
+        .declare_subscriber(keys::server_alive(&ns, &d.id))
+        .history(true)
+        .await
+        .unwrap();
     within!(5, alive.recv_async()).unwrap();
     d.proc.signal("TERM");
     let status = d.proc.wait_exit(10.0).expect("sacd exits after SIGTERM");
     assert_eq!(status.code(), Some(0), "log:\n{}", d.proc.log_text());
     // Clients were told, and the server's token is gone.
-    let e: ErrorReply = codec::decode(&within!(2, errors.recv_async()).unwrap().payload().to_bytes(), Format::Json).unwrap();
+    let e: ErrorReply = codec::decode(
+        &within!(2, errors.recv_async()).unwrap().payload().to_bytes(),
+        Format::Json,
+    )
+    .unwrap();
     assert_eq!(e.code, ErrorCode::ShuttingDown);
     let gone = within!(5, alive.recv_async()).unwrap();
     assert_eq!(gone.kind(), zenoh::sample::SampleKind::Delete);

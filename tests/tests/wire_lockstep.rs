@@ -23,8 +23,14 @@ async fn compare(d: &Daemon, raw: &Raw, case_id: &str, seconds: f64) {
             Param { key: k.clone(), value }
         })
         .collect();
-    overrides.push(Param { key: "server.adapt_t_calc".into(), value: Value::Bool(false) });
-    let info = raw.create(&d.id, case.model, Some(case.preset), overrides).await.expect("created");
+    overrides.push(Param {
+        key: "server.adapt_t_calc".into(),
+        value: Value::Bool(false),
+    });
+    let info = raw
+        .create(&d.id, case.model, Some(case.preset), overrides)
+        .await
+        .expect("created");
     let actions = raw.subscribe(&info.keys.action).await;
     let errors = raw.subscribe(&info.keys.error).await;
 
@@ -37,19 +43,39 @@ async fn compare(d: &Daemon, raw: &Raw, case_id: &str, seconds: f64) {
     for k in 0..n {
         let t = k as f64 * ts;
         let x = plant.state().to_vec();
-        raw.put_state(&info.session, &StateMsg { seq: k + 1, t, x: x.clone(), q: 0 }).await;
+        raw.put_state(
+            &info.session,
+            &StateMsg {
+                seq: k + 1,
+                t,
+                x: x.clone(),
+                q: 0,
+            },
+        )
+        .await;
         local.step(t, &x, 0, &mut out).unwrap();
         let sample = within!(5, actions.recv_async()).unwrap();
         let a: sac_proto::ActionMsg = codec::decode(&sample.payload().to_bytes(), codec::Format::Bincode).unwrap();
-        assert!(errors.try_recv().ok().flatten().is_none(), "{case_id}: error sample at step {k}");
+        assert!(
+            errors.try_recv().ok().flatten().is_none(),
+            "{case_id}: error sample at step {k}"
+        );
         assert_eq!(a.seq, k + 1, "{case_id}: answers the state it was sent");
         assert_eq!(a.t0.to_bits(), t.to_bits());
         let local_status = sac_cases::report::status_name(out.status);
         assert_eq!(a.status.name(), local_status, "{case_id}: status differs at step {k}");
         if out.has_applied {
             assert!(a.status.has_control() || a.status == ActionStatus::Terminal);
-            assert_eq!(a.tau.to_bits(), out.applied.tau.to_bits(), "{case_id}: tau differs at step {k}");
-            assert_eq!(a.lambda.to_bits(), out.applied.lambda.to_bits(), "{case_id}: lambda differs at step {k}");
+            assert_eq!(
+                a.tau.to_bits(),
+                out.applied.tau.to_bits(),
+                "{case_id}: tau differs at step {k}"
+            );
+            assert_eq!(
+                a.lambda.to_bits(),
+                out.applied.lambda.to_bits(),
+                "{case_id}: lambda differs at step {k}"
+            );
             assert_eq!(a.u.len(), out.applied.u.len());
             for (r, l) in a.u.iter().zip(&out.applied.u) {
                 assert_eq!(r.to_bits(), l.to_bits(), "{case_id}: u differs at step {k}");
@@ -68,7 +94,13 @@ async fn lockstep_actions_are_bit_identical_to_in_process() {
     let ns = unique_ns("lockstep");
     let d = Daemon::start(&ns, &[]).await;
     let raw = Raw::connect(&d.endpoint, &ns).await;
-    for (case, seconds) in [("cp-10hz", 12.0), ("cp-1khz", 3.0), ("pendubot", 3.0), ("acrobot", 4.0), ("diff-drive", 6.0)] {
+    for (case, seconds) in [
+        ("cp-10hz", 12.0),
+        ("cp-1khz", 3.0),
+        ("pendubot", 3.0),
+        ("acrobot", 4.0),
+        ("diff-drive", 6.0),
+    ] {
         compare(&d, &raw, case, seconds).await;
     }
 }

@@ -17,7 +17,11 @@ async fn main() {
         args.next().expect("client id"),
     );
     let z = sac_e2e::client_session(&endpoint).await;
-    let _token = z.liveliness().declare_token(keys::client_alive(&ns, &client)).await.expect("token");
+    let _token = z
+        .liveliness()
+        .declare_token(keys::client_alive(&ns, &client))
+        .await
+        .expect("token");
     let req = CreateRequest {
         version: sac_proto::PROTOCOL_VERSION,
         model: "cart-pendulum-reduced".into(),
@@ -35,7 +39,8 @@ async fn main() {
         .await
         .expect("get");
     let reply = replies.recv_async().await.expect("a reply");
-    let info: SessionInfo = codec::decode(&reply.result().expect("created").payload().to_bytes(), Format::Json).unwrap();
+    let info: SessionInfo =
+        codec::decode(&reply.result().expect("created").payload().to_bytes(), Format::Json).unwrap();
     println!("{}", info.session);
     tokio::time::sleep(Duration::from_secs(600)).await;
 }
