@@ -32,6 +32,12 @@ else
 fi
 pids+=($!)
 
+# Wait until the router accepts connections (daemon and plant connect as clients).
+for _ in $(seq 1 100); do
+  if (exec 3<>"/dev/tcp/127.0.0.1/$port") 2>/dev/null; then break; fi
+  sleep 0.1
+done
+
 "$bin/sacd" --config "$here/sacd.json5" --connect "$ep" --namespace "$ns" >"$out/sacd.log" 2>&1 &
 pids+=($!)
 

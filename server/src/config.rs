@@ -180,6 +180,12 @@ impl ServerConfig {
         if z.config_file.is_empty() {
             set(&mut c, "scouting/multicast/enabled", "false".into())?;
         }
+        if z.mode == "client" {
+            // A daemon behind a router waits for it (and survives its restarts)
+            // instead of exiting when it is not up yet.
+            set(&mut c, "connect/timeout_ms", "-1".into())?;
+            set(&mut c, "connect/exit_on_failure", "false".into())?;
+        }
         set(&mut c, "transport/link/tx/lease", z.lease_ms.to_string())?;
         // Stamp actions with HLC timestamps (the wire promises a server timestamp).
         set(&mut c, "timestamping/enabled", "true".into())?;
@@ -188,7 +194,11 @@ impl ServerConfig {
         // Actions are droppable so a stalled client cannot block a compute thread.
         set(&mut c, "transport/link/tx/queue/size/real_time", "16".into())?;
         set(&mut c, "transport/link/tx/queue/size/data", "16".into())?;
-        set(&mut c, "transport/link/tx/queue/congestion_control/drop/wait_before_drop", "20000".into())?;
+        set(
+            &mut c,
+            "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
+            "20000".into(),
+        )?;
         // Reconnect to a restarted router quickly instead of backing off to 4 s.
         set(
             &mut c,

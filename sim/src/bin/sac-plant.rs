@@ -155,9 +155,19 @@ async fn run(args: Args) -> Result<bool, String> {
     spec.step_timeout = Duration::from_millis(args.step_timeout_ms);
     spec.server = args.server.clone();
 
-    let client = Client::connect(ConnectConfig::from(&args.common))
-        .await
-        .map_err(|e| e.to_string())?;
+    // Through a router (client mode) zenoh fails at once if it is not up yet:
+    // keep trying for as long as we would wait for a server.
+    let deadline = std::time::Instant::now() + Duration::from_secs_f64(args.wait_s);
+    let client = loop {
+        match Client::connect(ConnectConfig::from(&args.common)).await {
+            Ok(c) => break c,
+            Err(e) if std::time::Instant::now() < deadline => {
+                tracing::info!("cannot connect yet ({e}); retrying");
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+            Err(e) => return Err(e.to_string()),
+        }
+    };
     let server = client
         .wait_for_server(Duration::from_secs_f64(args.wait_s))
         .await
