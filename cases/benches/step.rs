@@ -23,7 +23,7 @@ struct Replay {
 
 fn replay(id: &str) -> Replay {
     let c = if id == "cp-740" {
-        sac_cases::case::ic_case(6, 20)
+        case::ic_case(6, 20)
     } else {
         case(id).unwrap()
     };

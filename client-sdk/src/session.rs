@@ -83,11 +83,19 @@ impl Session {
         let z = client.zenoh();
         let k = &info.keys;
         let state_encoding = Encoding::from(state_format.encoding());
+        // A declared key expression travels as a numeric id, and the server
+        // routes it through a cached resource instead of matching the key
+        // against every declaration on each sample.
+        let state_key = z
+            .declare_keyexpr(k.state.clone())
+            .await
+            .map_err(|e| ClientError::zenoh(format!("declare key expression {}", k.state), e))?;
         let publisher = z
-            .declare_publisher(k.state.clone())
+            .declare_publisher(state_key)
             .congestion_control(CongestionControl::Block)
             .priority(Priority::RealTime)
-            .express(true)
+            // Not express: an idle link sends at once anyway, and under load
+            // zenoh batches states instead of one write per state.
             .encoding(state_encoding.clone())
             .await
             .map_err(|e| ClientError::zenoh(format!("declare publisher on {}", k.state), e))?;

@@ -19,6 +19,10 @@ pub struct ServerConfig {
     pub id: String,
     /// Compute threads; 0 means one per core.
     pub compute_threads: usize,
+    /// Busy-wait before a compute thread sleeps, µs.
+    pub compute_spin_us: u64,
+    /// Echo `<ns>/bench/ping` to `<ns>/bench/pong` (benchmark baseline).
+    pub bench_echo: bool,
     /// The zenoh session.
     pub zenoh: ZenohSection,
     /// Admission and input limits.
@@ -130,13 +134,13 @@ impl ServerConfig {
         if l.max_payload_bytes < 64 {
             bail!("limits.max_payload_bytes must be at least 64");
         }
-        if !(l.max_state_rate_hz > 0.0) {
+        if l.max_state_rate_hz.is_nan() || l.max_state_rate_hz <= 0.0 {
             bail!("limits.max_state_rate_hz must be positive");
         }
         if !(l.min_lease_ms <= l.default_lease_ms && l.default_lease_ms <= l.max_lease_ms && l.min_lease_ms > 0) {
             bail!("limits: need 0 < min_lease_ms <= default_lease_ms <= max_lease_ms");
         }
-        if !(self.timing.network_allowance_ms >= 0.0) {
+        if self.timing.network_allowance_ms.is_nan() || self.timing.network_allowance_ms < 0.0 {
             bail!("timing.network_allowance_ms must be >= 0");
         }
         if self.zenoh.lease_ms < 100 {

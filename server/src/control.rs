@@ -179,16 +179,29 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
     // Drop, not Block: a stalled client must never stall a compute thread.
     // Not express: under load zenoh batches actions instead of queueing one
     // batch per action (its queues hold only a few batches).
+    // Declared key expressions travel as numeric ids and route through a cached
+    // resource: without them zenoh matches each sample's key against every
+    // declaration, which grows with the number of sessions.
+    let action_key = shared
+        .zenoh
+        .declare_keyexpr(keys::action(&shared.ns, &id))
+        .await
+        .map_err(z)?;
+    let error_key = shared
+        .zenoh
+        .declare_keyexpr(keys::error(&shared.ns, &id))
+        .await
+        .map_err(z)?;
     let action_pub = shared
         .zenoh
-        .declare_publisher(keys::action(&shared.ns, &id))
+        .declare_publisher(action_key)
         .congestion_control(CongestionControl::Drop)
         .priority(Priority::RealTime)
         .await
         .map_err(z)?;
     let error_pub = shared
         .zenoh
-        .declare_publisher(keys::error(&shared.ns, &id))
+        .declare_publisher(error_key)
         .congestion_control(CongestionControl::Drop)
         .await
         .map_err(z)?;
@@ -215,6 +228,23 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
         action_pub,
         error_pub,
     ));
+    let (sh, weak) = (shared.clone(), Arc::downgrade(&session));
+    let state_key = shared
+        .zenoh
+        .declare_keyexpr(keys::state(&shared.ns, &id))
+        .await
+        .map_err(z)?;
+    let sub = shared
+        .zenoh
+        .declare_subscriber(state_key)
+        .callback(move |sample| {
+            if let Some(s) = weak.upgrade() {
+                crate::ingest::on_state(&sh, &s, sample);
+            }
+        })
+        .await
+        .map_err(z)?;
+    *lock(&session.state_sub) = Some(sub);
     shared
         .sessions
         .write()

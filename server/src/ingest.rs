@@ -37,12 +37,14 @@ fn format_of(shared: &Shared, enc: &Encoding, payload: &[u8]) -> Result<Format, 
 }
 
 /// The state subscriber's callback.
-pub(crate) fn on_state(shared: &Arc<Shared>, sample: Sample) {
+/// The wildcard subscriber's callback: states for sessions this server does
+/// not host get `unknown_session`; live sessions have their own subscriber.
+pub(crate) fn on_unknown_state(shared: &Arc<Shared>, sample: Sample) {
     let now = Instant::now();
     let Some(id) = keys::session_of_state_key(&shared.ns, sample.key_expr().as_str()) else {
         return;
     };
-    let Some(s) = shared.session(id) else {
+    if shared.session(id).is_none() {
         let mut told = lock(&shared.unknown_told);
         if told.len() > 4096 {
             told.clear();
@@ -58,8 +60,17 @@ pub(crate) fn on_state(shared: &Arc<Shared>, sample: Sample) {
             );
             let _ = shared.errors.try_send((keys::error(&shared.ns, id), e));
         }
-        return;
-    };
+    }
+}
+
+/// A session's own state subscriber's callback.
+///
+/// One subscriber per session (rather than one wildcard for all) also makes
+/// zenoh route each state through a cached resource: for a key it has no
+/// local declaration of, zenoh matches the key against every declaration on
+/// every sample, which grows with the number of sessions.
+pub(crate) fn on_state(shared: &Arc<Shared>, s: &SessionRef, sample: Sample) {
+    let now = Instant::now();
     let payload = sample.payload().to_bytes();
     let max = shared.cfg.limits.max_payload_bytes;
     if payload.len() > max {
@@ -68,7 +79,7 @@ pub(crate) fn on_state(shared: &Arc<Shared>, sample: Sample) {
             ErrorCode::PayloadTooLarge,
             format!("state of {} bytes exceeds {max}", payload.len()),
         );
-        report(shared, &s, e, now);
+        report(shared, s, e, now);
         return;
     }
     let msg = format_of(shared, sample.encoding(), &payload).and_then(|f| {
@@ -78,7 +89,7 @@ pub(crate) fn on_state(shared: &Arc<Shared>, sample: Sample) {
         Ok(m) => m,
         Err(e) => {
             s.count.rejected.fetch_add(1, Ordering::Relaxed);
-            report(shared, &s, e, now);
+            report(shared, s, e, now);
             return;
         }
     };
@@ -89,14 +100,14 @@ pub(crate) fn on_state(shared: &Arc<Shared>, sample: Sample) {
         Ok(enqueue) => {
             shared.total_states.fetch_add(1, Ordering::Relaxed);
             if enqueue {
-                let _ = shared.queue.send(s);
+                let _ = shared.queue.send(s.clone());
             }
         }
         Err(e) => {
             if e.code != ErrorCode::OutOfOrder {
                 s.count.rejected.fetch_add(1, Ordering::Relaxed);
             }
-            report(shared, &s, e, now);
+            report(shared, s, e, now);
         }
     }
 }

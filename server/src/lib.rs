@@ -105,6 +105,8 @@ impl Shared {
         let removed = self.sessions.write().unwrap_or_else(|e| e.into_inner()).remove(id);
         if let Some(s) = removed {
             s.closed.store(true, Ordering::Release);
+            // Undeclaring its subscriber breaks the callback's reference cycle.
+            drop(lock(&s.state_sub).take());
             tracing::info!(session = %id, model = s.entry.info.name, "session ended: {}", reason.describe());
             if reason != EndReason::Closed {
                 let code = if reason == EndReason::Shutdown {
@@ -120,8 +122,23 @@ impl Shared {
     }
 }
 
-fn compute_worker(rx: crossbeam_channel::Receiver<SessionRef>, stats: Arc<PoolStats>) {
-    while let Ok(s) = rx.recv() {
+fn next_job(rx: &crossbeam_channel::Receiver<SessionRef>, spin: Duration) -> Option<SessionRef> {
+    if !spin.is_zero() {
+        let until = Instant::now() + spin;
+        loop {
+            match rx.try_recv() {
+                Ok(s) => return Some(s),
+                Err(crossbeam_channel::TryRecvError::Disconnected) => return None,
+                Err(crossbeam_channel::TryRecvError::Empty) if Instant::now() < until => std::hint::spin_loop(),
+                Err(crossbeam_channel::TryRecvError::Empty) => break,
+            }
+        }
+    }
+    rx.recv().ok()
+}
+
+fn compute_worker(rx: crossbeam_channel::Receiver<SessionRef>, stats: Arc<PoolStats>, spin: Duration) {
+    while let Some(s) = next_job(&rx, spin) {
         let (busy, actions) = s.process();
         stats.busy_ns.fetch_add(busy.as_nanos() as u64, Ordering::Relaxed);
         stats.actions.fetch_add(actions, Ordering::Relaxed);
@@ -162,9 +179,10 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     let workers: Vec<_> = (0..threads)
         .map(|i| {
             let (rx, stats) = (qrx.clone(), shared.pool.clone());
+            let spin = Duration::from_micros(shared.cfg.compute_spin_us);
             std::thread::Builder::new()
                 .name(format!("sac-compute-{i}"))
-                .spawn(move || compute_worker(rx, stats))
+                .spawn(move || compute_worker(rx, stats, spin))
         })
         .collect::<std::io::Result<_>>()
         .context("cannot start compute threads")?;
@@ -174,7 +192,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     let sh = shared.clone();
     let state_sub = zenoh
         .declare_subscriber(keys::all_states(&ns))
-        .callback(move |sample| ingest::on_state(&sh, sample))
+        .callback(move |sample| ingest::on_unknown_state(&sh, sample))
         .await
         .map_err(z)?;
     let models_q = zenoh.declare_queryable(keys::models(&ns)).await.map_err(z)?;
@@ -198,6 +216,25 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         .declare_token(keys::server_alive(&ns, &id))
         .await
         .map_err(z)?;
+    let _echo = if shared.cfg.bench_echo {
+        let pong = zenoh
+            .declare_publisher(format!("{ns}/bench/pong"))
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .priority(zenoh::qos::Priority::RealTime)
+            .await
+            .map_err(z)?;
+        let sub = zenoh
+            .declare_subscriber(format!("{ns}/bench/ping"))
+            .callback(move |s| {
+                use zenoh::Wait;
+                let _ = pong.put(s.payload().clone()).encoding(s.encoding().clone()).wait();
+            })
+            .await
+            .map_err(z)?;
+        Some(sub)
+    } else {
+        None
+    };
     tracing::info!(server = %id, namespace = %ns, compute_threads = threads, "sacd ready");
 
     let models_json = control::models_json();

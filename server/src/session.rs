@@ -188,6 +188,8 @@ pub struct Session {
     pub action_pub: Publisher<'static>,
     /// Publisher of errors.
     pub error_pub: Publisher<'static>,
+    /// The session's own state subscriber (set once declared).
+    pub state_sub: Mutex<Option<zenoh::pubsub::Subscriber<()>>>,
     /// The zenoh session, for timestamps.
     pub zenoh: zenoh::Session,
     /// Network allowance added to the latency for adaptive t_calc, s.
@@ -289,6 +291,7 @@ impl Session {
             errors: Mutex::new([None; 18]),
             action_pub,
             error_pub,
+            state_sub: Mutex::new(None),
             zenoh,
             allowance_s: spec.allowance_s,
         }
@@ -477,7 +480,7 @@ impl Session {
         recent.compute.push(compute.as_secs_f64() as f32 * 1e6);
         recent.latency.push(latency.as_secs_f64() as f32 * 1e6);
         recent.last = Some(LastStep::from(&core.action));
-        if core.adapt && recent.latency.count() % 32 == 0 {
+        if core.adapt && recent.latency.count().is_multiple_of(32) {
             // Keep t_calc above the observed p99 latency plus the allowance; grow
             // at once, shrink only after a clear margin (no thrashing).
             let need = recent.latency.percentile(99.0) * 1e-6 + self.allowance_s;

@@ -26,9 +26,14 @@ macro_rules! within {
 /// The directory holding the workspace's built binaries (the test's profile).
 pub fn bin_dir() -> PathBuf {
     // Test executables live in target/<profile>/deps; binaries one level up.
+    // (and the kit's own binaries directly in target/<profile>).
     let exe = std::env::current_exe().expect("test executable path");
-    let deps = exe.parent().expect("deps dir");
-    deps.parent().expect("profile dir").to_path_buf()
+    let dir = exe.parent().expect("executable dir");
+    if dir.file_name().is_some_and(|n| n == "deps") {
+        dir.parent().expect("profile dir").to_path_buf()
+    } else {
+        dir.to_path_buf()
+    }
 }
 
 /// A workspace binary by name, built by `cargo test --workspace`.

@@ -52,6 +52,9 @@ struct Args {
     /// Compute threads (0: one per core).
     #[arg(long)]
     compute_threads: Option<usize>,
+    /// Echo <ns>/bench/ping to <ns>/bench/pong (the baseline sac-netbench measures).
+    #[arg(long)]
+    bench_echo: bool,
 }
 
 fn config(args: &Args) -> Result<ServerConfig> {
@@ -82,6 +85,9 @@ fn config(args: &Args) -> Result<ServerConfig> {
     }
     if let Some(v) = args.compute_threads {
         c.compute_threads = v;
+    }
+    if args.bench_echo {
+        c.bench_echo = true;
     }
     c.validate()?;
     Ok(c)
@@ -117,7 +123,29 @@ async fn serve(cfg: ServerConfig) -> Result<()> {
     sac_server::run(zenoh, cfg, shutdown_signal()).await
 }
 
+/// Sizes zenoh's own runtimes for small machines unless the operator did.
+///
+/// Zenoh starts several multi-threaded runtimes (rx, tx, app, ...) whose
+/// default sizes suit servers with many cores; on two cores their extra
+/// threads compete with the compute pool and cut capacity by a third
+/// (measured with sac-netbench). `ZENOH_RUNTIME` in the environment wins.
+#[allow(unsafe_code)]
+fn size_zenoh_runtimes() {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    if std::env::var_os("ZENOH_RUNTIME").is_none() && cores <= 4 {
+        // SAFETY: called first thing in main, before any thread exists, so no
+        // other thread can read the environment concurrently.
+        unsafe {
+            std::env::set_var(
+                "ZENOH_RUNTIME",
+                "(rx: (worker_threads: 1), tx: (worker_threads: 1), app: (worker_threads: 1))",
+            );
+        }
+    }
+}
+
 fn main() -> ExitCode {
+    size_zenoh_runtimes();
     let args = Args::parse();
     if args.print_config {
         print!("{}", sac_server::config::DEFAULTS);

@@ -1,0 +1,357 @@
+//! `sac-netbench`: the daemon's speed over real Zenoh on loopback, printed as
+//! tables (a benchmark that reports, never a test that fails on timing).
+//!
+//! It starts its own `sacd` (with `--bench-echo`) as a separate process and
+//! measures, in one run and between the same two processes:
+//! 1. a bare Zenoh ping-pong of the state's and the action's payload sizes;
+//! 2. the state → action round trip of a cp-1khz session (lockstep);
+//! 3. capacity: cp-1khz sessions stepped at 100 Hz by plants in this process,
+//!    ramped until more than 0.1% of actions arrive later than 10 ms.
+
+use std::collections::HashMap;
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use sac_client::{Client, ConnectConfig, Event, SessionRequest};
+use sac_e2e::{Proc, bin, free_port, unique_ns};
+use sac_proto::codec::{self, Format};
+use sac_proto::{ActionMsg, ActionStatus, StateMsg};
+
+fn pct(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        0.0
+    } else {
+        v[((p / 100.0) * (v.len() - 1) as f64).round() as usize]
+    }
+}
+
+/// A cp-1khz trajectory sampled every `every` seconds, for realistic states.
+fn states(every: f64, n: usize) -> Vec<Vec<f64>> {
+    let c = sac_cases::case("cp-1khz").unwrap();
+    let trace = sac_cases::run_in_process(&c.setup()).unwrap();
+    let stride = (every / 0.001).round() as usize;
+    trace
+        .steps
+        .iter()
+        .step_by(stride.max(1))
+        .take(n)
+        .map(|s| s.x.clone())
+        .collect()
+}
+
+async fn ping_pong(z: &zenoh::Session, ns: &str, payload: Vec<u8>, warm: usize, n: usize) -> Vec<f64> {
+    let sub = z.declare_subscriber(format!("{ns}/bench/pong")).await.unwrap();
+    let publ = z
+        .declare_publisher(format!("{ns}/bench/ping"))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .priority(zenoh::qos::Priority::RealTime)
+        .express(true)
+        .await
+        .unwrap();
+    let mut out = Vec::with_capacity(n);
+    for i in 0..warm + n {
+        let t = Instant::now();
+        publ.put(payload.clone())
+            .encoding(codec::BINCODE_ENCODING)
+            .await
+            .unwrap();
+        tokio::time::timeout(Duration::from_secs(5), sub.recv_async())
+            .await
+            .expect("pong")
+            .unwrap();
+        if i >= warm {
+            out.push(t.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    out
+}
+
+async fn latency(client: &Client, ns: &str, n: usize) {
+    let xs = states(0.001, 10_000);
+    let state = StateMsg {
+        seq: 1,
+        t: 0.0,
+        x: xs[100].clone(),
+        q: 0,
+    };
+    let action = ActionMsg {
+        seq: 1,
+        t0: 0.0,
+        status: ActionStatus::Applied,
+        u: vec![25.0],
+        tau: 0.0015,
+        lambda: 0.001,
+        j_init: 1.0,
+        j_pred: 0.5,
+        dj_dlambda: -1.0,
+        t_calc: 0.001,
+        compute_us: 3,
+    };
+    let (sb, ab) = (
+        codec::encode(&state, Format::Bincode),
+        codec::encode(&action, Format::Bincode),
+    );
+    let mut bare_state = ping_pong(client.zenoh(), ns, sb.clone(), 1000, n).await;
+    let mut bare_action = ping_pong(client.zenoh(), ns, ab.clone(), 1000, n).await;
+
+    let req = SessionRequest::new("cart-pendulum-reduced")
+        .preset("paper-1khz")
+        .set("server.adapt_t_calc", false);
+    let mut session = client.create(req).await.unwrap();
+    let mut rtt = Vec::with_capacity(n);
+    let warm = 1000;
+    for k in 0..warm + n {
+        let x = &xs[k % xs.len()];
+        let t = Instant::now();
+        session
+            .step(k as u64 + 1, k as f64 * 1e-3, x, 0, Duration::from_secs(5))
+            .await
+            .unwrap();
+        if k >= warm {
+            rtt.push(t.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    let st = session.status().await.unwrap();
+    let step = st.compute_us.p50;
+    let _ = session.close().await;
+    let (p50, p99) = (pct(&mut rtt, 50.0), pct(&mut rtt, 99.0));
+    let bare50 = pct(&mut bare_state, 50.0).max(pct(&mut bare_action, 50.0));
+    println!("\nlatency over loopback, {n} round trips each after 1000 warm-up (µs)");
+    println!(
+        "{:<34} {:>7} {:>8} {:>8} {:>8} {:>8}",
+        "path", "bytes", "min", "p50", "p99", "max"
+    );
+    for (name, bytes, v) in [
+        ("bare zenoh ping-pong (state size)", sb.len(), &mut bare_state),
+        ("bare zenoh ping-pong (action size)", ab.len(), &mut bare_action),
+        ("state -> action, cp-1khz session", sb.len(), &mut rtt),
+    ] {
+        let mn = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let mx = v.iter().copied().fold(0.0, f64::max);
+        println!(
+            "{:<34} {:>7} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
+            name,
+            bytes,
+            mn,
+            pct(v, 50.0),
+            pct(v, 99.0),
+            mx
+        );
+    }
+    println!("one SAC step in the daemon (p50 of the session's compute times): {step:.1} µs");
+    let target = bare50 + step + 20.0;
+    println!(
+        "target p50 <= bare p50 + step + 20 = {target:.1} µs: measured {p50:.1} µs ({}); target p99 <= 2 x p50 = {:.1}: measured {p99:.1} ({})",
+        if p50 <= target { "met" } else { "missed" },
+        2.0 * p50,
+        if p99 <= 2.0 * p50 { "met" } else { "missed" }
+    );
+}
+
+/// CPU seconds (user + system) a process has used, from /proc.
+fn cpu_s(pid: u32) -> f64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (ticks(11) + ticks(12)) / 100.0
+}
+
+struct Level {
+    sessions: usize,
+    sacd_cpu: f64,
+    own_cpu: f64,
+    sent: u64,
+    received: u64,
+    late: u64,
+    p50_ms: f64,
+    p99_ms: f64,
+}
+
+async fn capacity_level(client: &Client, n: usize, seconds: f64, xs: Arc<Vec<Vec<f64>>>, sacd: u32) -> Level {
+    let sent = Arc::new(AtomicU64::new(0));
+    let received = Arc::new(AtomicU64::new(0));
+    let late = Arc::new(AtomicU64::new(0));
+    let lat = Arc::new(std::sync::Mutex::new(Vec::<f64>::new()));
+    let mut sessions = Vec::with_capacity(n);
+    for _ in 0..n {
+        let req = SessionRequest::new("cart-pendulum-reduced")
+            .preset("paper-1khz")
+            .set("sac.sample_time", 0.01)
+            .set("server.adapt_t_calc", false)
+            .lease_ms(30_000);
+        sessions.push(client.create(req).await.expect("session"));
+    }
+    let start = tokio::time::Instant::now() + Duration::from_millis(200);
+    let cpu0 = (cpu_s(sacd), cpu_s(std::process::id()));
+    let mut tasks = vec![];
+    for (i, mut s) in sessions.into_iter().enumerate() {
+        let (sent, received, late, lat, xs) = (sent.clone(), received.clone(), late.clone(), lat.clone(), xs.clone());
+        tasks.push(tokio::spawn(async move {
+            // Spread the plants over the 10 ms period, as independent plants would be.
+            let offset = Duration::from_micros((i as u64 * 9973) % 10_000);
+            let mut tick = tokio::time::interval_at(start + offset, Duration::from_millis(10));
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+            let end = start + Duration::from_secs_f64(seconds);
+            let mut pending: HashMap<u64, Instant> = HashMap::new();
+            let mut k = 0u64;
+            let mut mine = vec![];
+            loop {
+                tokio::select! {
+                    at = tick.tick() => {
+                        if at >= end { break; }
+                        k += 1;
+                        let x = &xs[(k as usize + i) % xs.len()];
+                        if s.publish(k, k as f64 * 0.01, x, 0).await.is_ok() {
+                            sent.fetch_add(1, Ordering::Relaxed);
+                            pending.insert(k, Instant::now());
+                        }
+                    }
+                    ev = s.next_event() => match ev {
+                        Ok(Event::Action(a)) => if let Some(t) = pending.remove(&a.seq) {
+                            let ms = t.elapsed().as_secs_f64() * 1e3;
+                            received.fetch_add(1, Ordering::Relaxed);
+                            if ms > 10.0 { late.fetch_add(1, Ordering::Relaxed); }
+                            mine.push(ms);
+                        },
+                        Ok(_) => {}
+                        Err(_) => break,
+                    },
+                }
+            }
+            // Let in-flight answers land, then count what never came as late.
+            let grace = tokio::time::Instant::now() + Duration::from_millis(100);
+            while !pending.is_empty() {
+                match tokio::time::timeout_at(grace, s.next_event()).await {
+                    Ok(Ok(Event::Action(a))) => {
+                        if let Some(t) = pending.remove(&a.seq) {
+                            received.fetch_add(1, Ordering::Relaxed);
+                            late.fetch_add((t.elapsed().as_secs_f64() > 0.01) as u64, Ordering::Relaxed);
+                        }
+                    }
+                    Ok(Ok(_)) => {}
+                    _ => break,
+                }
+            }
+            late.fetch_add(pending.len() as u64, Ordering::Relaxed);
+            lat.lock().unwrap().extend(mine);
+            let _ = s.close().await;
+        }));
+    }
+    for t in tasks {
+        let _ = t.await;
+    }
+    let busy = seconds + 0.3;
+    let (sacd_cpu, own_cpu) = (
+        (cpu_s(sacd) - cpu0.0) / busy,
+        (cpu_s(std::process::id()) - cpu0.1) / busy,
+    );
+    let mut v = lat.lock().unwrap().clone();
+    Level {
+        sessions: n,
+        sacd_cpu,
+        own_cpu,
+        sent: sent.load(Ordering::Relaxed),
+        received: received.load(Ordering::Relaxed),
+        late: late.load(Ordering::Relaxed),
+        p50_ms: pct(&mut v, 50.0),
+        p99_ms: pct(&mut v, 99.0),
+    }
+}
+
+async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32) {
+    let xs = Arc::new(states(0.01, 1000));
+    println!("\ncapacity: cp-1khz sessions stepped at 100 Hz by plants in this process, {seconds} s per level");
+    println!(
+        "{:>8} {:>10} {:>10} {:>10} {:>8} {:>9} {:>9} {:>10} {:>11} {:>12}",
+        "sessions",
+        "states/s",
+        "sent",
+        "received",
+        "late %",
+        "p50 ms",
+        "p99 ms",
+        "sacd cpu",
+        "plants cpu",
+        "sacd us/state"
+    );
+    let mut best = 0;
+    for &n in levels {
+        let l = capacity_level(client, n, seconds, xs.clone(), sacd).await;
+        let late_pct = 100.0 * l.late as f64 / l.sent.max(1) as f64;
+        let rate = l.sent as f64 / seconds;
+        println!(
+            "{:>8} {:>10.0} {:>10} {:>10} {:>8.3} {:>9.2} {:>9.2} {:>9.0}% {:>10.0}% {:>12.1}",
+            l.sessions,
+            rate,
+            l.sent,
+            l.received,
+            late_pct,
+            l.p50_ms,
+            l.p99_ms,
+            100.0 * l.sacd_cpu,
+            100.0 * l.own_cpu,
+            l.sacd_cpu / rate.max(1.0) * 1e6
+        );
+        if late_pct < 0.1 {
+            best = n;
+        } else {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    println!("sustained with < 0.1% of actions later than 10 ms: {best} sessions (target >= 1000)");
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let has = |f: &str| args.iter().any(|a| a == f);
+    let value = |f: &str| args.iter().position(|a| a == f).and_then(|i| args.get(i + 1)).cloned();
+    if has("--help") {
+        println!(
+            "sac-netbench [--latency-only | --capacity-only] [--n ROUND_TRIPS] [--levels 100,200,...] [--seconds S] [--sacd-config FILE]"
+        );
+        return;
+    }
+    let n: usize = value("--n").and_then(|v| v.parse().ok()).unwrap_or(10_000);
+    let seconds: f64 = value("--seconds").and_then(|v| v.parse().ok()).unwrap_or(5.0);
+    let levels: Vec<usize> = value("--levels")
+        .map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect())
+        .unwrap_or_else(|| vec![100, 250, 500, 750, 1000, 1250, 1500, 2000]);
+
+    let ns = unique_ns("netbench");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut cmd = Command::new(bin("sacd"));
+    cmd.args([
+        "--namespace",
+        &ns,
+        "--id",
+        "bench",
+        "--listen",
+        &endpoint,
+        "--bench-echo",
+    ]);
+    if let Some(c) = value("--sacd-config") {
+        cmd.args(["--config", &c]);
+    }
+    cmd.env("RUST_LOG", "warn");
+    let _sacd = Proc::spawn("sacd-bench", cmd);
+    let mut cfg = ConnectConfig::endpoint(&endpoint);
+    cfg.namespace = ns.clone();
+    let client = Client::connect(cfg).await.expect("connect");
+    client.wait_for_server(Duration::from_secs(20)).await.expect("sacd up");
+    println!(
+        "sac-netbench: sacd (pid {}) and this process on loopback, peer to peer",
+        _sacd.pid()
+    );
+    if !has("--capacity-only") {
+        latency(&client, &ns, n).await;
+    }
+    if !has("--latency-only") {
+        capacity(&client, &levels, seconds, _sacd.pid()).await;
+    }
+    let _ = client.close().await;
+}
