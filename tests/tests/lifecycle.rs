@@ -145,3 +145,82 @@ async fn sigterm_stops_the_daemon_cleanly_with_exit_code_0() {
     let gone = within!(5, alive.recv_async()).unwrap();
     assert_eq!(gone.kind(), zenoh::sample::SampleKind::Delete);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_live_update_changes_parameters_without_dropping_a_step() {
+    use sac_proto::{Param, Value};
+    let ns = unique_ns("update");
+    let d = Daemon::start(&ns, &[]).await;
+    let raw = Raw::connect(&d.endpoint, &ns).await;
+    let info = raw
+        .create(&d.id, "cart-pendulum-reduced", Some("paper-1khz"), vec![])
+        .await
+        .unwrap();
+    let actions = raw.subscribe(&info.keys.action).await;
+    let mut answered = 0;
+    for k in 0..400u64 {
+        if k == 200 {
+            // Retune while states keep coming: a shorter horizon and a new gamma.
+            let over = vec![
+                Param {
+                    key: "sac.horizon".into(),
+                    value: Value::Num(0.2),
+                },
+                Param {
+                    key: "sac.gamma".into(),
+                    value: Value::Num(-15.0),
+                },
+            ];
+            let r = raw
+                .control(&info.session, &ControlRequest::Update { overrides: over })
+                .await
+                .unwrap()
+                .unwrap();
+            assert!(!r.closed);
+            let get = |k: &str| r.params.iter().find(|p| p.key == k).map(|p| p.value.clone());
+            assert_eq!(get("sac.horizon"), Some(Value::Num(0.2)));
+            assert_eq!(get("sac.gamma"), Some(Value::Num(-15.0)));
+        }
+        raw.put_state(
+            &info.session,
+            &StateMsg {
+                seq: k + 1,
+                t: k as f64 * 1e-3,
+                x: vec![3.0 - k as f64 * 1e-3, 0.5],
+                q: 0,
+            },
+        )
+        .await;
+        let a: sac_proto::ActionMsg = codec::decode(
+            &within!(5, actions.recv_async()).unwrap().payload().to_bytes(),
+            Format::Bincode,
+        )
+        .unwrap();
+        assert_eq!(a.seq, k + 1, "every state is answered, before and after the update");
+        answered += 1;
+    }
+    assert_eq!(answered, 400);
+    let st: SessionStatus = raw.get(&info.keys.status, None).await.unwrap().unwrap();
+    assert_eq!(st.counters.actions, 400);
+    assert_eq!(st.counters.skipped, 0);
+    assert!(
+        st.params
+            .iter()
+            .any(|p| p.key == "sac.horizon" && p.value == Value::Num(0.2))
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_session_limit_is_enforced_with_a_clear_error() {
+    let ns = unique_ns("limit");
+    let d = Daemon::start(&ns, &["--max-sessions", "2"]).await;
+    let raw = Raw::connect(&d.endpoint, &ns).await;
+    let a = raw.create(&d.id, "pendubot", None, vec![]).await.unwrap();
+    raw.create(&d.id, "pendubot", None, vec![]).await.unwrap();
+    let e = raw.create(&d.id, "pendubot", None, vec![]).await.unwrap_err();
+    assert_eq!(e.code, ErrorCode::TooManySessions);
+    assert!(e.message.contains('2'), "{}", e.message);
+    // Freeing one makes room again.
+    raw.control(&a.session, &ControlRequest::Close).await.unwrap().unwrap();
+    raw.create(&d.id, "pendubot", None, vec![]).await.unwrap();
+}
