@@ -82,8 +82,15 @@ pub(crate) fn jump<P, const N: usize, const M: usize>(
 where
     P: Model<N, M>,
 {
+    let (c, rate) = guard_row(model, pre);
+    let dphi_norm = (c * rate).norm();
+    if !(rate.abs() > 1e-12 * dphi_norm * pre.f(&pre.u).norm()) {
+        // A grazing contact: Π divides by D_xΦ·f ≈ 0. Keep the reset's own
+        // linearization rather than a blown-up jump; the rollout reports it.
+        let k = pre.event as usize;
+        return model.reset_jacobian(pre.t, pre.q, k, &pre.x).tr_mul(&post.rho);
+    }
     let pi = reset_matrix(model, pre, post);
-    let (c, _) = guard_row(model, pre);
     let dl = cost.running(post.t, &post.x) - cost.running(pre.t, &pre.x);
     pi.tr_mul(&post.rho) + c * dl
 }

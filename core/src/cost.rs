@@ -22,7 +22,14 @@ pub enum Reference<const N: usize> {
     Samples(Arc<[(f64, Vector<N>)]>),
     /// An arbitrary function of time (e.g. a parametric path).
     Function(Arc<dyn Fn(f64) -> Vector<N> + Send + Sync>),
+    /// A reference that depends on the state as well, with its Jacobian:
+    /// (x_d(t, x), D_x x_d). The SLIP tracks a height above the terrain under
+    /// the body this way. Gradients include the (I − D_x x_d)ᵀ factor.
+    OfState(StateReference<N>),
 }
+
+/// x_d(t, x) and D_x x_d(t, x).
+pub type StateReference<const N: usize> = Arc<dyn Fn(f64, &Vector<N>) -> (Vector<N>, Matrix<N, N>) + Send + Sync>;
 
 impl<const N: usize> fmt::Debug for Reference<N> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -30,12 +37,14 @@ impl<const N: usize> fmt::Debug for Reference<N> {
             Reference::Constant(x) => f.debug_tuple("Constant").field(&x.as_slice()).finish(),
             Reference::Samples(s) => write!(f, "Samples({} points)", s.len()),
             Reference::Function(_) => f.write_str("Function(..)"),
+            Reference::OfState(_) => f.write_str("OfState(..)"),
         }
     }
 }
 
 impl<const N: usize> Reference<N> {
-    /// x_d(t).
+    /// x_d(t) (a state-dependent reference is evaluated at the zero state;
+    /// use [`Reference::at_state`]).
     #[inline(always)]
     pub fn at(&self, t: f64) -> Vector<N> {
         match self {
@@ -62,6 +71,17 @@ impl<const N: usize> Reference<N> {
                 }
             }
             Reference::Function(f) => f(t),
+            Reference::OfState(f) => f(t, &Vector::<N>::zeros()).0,
+        }
+    }
+
+    /// x_d(t, x).
+    #[inline(always)]
+    pub fn at_state(&self, t: f64, x: &Vector<N>) -> Vector<N> {
+        match self {
+            Reference::Constant(g) => *g,
+            Reference::OfState(f) => f(t, x).0,
+            _ => self.at_varying(t),
         }
     }
 }
@@ -116,7 +136,7 @@ impl<const N: usize, const M: usize> Cost<N, M> {
     /// The tracking error e = x − x_d(t), with angle components wrapped.
     #[inline(always)]
     pub fn error(&self, t: f64, x: &Vector<N>) -> Vector<N> {
-        let mut e = x - self.reference.at(t);
+        let mut e = x - self.reference.at_state(t, x);
         for i in 0..N {
             if self.angles[i] {
                 e[i] = wrap_angle(e[i]);
@@ -154,18 +174,29 @@ impl<const N: usize, const M: usize> Cost<N, M> {
     #[inline]
     pub fn running_gradient(&self, t: f64, x: &Vector<N>) -> Vector<N> {
         let e = self.error(t, x);
-        // Q is symmetric, so D_x (½ eᵀQe) = Q e.
-        let mut g = self.q * e;
+        // Q is symmetric, so D_e (½ eᵀQe) = Q e; the barrier adds w eᵢ.
+        let mut v = self.q * e;
         for b in &self.barriers {
             let s = (x[b.of_state] - b.center) / b.scale;
-            let w = s.powi(b.power as i32);
-            g[b.index] += w * e[b.index];
-            if b.power > 0 {
-                let dw = b.power as f64 * s.powi(b.power as i32 - 1) / b.scale;
-                g[b.of_state] += 0.5 * dw * e[b.index] * e[b.index];
-            }
+            v[b.index] += s.powi(b.power as i32) * e[b.index];
+        }
+        let mut g = self.chain(t, x, v);
+        // The barrier weight's own derivative, ½ eᵢ² ∂wᵢ/∂x.
+        for b in &self.barriers {
+            let s = (x[b.of_state] - b.center) / b.scale;
+            let dw = b.power as f64 * s.powi(b.power as i32 - 1) / b.scale;
+            g[b.of_state] += 0.5 * dw * e[b.index] * e[b.index];
         }
         g
+    }
+
+    /// (D_x e)ᵀ v: v itself unless the reference depends on the state.
+    #[inline(always)]
+    fn chain(&self, t: f64, x: &Vector<N>, v: Vector<N>) -> Vector<N> {
+        match &self.reference {
+            Reference::OfState(f) => v - f(t, x).1.tr_mul(&v),
+            _ => v,
+        }
     }
 
     /// Terminal cost m = ½ e(t_f)ᵀ P₁ e(t_f).
@@ -178,7 +209,7 @@ impl<const N: usize, const M: usize> Cost<N, M> {
     /// Gradient D_x m = P₁ e(t_f), the adjoint's terminal condition.
     #[inline]
     pub fn terminal_gradient(&self, t: f64, x: &Vector<N>) -> Vector<N> {
-        self.p1 * self.error(t, x)
+        self.chain(t, x, self.p1 * self.error(t, x))
     }
 }
 
@@ -226,6 +257,29 @@ mod tests {
             let gt = c.terminal_gradient(0.0, &x);
             let gtf = fd_grad(|y| c.terminal(0.0, y), &x);
             assert!((gt - gtf).norm() < 1e-5 * (1.0 + gt.norm()));
+        }
+    }
+
+    #[test]
+    fn state_dependent_references_have_their_jacobian_in_the_gradient() {
+        // Track z − terrain(x) = 1 with terrain(x) = 0.3 sin 2x: x_d = (x, 0.3 sin 2x + 1).
+        let mut c = Cost::<2, 1>::new(
+            Matrix::<2, 2>::new(2.0, 0.3, 0.3, 5.0),
+            Matrix::<2, 2>::new(1.0, 0.0, 0.0, 3.0),
+            Matrix::<1, 1>::new(1.0),
+            Vector::<2>::zeros(),
+            [false, false],
+        );
+        c.reference = Reference::OfState(Arc::new(|_t, x: &Vector<2>| {
+            let xd = Vector::<2>::new(x[0], 0.3 * (2.0 * x[0]).sin() + 1.0);
+            let d = Matrix::<2, 2>::new(1.0, 0.0, 0.6 * (2.0 * x[0]).cos(), 0.0);
+            (xd, d)
+        }));
+        for x in [Vector::<2>::new(0.3, 1.7), Vector::<2>::new(-1.2, 0.4)] {
+            let g = c.running_gradient(0.0, &x);
+            assert!((g - fd_grad(|y| c.running(0.0, y), &x)).norm() < 1e-5 * (1.0 + g.norm()));
+            let gt = c.terminal_gradient(0.0, &x);
+            assert!((gt - fd_grad(|y| c.terminal(0.0, y), &x)).norm() < 1e-5 * (1.0 + gt.norm()));
         }
     }
 

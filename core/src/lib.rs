@@ -59,6 +59,7 @@ pub mod sac;
 pub mod saturation;
 pub mod schedule;
 pub mod terminal;
+pub mod variation;
 
 pub use config::{AdjointKind, Alpha, ApplyWindow, Bounds, LineSearch, SacConfig, Saturation, TimeSearch};
 pub use cost::{Barrier, Cost, Reference};

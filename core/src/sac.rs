@@ -75,7 +75,7 @@ impl<P, const N: usize, const M: usize> Problem<P, N, M> {
                     return Err(ConfigError::BadReference);
                 }
             }
-            Reference::Function(_) => {}
+            Reference::Function(_) | Reference::OfState(_) => {}
         }
         self.bounds.validate_for(config.saturation, &c.r)?;
         if let Some(t) = &self.terminal {

@@ -25,6 +25,7 @@
 #![deny(missing_docs)]
 
 mod build;
+pub mod bouncing;
 pub mod cart_pendulum;
 pub mod diff_drive;
 pub mod preset;
@@ -219,6 +220,8 @@ fn build_registry() -> Vec<ModelEntry> {
     let pb = Pendubot(two_link::TwoLink::new(two_link::Actuation::Base, pb_default()));
     let ab = Acrobot(two_link::TwoLink::new(two_link::Actuation::Elbow, pb_default()));
     let dd = diff_drive::DiffDrive;
+    let mass = bouncing::BouncingMass { gravity: 9.81, restitution: 1.0 };
+    let ball = bouncing::BouncingBall { gravity: 9.81, restitution: 1.0, amplitude: 0.0, wavenumber: 0.0 };
     vec![
         ModelEntry {
             info: info(
@@ -284,6 +287,37 @@ fn build_registry() -> Vec<ModelEntry> {
             presets: || vec![diff_drive::preset_circle()],
             controller: build::controller::<diff_drive::DiffDrive, 3, 2>,
             plant: build::plant::<diff_drive::DiffDrive, 3, 2>,
+        },
+        ModelEntry {
+            info: info(
+                &mass,
+                "bouncing-mass",
+                "1D point mass in gravity bouncing on z = 0 (hybrid: guard z, reset z_dot -> -e z_dot)",
+                (["m", "m/s"], ["m/s^2"]),
+                &bouncing::mass_preset(),
+                &[("g", "m/s^2", "gravity"), ("e", "", "coefficient of restitution")],
+            ),
+            presets: || vec![bouncing::mass_preset()],
+            controller: build::controller::<bouncing::BouncingMass, 2, 1>,
+            plant: build::plant::<bouncing::BouncingMass, 2, 1>,
+        },
+        ModelEntry {
+            info: info(
+                &ball,
+                "bouncing-ball",
+                "2D ball in gravity bouncing on the floor z = A cos(kx) (hybrid: reflection about the floor normal)",
+                (["m", "m", "m/s", "m/s"], ["m/s^2", "m/s^2"]),
+                &bouncing::ball_up_preset(),
+                &[
+                    ("g", "m/s^2", "gravity"),
+                    ("e", "", "coefficient of restitution"),
+                    ("amplitude", "m", "floor amplitude A (0: flat)"),
+                    ("wavenumber", "rad/m", "floor wavenumber k"),
+                ],
+            ),
+            presets: || vec![bouncing::ball_up_preset(), bouncing::ball_down_preset(), bouncing::ball_wavy_preset()],
+            controller: build::controller::<bouncing::BouncingBall, 4, 2>,
+            plant: build::plant::<bouncing::BouncingBall, 4, 2>,
         },
     ]
 }

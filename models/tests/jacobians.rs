@@ -187,3 +187,45 @@ fn combined_evaluation_agrees_with_the_separate_ones() {
     check_combined(&acrobot());
     check_combined(&DiffDrive);
 }
+
+/// Guard gradients and reset Jacobians against finite differences.
+fn check_hybrid<P: Model<N, M>, const N: usize, const M: usize>(name: &str, model: &P, sample: impl Fn(&mut Lcg) -> Vector<N>) {
+    let mut rng = Lcg(17);
+    for _ in 0..300 {
+        let x = sample(&mut rng);
+        for q in 0..model.locations() as u16 {
+            for k in 0..model.guard_count(q) {
+                let g = model.guard_gradient(0.0, q, k, &x);
+                let mut jr = Matrix::<N, N>::zeros();
+                let mut gf = Vector::<N>::zeros();
+                for j in 0..N {
+                    let h = 1e-6 * (1.0 + x[j].abs());
+                    let (mut xp, mut xm) = (x, x);
+                    xp[j] += h;
+                    xm[j] -= h;
+                    gf[j] = (model.guard(0.0, q, k, &xp) - model.guard(0.0, q, k, &xm)) / (2.0 * h);
+                    let col = (model.reset(0.0, q, k, &xp).1 - model.reset(0.0, q, k, &xm).1) / (2.0 * h);
+                    jr.set_column(j, &col);
+                }
+                assert!((g - gf).abs().max() <= 1e-5 * (1.0 + g.abs().max()), "{name}: guard {q}/{k} gradient {g} vs {gf}");
+                let j = model.reset_jacobian(0.0, q, k, &x);
+                assert!((j - jr).abs().max() <= 1e-5 * (1.0 + j.abs().max()), "{name}: reset {q}/{k} Jacobian\n{j}\n{jr}");
+            }
+        }
+    }
+}
+
+#[test]
+fn hybrid_guards_and_resets_match_finite_differences() {
+    use sac_models::bouncing::{BouncingBall, BouncingMass};
+    let mass = BouncingMass { gravity: 9.81, restitution: 0.8 };
+    check("bouncing-mass", &mass, 3.0);
+    check_hybrid("bouncing-mass", &mass, |r| Vector::<2>::new(r.uniform(-0.1, 2.0), r.uniform(-5.0, 5.0)));
+    for (a, k) in [(0.0, 0.0), (0.3, 8.0), (0.1, 3.0)] {
+        let ball = BouncingBall { gravity: 9.81, restitution: 0.9, amplitude: a, wavenumber: k };
+        check("bouncing-ball", &ball, 3.0);
+        check_hybrid("bouncing-ball", &ball, |r| {
+            Vector::<4>::new(r.uniform(-2.0, 2.0), r.uniform(-0.5, 1.5), r.uniform(-3.0, 3.0), r.uniform(-5.0, 5.0))
+        });
+    }
+}
