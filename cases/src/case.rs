@@ -242,6 +242,57 @@ fn judge_diff_drive(trace: &Trace) -> Vec<(bool, String)> {
     ]
 }
 
+/// Apex heights (local maxima of z) of a bouncing-ball run after `after` s.
+pub fn apexes(trace: &Trace, after: f64) -> Vec<(f64, f64)> {
+    let p = &trace.plant;
+    (1..p.len().saturating_sub(1))
+        .filter(|&i| p[i].t >= after && p[i].x[3] >= 0.0 && p[i + 1].x[3] < 0.0)
+        .map(|i| (p[i].t, p[i].x[1]))
+        .collect()
+}
+
+fn pushes_into_the_floor(trace: &Trace) -> usize {
+    trace.steps.iter().filter(|s| s.action.as_ref().is_some_and(|(u, _, _)| u[1] < -1e-6)).count()
+}
+
+fn judge_ball_up(trace: &Trace) -> Vec<(bool, String)> {
+    let last = trace.last();
+    let high = apexes(trace, 5.0).iter().map(|a| a.1).fold(0.0, f64::max);
+    let pushes = pushes_into_the_floor(trace);
+    vec![
+        ((last.x[0] - 1.0).abs() < 0.05, format!("reaches x = 1: x(10) = {:.3} m", last.x[0])),
+        (high > 0.75, format!("bounces higher than the 0.5 m start, toward 1 m: apex after 5 s up to {high:.3} m")),
+        (pushes > 0, format!("by pushing into the floor: {pushes} actions with a_z < 0")),
+    ]
+}
+
+fn judge_ball_up_smooth(trace: &Trace) -> Vec<(bool, String)> {
+    let last = trace.last();
+    let high = apexes(trace, 5.0).iter().map(|a| a.1).fold(0.0, f64::max);
+    vec![
+        ((last.x[0] - 1.0).abs() < 0.05, format!("still reaches x = 1: x(10) = {:.3} m", last.x[0])),
+        (high < 0.6, format!("but does not gain height (the paper: it stays at 0.5 m): apex after 5 s {high:.3} m")),
+    ]
+}
+
+fn judge_ball_down(trace: &Trace) -> Vec<(bool, String)> {
+    let last = trace.last();
+    let tail = apexes(trace, 8.0).iter().map(|a| a.1).fold(0.0, f64::max);
+    vec![
+        ((last.x[0] - 1.0).abs() < 0.05, format!("reaches x = 1: x(10) = {:.3} m", last.x[0])),
+        (tail < 0.05, format!("the bounce height falls toward 0: apex after 8 s up to {tail:.4} m")),
+    ]
+}
+
+fn judge_ball_down_smooth(trace: &Trace) -> Vec<(bool, String)> {
+    let last = trace.last();
+    let tail = apexes(trace, 8.0).iter().map(|a| a.1).fold(0.0, f64::max);
+    vec![
+        ((last.x[0] - 1.0).abs() < 0.05, format!("still reaches x = 1: x(10) = {:.3} m", last.x[0])),
+        (tail > 0.15, format!("but stalls (the paper: near 0.3 m): apex after 8 s {tail:.3} m")),
+    ]
+}
+
 fn fmt_opt(t: Option<f64>) -> String {
     t.map(|t| format!("{t:.3} s")).unwrap_or_else(|| "never".into())
 }
@@ -299,6 +350,50 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "swings up, LQR holds; 20 s in 4.7 s",
             judge: judge_two_link,
+        },
+        Case {
+            id: "ball-up",
+            title: "V-B bouncing ball toward (1, 1), hybrid adjoint",
+            model: "bouncing-ball",
+            preset: "paper-up",
+            overrides: vec![],
+            duration: 10.0,
+            metric: Metric::default(),
+            paper: "Fig. 13a: reaches x = 1, bounces higher by pushing into the floor; 10 s in 0.21 s",
+            judge: judge_ball_up,
+        },
+        Case {
+            id: "ball-up-smooth",
+            title: "V-B bouncing ball toward (1, 1), smooth adjoint (the paper's comparison)",
+            model: "bouncing-ball",
+            preset: "paper-up",
+            overrides: vec![("sac.adjoint".into(), Value::Text("smooth".into()))],
+            duration: 10.0,
+            metric: Metric::default(),
+            paper: "Fig. 13a text: without the jump terms it does not thrust in a_z and keeps bouncing at 0.5 m",
+            judge: judge_ball_up_smooth,
+        },
+        Case {
+            id: "ball-down",
+            title: "V-B bouncing ball toward (1, 0), hybrid adjoint",
+            model: "bouncing-ball",
+            preset: "paper-down",
+            overrides: vec![],
+            duration: 10.0,
+            metric: Metric::default(),
+            paper: "Fig. 13b: the bounce height falls toward 0; 10 s in 0.29 s",
+            judge: judge_ball_down,
+        },
+        Case {
+            id: "ball-down-smooth",
+            title: "V-B bouncing ball toward (1, 0), smooth adjoint (the paper's comparison)",
+            model: "bouncing-ball",
+            preset: "paper-down",
+            overrides: vec![("sac.adjoint".into(), Value::Text("smooth".into()))],
+            duration: 10.0,
+            metric: Metric::default(),
+            paper: "Fig. 13b text: the smooth adjoint cannot reduce the bounce below about 0.3 m",
+            judge: judge_ball_down_smooth,
         },
         Case {
             id: "diff-drive",
