@@ -293,6 +293,24 @@ fn judge_ball_down_smooth(trace: &Trace) -> Vec<(bool, String)> {
     ]
 }
 
+/// Mean forward speed of a walker run and the lowest body height.
+pub fn walker_gait(trace: &Trace) -> (f64, f64) {
+    let (first, last) = (&trace.plant[0], trace.last());
+    let speed = (last.x[0] - first.x[0]) / (last.t - first.t).max(1e-9);
+    let low = trace.plant.iter().map(|s| s.x[2]).fold(f64::INFINITY, f64::min);
+    (speed, low)
+}
+
+fn judge_walker(trace: &Trace) -> Vec<(bool, String)> {
+    let (speed, low) = walker_gait(trace);
+    // A touchdown and a liftoff per step: fewer than 10 events in 10 s is not walking.
+    vec![
+        ((speed - 1.1).abs() <= 0.1, format!("walks at 1.1 +/- 0.1 m/s: mean speed {speed:.3} m/s")),
+        (low > 0.6, format!("without falling: lowest body height {low:.3} m (> 0.6 m)")),
+        (trace.events >= 10, format!("by stepping: {} touchdowns and liftoffs", trace.events)),
+    ]
+}
+
 fn fmt_opt(t: Option<f64>) -> String {
     t.map(|t| format!("{t:.3} s")).unwrap_or_else(|| "never".into())
 }
@@ -394,6 +412,17 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "Fig. 13b text: the smooth adjoint cannot reduce the bounce below about 0.3 m",
             judge: judge_ball_down_smooth,
+        },
+        Case {
+            id: "walker",
+            title: "V-C compliant bipedal walker (Geyer's double-spring model)",
+            model: "walker",
+            preset: "paper",
+            overrides: vec![],
+            duration: 10.0,
+            metric: Metric::default(),
+            paper: "video only; the authors' code walks 10.8 m at 1.10 m/s in 1.24 s",
+            judge: judge_walker,
         },
         Case {
             id: "diff-drive",

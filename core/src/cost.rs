@@ -26,6 +26,17 @@ pub enum Reference<const N: usize> {
     /// (x_d(t, x), D_x x_d). The SLIP tracks a height above the terrain under
     /// the body this way. Gradients include the (I − D_x x_d)ᵀ factor.
     OfState(StateReference<N>),
+    /// A goal recomputed from the measured state at each sampling instant and
+    /// held over the horizon: x_d = law(t₀, x₀), its Jacobian unused. The
+    /// authors' SLIP tracks "the terrain under the toe now, plus a height" this
+    /// way, so a step edge ahead does not pull the prediction. [`Reference::hold`]
+    /// sets `value`.
+    Held {
+        /// x_d(t₀, x₀) (the Jacobian is ignored).
+        law: StateReference<N>,
+        /// The goal held since the last [`Reference::hold`].
+        value: Vector<N>,
+    },
 }
 
 /// x_d(t, x) and D_x x_d(t, x).
@@ -38,6 +49,7 @@ impl<const N: usize> fmt::Debug for Reference<N> {
             Reference::Samples(s) => write!(f, "Samples({} points)", s.len()),
             Reference::Function(_) => f.write_str("Function(..)"),
             Reference::OfState(_) => f.write_str("OfState(..)"),
+            Reference::Held { value, .. } => f.debug_struct("Held").field("value", &value.as_slice()).finish(),
         }
     }
 }
@@ -72,6 +84,16 @@ impl<const N: usize> Reference<N> {
             }
             Reference::Function(f) => f(t),
             Reference::OfState(f) => f(t, &Vector::<N>::zeros()).0,
+            Reference::Held { value, .. } => *value,
+        }
+    }
+
+    /// Re-evaluates a [`Reference::Held`] goal at the sampling instant (t₀, x₀);
+    /// a no-op for every other kind.
+    #[inline]
+    pub fn hold(&mut self, t0: f64, x0: &Vector<N>) {
+        if let Reference::Held { law, value } = self {
+            *value = law(t0, x0).0;
         }
     }
 
@@ -294,6 +316,18 @@ mod tests {
         );
         let e = c.error(0.0, &Vector::<2>::new(2.0 * std::f64::consts::PI - 0.1, 0.0));
         assert!((e[0] + 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn held_references_follow_the_sample_not_the_prediction() {
+        let mut r = Reference::<2>::Held {
+            law: Arc::new(|_t, x: &Vector<2>| (Vector::<2>::new(0.0, x[0] + 1.0), Matrix::<2, 2>::zeros())),
+            value: Vector::<2>::zeros(),
+        };
+        r.hold(0.0, &Vector::<2>::new(2.0, 0.0));
+        assert_eq!(r.at_state(0.3, &Vector::<2>::new(5.0, 1.0))[1], 3.0);
+        r.hold(0.01, &Vector::<2>::new(-1.0, 0.0));
+        assert_eq!(r.at(0.3)[1], 0.0);
     }
 
     #[test]

@@ -107,6 +107,7 @@ impl<P: Model<N, M>, const N: usize, const M: usize> Plant<P, N, M> {
         if t_end.is_nan() || t_end <= self.t {
             return Ok(RolloutEnd::default());
         }
+        self.config.metric.reference.hold(self.t, &self.x);
         self.breaks.clear();
         let breaks = &mut self.breaks;
         control.switches(self.t, t_end, &mut |t| breaks.push(t));

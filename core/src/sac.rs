@@ -75,7 +75,7 @@ impl<P, const N: usize, const M: usize> Problem<P, N, M> {
                     return Err(ConfigError::BadReference);
                 }
             }
-            Reference::Function(_) | Reference::OfState(_) => {}
+            Reference::Function(_) | Reference::OfState(_) | Reference::Held { .. } => {}
         }
         self.bounds.validate_for(config.saturation, &c.r)?;
         if let Some(t) = &self.terminal {
@@ -350,6 +350,7 @@ where
     /// One step of Algorithm 1 from state x₀ in location q₀ at plant time t₀.
     pub fn step_at(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<StepOutcome<M>, SacError> {
         self.check_input(t0, x0, q0)?;
+        self.problem.cost.reference.hold(t0, x0);
         let cfg = self.config;
         let tf = t0 + cfg.horizon;
         let t_act = t0 + cfg.t_calc;
@@ -517,6 +518,8 @@ where
         q0: Location,
         jacobians: bool,
     ) -> Result<RolloutEnd, SacError> {
+        // A held goal is a function of this sampling instant only.
+        self.problem.cost.reference.hold(t0, x0);
         let cfg = self.config;
         let tf = t0 + cfg.horizon;
         let opts = self.options(jacobians);
