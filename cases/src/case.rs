@@ -42,7 +42,7 @@ pub struct Case {
     pub metric: Metric,
     /// The paper's own figures, for the report.
     pub paper: &'static str,
-    judge: fn(&Trace) -> Vec<(bool, String)>,
+    judge: fn(&Case, &Trace) -> Vec<(bool, String)>,
 }
 
 impl Case {
@@ -67,7 +67,7 @@ impl Case {
             pass = false;
             checks.push(format!("plant reported zeno={} grazing={}", trace.zeno, trace.grazing));
         }
-        for (ok, line) in (self.judge)(trace) {
+        for (ok, line) in (self.judge)(self, trace) {
             pass &= ok;
             checks.push(format!("[{}] {line}", if ok { "ok" } else { "FAIL" }));
         }
@@ -108,7 +108,7 @@ fn held_from(trace: &Trace, i: usize, tol: f64) -> Option<f64> {
     from
 }
 
-fn judge_cp10(trace: &Trace) -> Vec<(bool, String)> {
+fn judge_cp10(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let held = held_from(trace, 0, 0.1);
     let max_xc = trace.plant.iter().map(|s| s.x[2].abs()).fold(0.0, f64::max);
     // A swing is a reversal of the pendulum's angular velocity before inversion.
@@ -144,7 +144,7 @@ fn judge_cp10(trace: &Trace) -> Vec<(bool, String)> {
     ]
 }
 
-fn judge_cp1khz(trace: &Trace) -> Vec<(bool, String)> {
+fn judge_cp1khz(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let held = held_from(trace, 0, 0.05);
     vec![
         (
@@ -165,7 +165,7 @@ pub fn converged_740(trace: &Trace) -> (bool, f64, f64) {
     (th < 1e-3 && thd < 1e-3, th, thd)
 }
 
-fn judge_cp740_one(trace: &Trace) -> Vec<(bool, String)> {
+fn judge_cp740_one(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let (ok, th, thd) = converged_740(trace);
     vec![(
         ok,
@@ -173,7 +173,7 @@ fn judge_cp740_one(trace: &Trace) -> Vec<(bool, String)> {
     )]
 }
 
-fn judge_two_link(trace: &Trace) -> Vec<(bool, String)> {
+fn judge_two_link(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let first_terminal = trace
         .steps
         .iter()
@@ -213,7 +213,7 @@ fn judge_two_link(trace: &Trace) -> Vec<(bool, String)> {
     ]
 }
 
-fn judge_diff_drive(trace: &Trace) -> Vec<(bool, String)> {
+fn judge_diff_drive(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     // With a zero nominal control SAC duty-cycles the speed, so the robot
     // follows the path with a steady lag behind the moving reference point:
     // judge the path error and bound the lag.
@@ -255,7 +255,7 @@ fn pushes_into_the_floor(trace: &Trace) -> usize {
     trace.steps.iter().filter(|s| s.action.as_ref().is_some_and(|(u, _, _)| u[1] < -1e-6)).count()
 }
 
-fn judge_ball_up(trace: &Trace) -> Vec<(bool, String)> {
+fn judge_ball_up(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let last = trace.last();
     let high = apexes(trace, 5.0).iter().map(|a| a.1).fold(0.0, f64::max);
     let pushes = pushes_into_the_floor(trace);
@@ -266,7 +266,7 @@ fn judge_ball_up(trace: &Trace) -> Vec<(bool, String)> {
     ]
 }
 
-fn judge_ball_up_smooth(trace: &Trace) -> Vec<(bool, String)> {
+fn judge_ball_up_smooth(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let last = trace.last();
     let high = apexes(trace, 5.0).iter().map(|a| a.1).fold(0.0, f64::max);
     vec![
@@ -275,7 +275,7 @@ fn judge_ball_up_smooth(trace: &Trace) -> Vec<(bool, String)> {
     ]
 }
 
-fn judge_ball_down(trace: &Trace) -> Vec<(bool, String)> {
+fn judge_ball_down(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let last = trace.last();
     let tail = apexes(trace, 8.0).iter().map(|a| a.1).fold(0.0, f64::max);
     vec![
@@ -284,7 +284,7 @@ fn judge_ball_down(trace: &Trace) -> Vec<(bool, String)> {
     ]
 }
 
-fn judge_ball_down_smooth(trace: &Trace) -> Vec<(bool, String)> {
+fn judge_ball_down_smooth(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let last = trace.last();
     let tail = apexes(trace, 8.0).iter().map(|a| a.1).fold(0.0, f64::max);
     vec![
@@ -301,13 +301,145 @@ pub fn walker_gait(trace: &Trace) -> (f64, f64) {
     (speed, low)
 }
 
-fn judge_walker(trace: &Trace) -> Vec<(bool, String)> {
+fn judge_walker(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let (speed, low) = walker_gait(trace);
     // A touchdown and a liftoff per step: fewer than 10 events in 10 s is not walking.
     vec![
         ((speed - 1.1).abs() <= 0.1, format!("walks at 1.1 +/- 0.1 m/s: mean speed {speed:.3} m/s")),
         (low > 0.6, format!("without falling: lowest body height {low:.3} m (> 0.6 m)")),
         (trace.events >= 10, format!("by stepping: {} touchdowns and liftoffs", trace.events)),
+    ]
+}
+
+/// What a SLIP run shows: mean velocities, clearances and the terrain reached.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlipGait {
+    /// Mean x and y velocity over the run.
+    pub mean_v: (f64, f64),
+    /// Lowest height of the body above the terrain under it.
+    pub body_clearance: f64,
+    /// Lowest height of the toe above the terrain under it, in flight.
+    pub toe_clearance: f64,
+    /// Terrain height under the body at the end.
+    pub final_terrain: f64,
+    /// Whether the body went below the terrain under it or the leg folded (a fall).
+    pub fell: bool,
+}
+
+/// Measures a SLIP run over `model`'s terrain.
+pub fn slip_gait(trace: &Trace, model: &sac_models::slip::Slip) -> SlipGait {
+    use sac_models::slip::FLIGHT;
+    let (first, last) = (&trace.plant[0], trace.last());
+    let dt = (last.t - first.t).max(1e-9);
+    let mut body: f64 = f64::INFINITY;
+    let mut toe: f64 = f64::INFINITY;
+    for s in &trace.plant {
+        body = body.min(s.x[4] - model.terrain.height(s.x[0]).0);
+        if s.q == FLIGHT {
+            let x = sac_core::Vector::<8>::from_column_slice(&s.x);
+            let p = model.toe(&x);
+            toe = toe.min(p[2] - model.terrain.height(p[0]).0);
+        }
+    }
+    SlipGait {
+        mean_v: ((last.x[0] - first.x[0]) / dt, (last.x[2] - first.x[2]) / dt),
+        body_clearance: body,
+        toe_clearance: toe,
+        final_terrain: model.terrain.height(last.x[0]).0,
+        // The body under the terrain, or within a tenth of a leg of it.
+        fell: body < 0.1 * model.rest_length,
+    }
+}
+
+/// The SLIP and the goal (x speed, y speed, height) of a case's preset.
+fn slip_of(case: &Case) -> (sac_models::slip::Slip, [f64; 3]) {
+    let p = case.setup().preset;
+    let slip = sac_models::slip::Slip::of_preset(&p).expect("slip presets build");
+    let goal = match &p.reference {
+        sac_models::ReferenceSpec::Path(_, g) if g.len() == 3 => [g[0], g[1], g[2]],
+        _ => [p.goal[1], p.goal[3], p.goal[4]],
+    };
+    (slip, goal)
+}
+
+fn judge_slip(case: &Case, trace: &Trace) -> Vec<(bool, String)> {
+    let (slip, goal) = slip_of(case);
+    let g = slip_gait(trace, &slip);
+    let within = |v: f64, d: f64| (v - d).abs() <= 0.2 * d.abs();
+    let top = slip.terrain.steps as f64 * slip.terrain.rise;
+    vec![
+        (
+            within(g.mean_v.0, goal[0]) && within(g.mean_v.1, goal[1]),
+            format!(
+                "mean velocity ({:.3}, {:.3}) m/s within 20% of ({}, {})",
+                g.mean_v.0, g.mean_v.1, goal[0], goal[1]
+            ),
+        ),
+        (
+            g.final_terrain > top - 0.1,
+            format!("up all {} steps: terrain under the body at the end {:.3} m", slip.terrain.steps, g.final_terrain),
+        ),
+        (!g.fell, format!("the body stays above the terrain: lowest clearance {:.3} m", g.body_clearance)),
+        (
+            g.toe_clearance >= -1e-6,
+            format!("the toe never enters a step in flight: lowest toe clearance {:.4} m", g.toe_clearance),
+        ),
+    ]
+}
+
+/// Number of seeded random SLIP trials (PAPER-CASES.md).
+pub const SLIP_TRIALS: usize = 25;
+
+/// A uniform draw in [-1, 1) from a SplitMix64 stream (seeded, portable).
+fn unit(state: &mut u64) -> f64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    2.0 * ((z >> 11) as f64 / (1u64 << 53) as f64) - 1.0
+}
+
+/// Trial `i` of the SLIP's random starts and goals: start (−0.1 ± 0.2, 0,
+/// 0 ± 0.2, 0, 1.5, 0, 0, 0) in flight, goal speeds 0.5 ± 0.2 in x and
+/// 0.7 ± 0.2 in y, height terrain + 1.75.
+pub fn slip_trial(i: usize) -> Case {
+    let mut s = 0x5AC0_0000 + i as u64;
+    let (x, y) = (-0.1 + 0.2 * unit(&mut s), 0.2 * unit(&mut s));
+    let (vx, vy) = (0.5 + 0.2 * unit(&mut s), 0.7 + 0.2 * unit(&mut s));
+    Case {
+        id: "slip-random",
+        title: "V-C SLIP from a seeded random start toward a random goal",
+        model: "slip",
+        preset: "paper-stairs",
+        overrides: vec![
+            ("x0".into(), Value::List(vec![x, 0.0, y, 0.0, 1.5, 0.0, 0.0, 0.0])),
+            ("reference.params".into(), Value::List(vec![vx, vy, 1.75])),
+        ],
+        duration: 10.0,
+        metric: Metric::default(),
+        paper: "the authors' code: 16 of 25 finish, 8 fall, 1 hangs",
+        judge: judge_slip_trial,
+    }
+}
+
+fn judge_slip_trial(case: &Case, trace: &Trace) -> Vec<(bool, String)> {
+    let (slip, goal) = slip_of(case);
+    let g = slip_gait(trace, &slip);
+    let steps = (g.final_terrain / slip.terrain.rise).round();
+    vec![
+        (!g.fell, format!("no fall: lowest body clearance {:.3} m", g.body_clearance)),
+        (
+            g.toe_clearance >= -1e-6,
+            format!("the toe never enters a step in flight: lowest toe clearance {:.4} m", g.toe_clearance),
+        ),
+        (
+            steps >= 2.0,
+            format!(
+                "climbs: {steps} steps up at ({:.3}, {:.3}) m/s mean for a goal of ({:.3}, {:.3})",
+                g.mean_v.0, g.mean_v.1, goal[0], goal[1]
+            ),
+        ),
     ]
 }
 
@@ -414,6 +546,17 @@ pub fn cases() -> Vec<Case> {
             judge: judge_ball_down_smooth,
         },
         Case {
+            id: "slip",
+            title: "V-C 3D SLIP up four logistic steps, 100 Hz",
+            model: "slip",
+            preset: "paper-stairs",
+            overrides: vec![],
+            duration: 10.0,
+            metric: Metric::default(),
+            paper: "Fig. 15: diagonal path up the stairs at ~0.7 m/s each way; 10 s in ~1.6 s",
+            judge: judge_slip,
+        },
+        Case {
             id: "walker",
             title: "V-C compliant bipedal walker (Geyer's double-spring model)",
             model: "walker",
@@ -438,11 +581,15 @@ pub fn cases() -> Vec<Case> {
     ]
 }
 
-/// A single case by id (`cp-740/<i>/<j>` selects one grid point of the sweep).
+/// A single case by id (`cp-740/<i>/<j>` selects one grid point of the sweep,
+/// `slip-random/<i>` one SLIP trial).
 pub fn case(id: &str) -> Option<Case> {
     if let Some(rest) = id.strip_prefix("cp-740/") {
         let (i, j) = rest.split_once('/')?;
         return Some(ic_case(i.parse().ok()?, j.parse().ok()?));
+    }
+    if let Some(i) = id.strip_prefix("slip-random/") {
+        return Some(slip_trial(i.parse().ok()?));
     }
     cases().into_iter().find(|c| c.id == id)
 }

@@ -126,6 +126,9 @@ where
         control_of(0),
         opts.jacobians,
     );
+    // Times of the last ZENO_BURST events, oldest first (a ring).
+    let mut burst = [f64::NEG_INFINITY; ZENO_BURST];
+    let mut just_reset = false;
     for i in 0..last {
         let b = plan[i + 1];
         let u = node.u;
@@ -134,7 +137,7 @@ where
             let (x1, c1) = rk4(model, cost, &node, &u, hstep, opts.control_cost);
             if P::HYBRID
                 && !end.zeno
-                && let Some((k, ts)) = first_crossing(model, cost, &node, &u, &x1, hstep, opts)
+                && let Some((k, ts)) = first_crossing(model, cost, &node, &u, &x1, hstep, just_reset, opts)
             {
                 {
                     // Flow to the crossing, then reset: two nodes at the same time.
@@ -158,8 +161,13 @@ where
                     });
                     let (q2, x2) = model.reset(ts, node.q, k, &xe);
                     node = make_node(model, ts, q2, x2, ce, u, opts.jacobians);
+                    just_reset = true;
+                    // Zeno chatter: too many events in all, or a burst of them
+                    // in a vanishing time (a contact the model cannot resolve).
+                    let oldest = burst[end.events % ZENO_BURST];
+                    burst[end.events % ZENO_BURST] = ts;
                     end.events += 1;
-                    if end.events >= opts.max_events {
+                    if end.events >= opts.max_events || ts - oldest <= ZENO_WINDOW {
                         end.zeno = true;
                     }
                     if b - ts > 0.0 {
@@ -169,6 +177,7 @@ where
                 }
             }
             out.push(node);
+            just_reset = false;
             if !x1.iter().all(|v| v.is_finite()) || !c1.is_finite() {
                 return Err(SacError::Diverged { t: b });
             }
@@ -259,9 +268,21 @@ where
     (x1, c)
 }
 
+/// A burst of this many events within [`ZENO_WINDOW`] seconds is Zeno chatter.
+pub const ZENO_BURST: usize = 8;
+/// See [`ZENO_BURST`].
+pub const ZENO_WINDOW: f64 = 1e-6;
+
 /// The earliest guard of `n.q` that goes from positive to non-positive during the
 /// step to `x1`, and its crossing time, located on the RK4 step itself (not on an
 /// interpolant) so event times do not depend on where the step started.
+///
+/// Right after a reset (`just_reset`), a guard that is already non-positive and
+/// falling fires at once: the reset landed outside the new location's domain
+/// and the flow pushes it further out (a toe that touches a riser and is
+/// pulled off it at once, say). Skipping it would let the state flow on
+/// through the guard unseen.
+#[allow(clippy::too_many_arguments)]
 fn first_crossing<P, const N: usize, const M: usize>(
     model: &P,
     cost: &Cost<N, M>,
@@ -269,6 +290,7 @@ fn first_crossing<P, const N: usize, const M: usize>(
     u: &Vector<M>,
     x1: &Vector<N>,
     hs: f64,
+    just_reset: bool,
     opts: Options,
 ) -> Option<(usize, f64)>
 where
@@ -279,6 +301,10 @@ where
     for k in 0..model.guard_count(n.q) {
         let p0 = model.guard(n.t, n.q, k, &n.x);
         let p1 = model.guard(t1, n.q, k, x1);
+        if just_reset && p0 <= 0.0 && p1 < p0 {
+            best = Some((k, n.t));
+            break;
+        }
         if !(p0 > 0.0 && p1 <= 0.0) {
             continue;
         }

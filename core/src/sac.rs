@@ -591,7 +591,10 @@ where
         let schedule = &self.schedule;
         let p = &self.problem;
         let control = |t: f64| if t >= s && t < e { *u } else { schedule.at(t) };
-        if rollout::rollout(&p.model, &p.cost, &ws.plan, start, control, opts, &mut ws.trial)?.over_budget {
+        let end = rollout::rollout(&p.model, &p.cost, &ws.plan, start, control, opts, &mut ws.trial)?;
+        // Past a Zeno burst the prediction flows through guards unseen, so its
+        // cost means nothing: an action that leads there is not an improvement.
+        if end.over_budget || end.zeno {
             return Ok(f64::INFINITY);
         }
         let last = ws.trial[ws.trial.len() - 1];

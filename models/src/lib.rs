@@ -29,7 +29,9 @@ pub mod bouncing;
 pub mod cart_pendulum;
 pub mod diff_drive;
 pub mod preset;
+pub mod slip;
 pub mod two_link;
+pub mod walker;
 
 use std::sync::OnceLock;
 
@@ -222,6 +224,13 @@ fn build_registry() -> Vec<ModelEntry> {
     let dd = diff_drive::DiffDrive;
     let mass = bouncing::BouncingMass { gravity: 9.81, restitution: 1.0 };
     let ball = bouncing::BouncingBall { gravity: 9.81, restitution: 1.0, amplitude: 0.0, wavenumber: 0.0 };
+    let slip = slip::Slip {
+        mass: 1.0,
+        stiffness: 100.0,
+        rest_length: 1.0,
+        gravity: 9.81,
+        terrain: slip::Stairs { steps: 4, rise: 0.5, run: 0.7, sharpness: 75.0 },
+    };
     vec![
         ModelEntry {
             info: info(
@@ -318,6 +327,47 @@ fn build_registry() -> Vec<ModelEntry> {
             presets: || vec![bouncing::ball_up_preset(), bouncing::ball_down_preset(), bouncing::ball_wavy_preset()],
             controller: build::controller::<bouncing::BouncingBall, 4, 2>,
             plant: build::plant::<bouncing::BouncingBall, 4, 2>,
+        },
+        ModelEntry {
+            info: info(
+                &walker::Walker { mass: 80.0, stiffness: 14000.0, rest_length: 1.0, gravity: 9.81, swing_angle: 0.0 },
+                "walker",
+                "Geyer's double-spring biped (hybrid: left stance q=0 / double q=1 / right stance q=2; alpha from the ground ahead)",
+                (["m", "m/s", "m", "m/s", "m", "m", "rad"], ["rad/s", "m/s^2"]),
+                &walker::paper_preset(),
+                &[
+                    ("m", "kg", "body mass"),
+                    ("k", "N/m", "leg stiffness"),
+                    ("l0", "m", "leg rest length"),
+                    ("g", "m/s^2", "gravity"),
+                    ("swing_angle", "rad", "swing angle after liftoff (0: the lifted leg's angle with the ground)"),
+                ],
+            ),
+            presets: || vec![walker::paper_preset()],
+            controller: build::controller::<walker::Walker, 7, 2>,
+            plant: build::plant::<walker::Walker, 7, 2>,
+        },
+        ModelEntry {
+            info: info(
+                &slip,
+                "slip",
+                "3D spring-loaded inverted pendulum over logistic stairs (hybrid: stance q=0 / flight q=1, eq. 44-47)",
+                (["m", "m/s", "m", "m/s", "m", "m/s", "m", "m"], ["m/s", "m/s", "N"]),
+                &slip::stairs_preset(),
+                &[
+                    ("m", "kg", "body mass"),
+                    ("k", "N/m", "leg stiffness"),
+                    ("l0", "m", "leg rest length"),
+                    ("g", "m/s^2", "gravity"),
+                    ("steps", "", "number of stairs (0: flat floor)"),
+                    ("rise", "m", "height of each stair"),
+                    ("run", "m", "depth of each stair"),
+                    ("sharpness", "1/m", "logistic sharpness of the stair edges"),
+                ],
+            ),
+            presets: || vec![slip::stairs_preset(), slip::flat_preset()],
+            controller: build::controller::<slip::Slip, 8, 3>,
+            plant: build::plant::<slip::Slip, 8, 3>,
         },
     ]
 }

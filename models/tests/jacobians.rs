@@ -20,29 +20,36 @@ impl Lcg {
 }
 
 fn check<P: Model<N, M>, const N: usize, const M: usize>(name: &str, model: &P, scale: f64) {
+    check_with(name, model, |r| Vector::<N>::from_fn(|_, _| r.uniform(-scale, scale)));
+}
+
+/// D_x f against central differences in every location, at states drawn by `sample`.
+fn check_with<P: Model<N, M>, const N: usize, const M: usize>(name: &str, model: &P, sample: impl Fn(&mut Lcg) -> Vector<N>) {
     let mut rng = Lcg(42);
     for _ in 0..500 {
-        let x = Vector::<N>::from_fn(|_, _| rng.uniform(-scale, scale));
+        let x = sample(&mut rng);
         let u = Vector::<M>::from_fn(|_, _| rng.uniform(-10.0, 10.0));
-        let a = model.jacobian(0.0, 0, &x, &u);
-        let mut fd = Matrix::<N, N>::zeros();
-        for j in 0..N {
-            let h = 1e-6 * (1.0 + x[j].abs());
-            let mut xp = x;
-            let mut xm = x;
-            xp[j] += h;
-            xm[j] -= h;
-            let col = (model.dynamics(0.0, 0, &xp, &u) - model.dynamics(0.0, 0, &xm, &u)) / (2.0 * h);
-            fd.set_column(j, &col);
+        for q in 0..model.locations() as u16 {
+            let a = model.jacobian(0.0, q, &x, &u);
+            let mut fd = Matrix::<N, N>::zeros();
+            for j in 0..N {
+                let h = 1e-6 * (1.0 + x[j].abs());
+                let mut xp = x;
+                let mut xm = x;
+                xp[j] += h;
+                xm[j] -= h;
+                let col = (model.dynamics(0.0, q, &xp, &u) - model.dynamics(0.0, q, &xm, &u)) / (2.0 * h);
+                fd.set_column(j, &col);
+            }
+            let err = (a - fd).abs().max();
+            assert!(
+                err <= 1e-6 * (1.0 + a.abs().max()),
+                "{name}: Jacobian in location {q} off by {err} at x={x:?} u={u:?}\n{a}\n{fd}"
+            );
+            // f = g + h u must equal the model's own dynamics().
+            let (g, hm) = model.affine(0.0, q, &x);
+            assert!((g + hm * u - model.dynamics(0.0, q, &x, &u)).norm() < 1e-12 * (1.0 + g.norm()));
         }
-        let err = (a - fd).abs().max();
-        assert!(
-            err <= 1e-6 * (1.0 + a.abs().max()),
-            "{name}: Jacobian off by {err} at x={x:?} u={u:?}\n{a}\n{fd}"
-        );
-        // f = g + h u must equal the model's own dynamics().
-        let (g, hm) = model.affine(0.0, 0, &x);
-        assert!((g + hm * u - model.dynamics(0.0, 0, &x, &u)).norm() < 1e-12 * (1.0 + g.norm()));
     }
 }
 
@@ -227,5 +234,30 @@ fn hybrid_guards_and_resets_match_finite_differences() {
         check_hybrid("bouncing-ball", &ball, |r| {
             Vector::<4>::new(r.uniform(-2.0, 2.0), r.uniform(-0.5, 1.5), r.uniform(-3.0, 3.0), r.uniform(-5.0, 5.0))
         });
+    }
+}
+
+#[test]
+fn slip_dynamics_guards_and_resets_match_finite_differences() {
+    use sac_models::slip::{Slip, Stairs};
+    for steps in [0, 4] {
+        let slip = Slip {
+            mass: 1.3,
+            stiffness: 100.0,
+            rest_length: 1.0,
+            gravity: 9.81,
+            // A softer edge than the paper's 75 keeps the central differences honest.
+            terrain: Stairs { steps, rise: 0.5, run: 0.7, sharpness: 9.0 },
+        };
+        let sample = |r: &mut Lcg| {
+            Vector::<8>::from_fn(|i, _| match i {
+                0 | 2 => r.uniform(-0.5, 3.0),
+                4 => r.uniform(2.2, 3.5),
+                6 | 7 => r.uniform(-0.5, 3.0),
+                _ => r.uniform(-2.0, 2.0),
+            })
+        };
+        check_with("slip", &slip, sample);
+        check_hybrid("slip", &slip, sample);
     }
 }
