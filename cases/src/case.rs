@@ -411,7 +411,7 @@ pub fn slip_trial(i: usize) -> Case {
         id: "slip-random",
         title: "V-C SLIP from a seeded random start toward a random goal",
         model: "slip",
-        preset: "paper-stairs",
+        preset: "stairs",
         overrides: vec![
             ("x0".into(), Value::List(vec![x, 0.0, y, 0.0, 1.5, 0.0, 0.0, 0.0])),
             ("reference.params".into(), Value::List(vec![vx, vy, 1.75])),
@@ -547,7 +547,18 @@ pub fn cases() -> Vec<Case> {
         },
         Case {
             id: "slip",
-            title: "V-C 3D SLIP up four logistic steps, 100 Hz",
+            title: "V-C 3D SLIP up four logistic steps, 100 Hz (1.75 m, no time search)",
+            model: "slip",
+            preset: "stairs",
+            overrides: vec![],
+            duration: 10.0,
+            metric: Metric::default(),
+            paper: "Fig. 15: diagonal path up the stairs at ~0.7 m/s each way; 10 s in ~1.6 s",
+            judge: judge_slip,
+        },
+        Case {
+            id: "slip-paper",
+            title: "V-C 3D SLIP up four logistic steps with the paper's printed settings (1.4 m, time search)",
             model: "slip",
             preset: "paper-stairs",
             overrides: vec![],

@@ -22,7 +22,13 @@ fn thin(points: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
         return points;
     }
     let step = points.len().div_ceil(MAX_POINTS);
-    points.into_iter().step_by(step).collect()
+    // Keep the NaN line breaks.
+    points
+        .into_iter()
+        .enumerate()
+        .filter(|(i, p)| i % step == 0 || p.0.is_nan() || p.1.is_nan())
+        .map(|(_, p)| p)
+        .collect()
 }
 
 fn bounds(series: &[Series]) -> (f64, f64, f64, f64) {
@@ -46,6 +52,11 @@ fn bounds(series: &[Series]) -> (f64, f64, f64, f64) {
 
 /// Draws stacked panels of series sharing the time axis into an SVG file.
 pub fn panels(path: &Path, title: &str, panels: &[(String, Vec<Series>)]) -> Result<(), String> {
+    panels_over(path, title, "t [s]", panels)
+}
+
+/// Draws stacked panels of series sharing an abscissa called `xlabel`.
+pub fn panels_over(path: &Path, title: &str, xlabel: &str, panels: &[(String, Vec<Series>)]) -> Result<(), String> {
     let height = PANEL * panels.len() as u32 + 40;
     let root = SVGBackend::new(path, (WIDTH, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
@@ -70,18 +81,26 @@ pub fn panels(path: &Path, title: &str, panels: &[(String, Vec<Series>)]) -> Res
             .map_err(|e| e.to_string())?;
         chart
             .configure_mesh()
-            .x_desc("t [s]")
+            .x_desc(xlabel)
             .y_desc(ylabel.as_str())
             .light_line_style(WHITE.mix(0.0))
             .draw()
             .map_err(|e| e.to_string())?;
         for (k, (name, pts)) in series.iter().enumerate() {
             let color = palette[k % palette.len()];
+            // A NaN point breaks the line (e.g. the toe between flights).
+            let mut segments = pts.split(|p| p.0.is_nan() || p.1.is_nan()).filter(|s| !s.is_empty());
+            let first = segments.next().unwrap_or(&[]);
             chart
-                .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(1)))
+                .draw_series(LineSeries::new(first.iter().copied(), color.stroke_width(1)))
                 .map_err(|e| e.to_string())?
                 .label(name.as_str())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
+            for seg in segments {
+                chart
+                    .draw_series(LineSeries::new(seg.iter().copied(), color.stroke_width(1)))
+                    .map_err(|e| e.to_string())?;
+            }
         }
         if series.len() > 1 || !series.is_empty() && !series[0].0.is_empty() {
             chart
@@ -137,4 +156,44 @@ pub fn trace(path: &Path, title: &str, trace: &Trace) -> Result<(), String> {
         out.push(("J1,init".into(), vec![(String::new(), costs)]));
     }
     panels(path, title, &out)
+}
+
+/// The SLIP's path over its terrain (Fig. 15): the side view (body, terrain,
+/// the toe in flight) and the top view, both over x.
+pub fn slip_path(path: &Path, title: &str, trace: &Trace, slip: &sac_models::slip::Slip) -> Result<(), String> {
+    use sac_models::slip::FLIGHT;
+    let (lo, hi) = trace
+        .plant
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| (a.min(s.x[0].min(s.x[6])), b.max(s.x[0].max(s.x[6]))));
+    let terrain: Vec<(f64, f64)> = (0..=800)
+        .map(|i| lo + (hi - lo) * i as f64 / 800.0)
+        .map(|x| (x, slip.terrain.height(x).0))
+        .collect();
+    let body_z = trace.plant.iter().map(|s| (s.x[0], s.x[4])).collect();
+    // The toe as a broken line: NaN separates the flights.
+    let mut toe = Vec::new();
+    for s in &trace.plant {
+        if s.q == FLIGHT {
+            let x = sac_core::Vector::<8>::from_column_slice(&s.x);
+            let p = slip.toe(&x);
+            toe.push((p[0], p[2]));
+        } else if toe.last().is_some_and(|p: &(f64, f64)| p.0.is_finite()) {
+            toe.push((f64::NAN, f64::NAN));
+        }
+    }
+    let body_y = trace.plant.iter().map(|s| (s.x[0], s.x[2])).collect();
+    let toe_y = trace.plant.iter().filter(|s| s.q != FLIGHT).map(|s| (s.x[6], s.x[7])).collect();
+    panels_over(
+        path,
+        title,
+        "x [m]",
+        &[
+            (
+                "z [m]".into(),
+                vec![("terrain".into(), terrain), ("body".into(), body_z), ("toe in flight".into(), toe)],
+            ),
+            ("y [m]".into(), vec![("body".into(), body_y), ("toe on the ground".into(), toe_y)]),
+        ],
+    )
 }

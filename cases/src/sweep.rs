@@ -122,3 +122,59 @@ pub fn run(
     });
     Ok((results?, started.elapsed().as_secs_f64()))
 }
+
+/// One of the SLIP's seeded random trials.
+#[derive(Clone, Debug)]
+pub struct SlipTrial {
+    /// Trial index (the seed).
+    pub i: usize,
+    /// Whether it climbed without falling (the case's verdict).
+    pub pass: bool,
+    /// The verdict's lines.
+    pub checks: Vec<String>,
+    /// Controller compute of the run, in seconds.
+    pub compute_s: f64,
+    /// Wall-clock time of the whole run (the hang bound), in seconds.
+    pub wall_s: f64,
+    /// Step compute times, in ns.
+    pub step_ns: Vec<u64>,
+    /// (x, z) of the body, thinned to 10 ms, for the overview plot.
+    pub path: Vec<(f64, f64)>,
+}
+
+/// Runs SLIP trials `0..n` (PAPER-CASES.md's seeded random starts and goals).
+pub fn slip_trials(
+    n: usize,
+    overrides: &[(String, sac_models::Value)],
+    jobs: usize,
+    progress: bool,
+) -> Result<(Vec<SlipTrial>, f64), RunError> {
+    let started = Instant::now();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build().expect("thread pool");
+    let done = AtomicUsize::new(0);
+    let results: Result<Vec<SlipTrial>, RunError> = pool.install(|| {
+        (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut case = crate::case::slip_trial(i);
+                case.overrides.extend(overrides.iter().cloned());
+                let trace = run_in_process(&case.setup())?;
+                let verdict = case.judge(&trace);
+                let k = done.fetch_add(1, Ordering::Relaxed) + 1;
+                if progress {
+                    eprintln!("slip-random: {k}/{n} (trial {i}: {})", if verdict.pass { "climbs" } else { "FAILS" });
+                }
+                Ok(SlipTrial {
+                    i,
+                    pass: verdict.pass,
+                    checks: verdict.checks,
+                    compute_s: trace.compute_s(),
+                    wall_s: trace.wall_s,
+                    step_ns: trace.steps.iter().map(|s| s.compute_ns).collect(),
+                    path: trace.plant.iter().step_by(10).map(|s| (s.x[0], s.x[4])).collect(),
+                })
+            })
+            .collect()
+    });
+    Ok((results?, started.elapsed().as_secs_f64()))
+}

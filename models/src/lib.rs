@@ -230,6 +230,7 @@ fn build_registry() -> Vec<ModelEntry> {
         rest_length: 1.0,
         gravity: 9.81,
         terrain: slip::Stairs { steps: 4, rise: 0.5, run: 0.7, sharpness: 75.0 },
+        scuff: true,
     };
     vec![
         ModelEntry {
@@ -351,7 +352,7 @@ fn build_registry() -> Vec<ModelEntry> {
             info: info(
                 &slip,
                 "slip",
-                "3D spring-loaded inverted pendulum over logistic stairs (hybrid: stance q=0 / flight q=1, eq. 44-47)",
+                "3D spring-loaded inverted pendulum over logistic stairs (hybrid: stance q=0, flight q=1, scuff q=2; eq. 44-47)",
                 (["m", "m/s", "m", "m/s", "m", "m/s", "m", "m"], ["m/s", "m/s", "N"]),
                 &slip::stairs_preset(),
                 &[
@@ -363,9 +364,10 @@ fn build_registry() -> Vec<ModelEntry> {
                     ("rise", "m", "height of each stair"),
                     ("run", "m", "depth of each stair"),
                     ("sharpness", "1/m", "logistic sharpness of the stair edges"),
+                    ("scuff", "", "1: a third location where the toe slides along the terrain instead of chattering; 0: the paper's two"),
                 ],
             ),
-            presets: || vec![slip::stairs_preset(), slip::flat_preset()],
+            presets: || vec![slip::stairs_preset(), slip::paper_preset(), slip::flat_preset()],
             controller: build::controller::<slip::Slip, 8, 3>,
             plant: build::plant::<slip::Slip, 8, 3>,
         },

@@ -28,6 +28,9 @@ use crate::preset::{Preset, PresetError, ReferenceSpec, base_config};
 pub const STANCE: Location = 0;
 /// Flight (the paper's q₂): ballistic body, the toe swings under control.
 pub const FLIGHT: Location = 1;
+/// Scuff (not in the paper; `params.scuff = 1`): the toe slides along the
+/// terrain with the leg at rest length, where stance and flight would chatter.
+pub const SCUFF: Location = 2;
 
 /// A staircase of logistic steps: z_G(x) = Σᵢ₌₁..ₙ rise / (1 + e^{−s (x − i·run)}).
 /// `steps = 0` is a flat floor at z = 0.
@@ -59,6 +62,21 @@ impl Stairs {
         }
         (z, dz)
     }
+
+    /// The terrain's second derivative z_G''(x).
+    #[inline]
+    pub fn curvature(&self, x: f64) -> f64 {
+        let mut c = 0.0;
+        for i in 1..=self.steps {
+            let e = (-self.sharpness * (x - i as f64 * self.run)).exp();
+            if e.is_infinite() {
+                continue;
+            }
+            let s = 1.0 / (1.0 + e);
+            c += self.rise * self.sharpness * self.sharpness * s * (1.0 - s) * (1.0 - 2.0 * s);
+        }
+        c
+    }
 }
 
 /// The SLIP of eq. 44–47.
@@ -74,6 +92,9 @@ pub struct Slip {
     pub gravity: f64,
     /// The terrain.
     pub terrain: Stairs,
+    /// Whether the scuff location resolves toe-against-terrain chatter; without
+    /// it (the paper's two locations) that chatter ends in a Zeno outcome.
+    pub scuff: bool,
 }
 
 /// The leg geometry shared by the dynamics, the Jacobian and the guard.
@@ -130,12 +151,19 @@ impl Model<8, 3> for Slip {
                 h[(1 + 2 * i, 2)] = leg.d[i] / ml;
             }
             g[5] -= self.gravity;
-        } else {
+        } else if q == FLIGHT {
             g[5] = -self.gravity;
             g[6] = x[1];
             g[7] = x[3];
             h[(6, 0)] = 1.0;
             h[(7, 1)] = 1.0;
+        } else {
+            // Scuff: the unloaded leg exerts no force; the toe moves at θ times
+            // the body's horizontal velocity, θ = N / D keeping l = l₀.
+            g[5] = -self.gravity;
+            let (theta, _, _) = self.scuff_rate(x);
+            g[6] = theta * x[1];
+            g[7] = theta * x[3];
         }
         (g, h)
     }
@@ -161,9 +189,20 @@ impl Model<8, 3> for Slip {
                     a[(1 + 2 * i, col)] += v;
                 }
             }
-        } else {
+        } else if q == FLIGHT {
             a[(6, 1)] = 1.0;
             a[(7, 3)] = 1.0;
+        } else {
+            // ∂θ = (∂N − θ ∂D) / D; the toe rows are ∂(θ v_h) = v_h ∂θ + θ ∂v_h.
+            let (theta, dn, dd) = self.scuff_rate(x);
+            let den = self.scuff_den(x);
+            let dtheta = (dn - dd * theta) / den;
+            for (row, vel) in [(6, 1), (7, 3)] {
+                for j in 0..8 {
+                    a[(row, j)] = x[vel] * dtheta[j];
+                }
+                a[(row, vel)] += theta;
+            }
         }
         a
     }
@@ -177,31 +216,111 @@ impl Model<8, 3> for Slip {
     }
 
     fn locations(&self) -> usize {
-        2
+        if self.scuff { 3 } else { 2 }
     }
 
-    fn guard_count(&self, _q: Location) -> usize {
-        1
+    fn guard_count(&self, q: Location) -> usize {
+        if q == SCUFF { 2 } else { 1 }
     }
 
     #[inline]
-    fn guard(&self, _t: f64, q: Location, _k: usize, x: &Vector<8>) -> f64 {
+    fn guard(&self, _t: f64, q: Location, k: usize, x: &Vector<8>) -> f64 {
         let leg = self.leg(x);
-        if q == STANCE { self.rest_length - leg.l } else { leg.l - self.rest_length }
+        match (q, k) {
+            (STANCE, _) => self.rest_length - leg.l,
+            (FLIGHT, _) => leg.l - self.rest_length,
+            // Scuff ends when flight would lift the toe (D − N = d_z(s ẋ − ż) ≤ 0)
+            // or stance would load the spring (N = d·v ≤ 0).
+            (_, 0) => leg.d[2] * (leg.slope * x[1] - x[5]),
+            _ => leg.d[0] * x[1] + leg.d[1] * x[3] + leg.d[2] * x[5],
+        }
     }
 
-    fn guard_gradient(&self, _t: f64, q: Location, _k: usize, x: &Vector<8>) -> Vector<8> {
+    fn guard_gradient(&self, _t: f64, q: Location, k: usize, x: &Vector<8>) -> Vector<8> {
         let leg = self.leg(x);
-        let sign = if q == STANCE { -1.0 } else { 1.0 };
         let mut g = Vector::<8>::zeros();
-        for (col, v) in Self::chain(leg.d.map(|v| sign * v / leg.l), leg.slope) {
-            g[col] += v;
+        match (q, k) {
+            (STANCE | FLIGHT, _) => {
+                let sign = if q == STANCE { -1.0 } else { 1.0 };
+                for (col, v) in Self::chain(leg.d.map(|v| sign * v / leg.l), leg.slope) {
+                    g[col] += v;
+                }
+            }
+            (_, 0) => {
+                let (s, c) = (leg.slope, self.terrain.curvature(x[6]));
+                let w = s * x[1] - x[5];
+                g[4] = w;
+                g[6] = -s * w + leg.d[2] * c * x[1];
+                g[1] = leg.d[2] * s;
+                g[5] = -leg.d[2];
+            }
+            _ => g = self.scuff_rate(x).1,
         }
         g
     }
 
-    fn reset(&self, _t: f64, q: Location, _k: usize, x: &Vector<8>) -> (Location, Vector<8>) {
-        (if q == STANCE { FLIGHT } else { STANCE }, *x)
+    fn reset(&self, _t: f64, q: Location, k: usize, x: &Vector<8>) -> (Location, Vector<8>) {
+        let next = match q {
+            // Liftoff: flight, unless flight would drive the toe straight back
+            // into the terrain (ż < s ẋ).
+            STANCE => {
+                if self.scuff && self.flight_pushes_in(x) { SCUFF } else { FLIGHT }
+            }
+            // Touchdown: stance, unless the body is already leaving the toe
+            // (N > 0) while flight pushes it in: the toe would chatter.
+            FLIGHT => {
+                if self.scuff && self.guard(0.0, SCUFF, 1, x) > 0.0 && self.flight_pushes_in(x) { SCUFF } else { STANCE }
+            }
+            _ => {
+                if k == 0 { FLIGHT } else { STANCE }
+            }
+        };
+        (next, *x)
+    }
+}
+
+impl Slip {
+    /// Whether, with the leg at rest length, the flight flow (toe carried with
+    /// the body) would shorten the leg: d_z (s ẋ − ż) > 0.
+    fn flight_pushes_in(&self, x: &Vector<8>) -> bool {
+        let leg = self.leg(x);
+        leg.d[2] * (leg.slope * x[1] - x[5]) > 0.0
+    }
+
+    /// D = (d_x + d_z s) ẋ + d_y ẏ, the rate at which carrying the toe with the
+    /// body would shorten the leg (times l).
+    fn scuff_den(&self, x: &Vector<8>) -> f64 {
+        let leg = self.leg(x);
+        (leg.d[0] + leg.d[2] * leg.slope) * x[1] + leg.d[1] * x[3]
+    }
+
+    /// θ = N / D with N = d·v, and the gradients of N and D.
+    fn scuff_rate(&self, x: &Vector<8>) -> (f64, Vector<8>, Vector<8>) {
+        let leg = self.leg(x);
+        let (d, s, c) = (leg.d, leg.slope, self.terrain.curvature(x[6]));
+        let (vx, vy, vz) = (x[1], x[3], x[5]);
+        let n = d[0] * vx + d[1] * vy + d[2] * vz;
+        let den = (d[0] + d[2] * s) * vx + d[1] * vy;
+        let mut dn = Vector::<8>::zeros();
+        dn[0] = vx;
+        dn[2] = vy;
+        dn[4] = vz;
+        dn[6] = -vx - s * vz;
+        dn[7] = -vy;
+        dn[1] = d[0];
+        dn[3] = d[1];
+        dn[5] = d[2];
+        let mut dd = Vector::<8>::zeros();
+        dd[0] = vx;
+        dd[2] = vy;
+        dd[4] = s * vx;
+        dd[6] = (-1.0 - s * s + d[2] * c) * vx;
+        dd[7] = -vy;
+        dd[1] = d[0] + d[2] * s;
+        dd[3] = d[1];
+        // D > N > 0 inside scuff; guard against a vanishing D elsewhere.
+        let theta = if den.abs() > 1e-12 { n / den } else { 0.0 };
+        (theta, dn, dd)
     }
 }
 
@@ -218,7 +337,15 @@ impl RegistryModel<8, 3> for Slip {
         if !rise.is_finite() {
             return Err(PresetError::BadValue { key: "params.rise".into(), reason: "must be finite".into() });
         }
+        let scuff = p.param("scuff");
+        if scuff != 0.0 && scuff != 1.0 {
+            return Err(PresetError::BadValue {
+                key: "params.scuff".into(),
+                reason: format!("must be 0 (the paper's two locations) or 1, got {scuff}"),
+            });
+        }
         Ok(Slip {
+            scuff: scuff == 1.0,
             mass: positive(p, "m")?,
             stiffness: positive(p, "k")?,
             rest_length: positive(p, "l0")?,
@@ -277,18 +404,19 @@ fn slip_params(steps: f64) -> Vec<(String, f64)> {
         ("rise".into(), 0.5),
         ("run".into(), 0.7),
         ("sharpness".into(), 75.0),
+        ("scuff".into(), 1.0),
     ]
 }
 
-/// slip (Sec. V-C): up the paper's four logistic steps at 0.7 m/s in x and y,
-/// 1.4 m over the ground; Q = Diag[0, 70, 0, 70, 50, 0, 0, 0], R = I, P₁ = 0,
-/// T = 0.6 s, γ = −10, 100 Hz. Chosen as the authors' code does: the height
-/// target is the terrain under the toe at each sample, held over the horizon;
-/// t_calc = t_s; Δt_init = 0.2 s, four halvings, the 1% rule.
-pub(crate) fn stairs_preset() -> Preset {
+/// slip (Sec. V-C) as the paper states it: up four logistic steps at 0.7 m/s
+/// in x and y, 1.4 m over the ground under the toe (held over each horizon, as
+/// the authors' code does); Q = Diag[0, 70, 0, 70, 50, 0, 0, 0], R = I, P₁ = 0,
+/// T = 0.6 s, γ = −10, 100 Hz, the time search on. Chosen: t_calc = t_s,
+/// Δt_init = 0.2 s, four halvings, the 1% rule (the authors' code).
+pub(crate) fn paper_preset() -> Preset {
     Preset {
         name: "paper-stairs".into(),
-        description: "Sec. V-C: hop up four logistic steps at 0.7 m/s in x and y (Fig. 15)".into(),
+        description: "Sec. V-C as printed: 1.4 m over the terrain, T = 0.6 s, time search on (falls here)".into(),
         params: slip_params(4.0),
         sac: SacConfig {
             horizon: 0.6,
@@ -313,6 +441,21 @@ pub(crate) fn stairs_preset() -> Preset {
         q0: FLIGHT,
         plant_dt: 0.001,
     }
+}
+
+/// The default: the paper's weights, horizon, γ and rate with the authors'
+/// height of 1.75 m over the terrain under the toe (1.4 m hops too low to clear
+/// a 0.5 m step here) and the time search off (the authors' t^1.6 term uses the
+/// absolute time, which turns the search off after about a second; on, it
+/// tracks speed better but trips on the step edges far more often).
+pub(crate) fn stairs_preset() -> Preset {
+    let mut p = paper_preset();
+    p.name = "stairs".into();
+    p.description = "Sec. V-C's weights with the authors' 1.75 m height and no time search: climbs reliably".into();
+    p.sac.time_search = TimeSearch::Off;
+    p.reference = ReferenceSpec::Path("held-height".into(), vec![0.7, 0.7, 1.75]);
+    p.goal[4] = 1.75;
+    p
 }
 
 /// The same controller over a flat floor.

@@ -240,8 +240,9 @@ fn hybrid_guards_and_resets_match_finite_differences() {
 #[test]
 fn slip_dynamics_guards_and_resets_match_finite_differences() {
     use sac_models::slip::{Slip, Stairs};
-    for steps in [0, 4] {
+    for (steps, scuff) in [(0, false), (4, true)] {
         let slip = Slip {
+            scuff,
             mass: 1.3,
             stiffness: 100.0,
             rest_length: 1.0,
@@ -249,13 +250,20 @@ fn slip_dynamics_guards_and_resets_match_finite_differences() {
             // A softer edge than the paper's 75 keeps the central differences honest.
             terrain: Stairs { steps, rise: 0.5, run: 0.7, sharpness: 9.0 },
         };
-        let sample = |r: &mut Lcg| {
-            Vector::<8>::from_fn(|i, _| match i {
+        // Scuff's toe rate is N / D: keep D = (d_x + d_z s) ẋ + d_y ẏ away from
+        // zero, where the rate (and any finite difference of it) blows up.
+        let sample = |r: &mut Lcg| loop {
+            let x = Vector::<8>::from_fn(|i, _| match i {
                 0 | 2 => r.uniform(-0.5, 3.0),
                 4 => r.uniform(2.2, 3.5),
                 6 | 7 => r.uniform(-0.5, 3.0),
                 _ => r.uniform(-2.0, 2.0),
-            })
+            });
+            let (zg, s) = slip.terrain.height(x[6]);
+            let den = (x[0] - x[6] + (x[4] - zg) * s) * x[1] + (x[2] - x[7]) * x[3];
+            if den.abs() > 0.5 {
+                break x;
+            }
         };
         check_with("slip", &slip, sample);
         check_hybrid("slip", &slip, sample);

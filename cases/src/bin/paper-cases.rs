@@ -15,8 +15,10 @@ use sac_models::Value;
 /// Run the paper's cases (PAPER-CASES.md) and report pass/fail, cost and compute.
 ///
 /// Cases: cp-10hz, cp-1khz, cp-740 (the 740-point initial-condition sweep),
-/// pendubot, acrobot, and the extra diff-drive tracking case. Parameters come
-/// from the model registry's presets; `--set` overrides them for experiments.
+/// pendubot, acrobot, mass-1d, ball-up, ball-down (each also with the smooth
+/// adjoint), slip, slip-paper, slip-random (25 seeded trials), walker, and the
+/// extra diff-drive tracking case (`--list` shows them). Parameters come from
+/// the model registry's presets; `--set` overrides them for experiments.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about)]
 struct Args {
@@ -82,6 +84,11 @@ fn main() -> ExitCode {
             "{:<11} III-A3 sensitivity to initial conditions: 740 grid points (cp-740/I/J for one)",
             "cp-740"
         );
+        println!(
+            "{:<11} V-C SLIP from {} seeded random starts and goals (slip-random/I for one)",
+            "slip-random",
+            case::SLIP_TRIALS
+        );
         return ExitCode::SUCCESS;
     }
     let mut overrides = Vec::new();
@@ -109,6 +116,8 @@ fn main() -> ExitCode {
     for id in &wanted {
         let row = if id == "cp-740" {
             run_sweep(&args, &overrides)
+        } else if id == "slip-random" {
+            run_slip_trials(&args, &overrides)
         } else {
             let Some(mut c) = case(id) else {
                 eprintln!("unknown case {id:?}; --list shows them");
@@ -146,6 +155,14 @@ fn main() -> ExitCode {
                 match plot::trace(&p, &title, &trace) {
                     Ok(()) => row.plot = Some(p),
                     Err(e) => eprintln!("{id}: cannot plot: {e}"),
+                }
+                if c.model == "slip"
+                    && let Ok(slip) = sac_models::slip::Slip::of_preset(&setup.preset)
+                {
+                    let p = args.out.join(format!("{file_id}-path.svg"));
+                    if let Err(e) = plot::slip_path(&p, &format!("{} — path over the terrain", c.id), &trace, &slip) {
+                        eprintln!("{id}: cannot plot: {e}");
+                    }
                 }
             }
             Ok(row)
@@ -275,6 +292,60 @@ fn run_sweep(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sac_case
             shown.len()
         );
         if plot::panels(&p, &title, &[("theta [rad]".into(), series)]).is_ok() {
+            row.plot = Some(p);
+        }
+    }
+    Ok(row)
+}
+
+fn run_slip_trials(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sac_cases::RunError> {
+    let n = case::SLIP_TRIALS;
+    let threads = if args.jobs == 0 {
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    } else {
+        args.jobs
+    };
+    if !args.json {
+        eprintln!("running slip-random: {n} trials of 10 s on {threads} threads...");
+    }
+    let (results, wall) = sweep::slip_trials(n, overrides, threads, !args.json)?;
+    let ok = results.iter().filter(|r| r.pass).count();
+    let compute: f64 = results.iter().map(|r| r.compute_s).sum();
+    let longest = results.iter().map(|r| r.wall_s).fold(0.0, f64::max);
+    let mut ns: Vec<u64> = results.iter().flat_map(|r| r.step_ns.iter().copied()).collect();
+    ns.sort_unstable();
+    let pct = |p: f64| if ns.is_empty() { 0.0 } else { ns[((p / 100.0) * (ns.len() - 1) as f64).round() as usize] as f64 * 1e-3 };
+    let mut checks = vec![
+        format!("[{}] {ok}/{n} climb without falling (at least 24; the authors' code: 16)", if ok >= 24 { "ok" } else { "FAIL" }),
+        format!("[ok] none hangs: the longest trial took {longest:.2} s of wall time"),
+        format!("compute {:.3} s per 10 s trial; {wall:.1} s wall on {threads} threads", compute / n as f64),
+    ];
+    for r in results.iter().filter(|r| !r.pass) {
+        checks.push(format!("  trial {} fails:", r.i));
+        checks.extend(r.checks.iter().map(|c| format!("    {c}")));
+    }
+    let case = case::slip_trial(0);
+    let mut row = Row {
+        id: "slip-random".into(),
+        title: format!("V-C SLIP from {n} seeded random starts and goals"),
+        pass: ok >= 24,
+        cost: f64::NAN,
+        final_error: f64::NAN,
+        steps: ns.len(),
+        compute_s: compute,
+        wall_s: wall,
+        step_p50_us: pct(50.0),
+        step_p99_us: pct(99.0),
+        checks,
+        paper: case.paper.to_string(),
+        csv: None,
+        plot: None,
+    };
+    if !args.no_plots {
+        let series = results.iter().map(|r| (String::new(), r.path.clone())).collect();
+        let p = args.out.join("slip-random.svg");
+        let title = format!("slip-random: body height over x in {n} trials ({ok}/{n} climb)");
+        if plot::panels_over(&p, &title, "x [m]", &[("z [m]".into(), series)]).is_ok() {
             row.plot = Some(p);
         }
     }
