@@ -252,7 +252,11 @@ pub fn apexes(trace: &Trace, after: f64) -> Vec<(f64, f64)> {
 }
 
 fn pushes_into_the_floor(trace: &Trace) -> usize {
-    trace.steps.iter().filter(|s| s.action.as_ref().is_some_and(|(u, _, _)| u[1] < -1e-6)).count()
+    trace
+        .steps
+        .iter()
+        .filter(|s| s.action.as_ref().is_some_and(|(u, _, _)| u[1] < -1e-6))
+        .count()
 }
 
 fn judge_ball_up(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
@@ -260,9 +264,18 @@ fn judge_ball_up(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let high = apexes(trace, 5.0).iter().map(|a| a.1).fold(0.0, f64::max);
     let pushes = pushes_into_the_floor(trace);
     vec![
-        ((last.x[0] - 1.0).abs() < 0.05, format!("reaches x = 1: x(10) = {:.3} m", last.x[0])),
-        (high > 0.75, format!("bounces higher than the 0.5 m start, toward 1 m: apex after 5 s up to {high:.3} m")),
-        (pushes > 0, format!("by pushing into the floor: {pushes} actions with a_z < 0")),
+        (
+            (last.x[0] - 1.0).abs() < 0.05,
+            format!("reaches x = 1: x(10) = {:.3} m", last.x[0]),
+        ),
+        (
+            high > 0.75,
+            format!("bounces higher than the 0.5 m start, toward 1 m: apex after 5 s up to {high:.3} m"),
+        ),
+        (
+            pushes > 0,
+            format!("by pushing into the floor: {pushes} actions with a_z < 0"),
+        ),
     ]
 }
 
@@ -270,8 +283,14 @@ fn judge_ball_up_smooth(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let last = trace.last();
     let high = apexes(trace, 5.0).iter().map(|a| a.1).fold(0.0, f64::max);
     vec![
-        ((last.x[0] - 1.0).abs() < 0.05, format!("still reaches x = 1: x(10) = {:.3} m", last.x[0])),
-        (high < 0.6, format!("but does not gain height (the paper: it stays at 0.5 m): apex after 5 s {high:.3} m")),
+        (
+            (last.x[0] - 1.0).abs() < 0.05,
+            format!("still reaches x = 1: x(10) = {:.3} m", last.x[0]),
+        ),
+        (
+            high < 0.6,
+            format!("but does not gain height (the paper: it stays at 0.5 m): apex after 5 s {high:.3} m"),
+        ),
     ]
 }
 
@@ -279,8 +298,14 @@ fn judge_ball_down(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let last = trace.last();
     let tail = apexes(trace, 8.0).iter().map(|a| a.1).fold(0.0, f64::max);
     vec![
-        ((last.x[0] - 1.0).abs() < 0.05, format!("reaches x = 1: x(10) = {:.3} m", last.x[0])),
-        (tail < 0.05, format!("the bounce height falls toward 0: apex after 8 s up to {tail:.4} m")),
+        (
+            (last.x[0] - 1.0).abs() < 0.05,
+            format!("reaches x = 1: x(10) = {:.3} m", last.x[0]),
+        ),
+        (
+            tail < 0.05,
+            format!("the bounce height falls toward 0: apex after 8 s up to {tail:.4} m"),
+        ),
     ]
 }
 
@@ -288,8 +313,14 @@ fn judge_ball_down_smooth(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let last = trace.last();
     let tail = apexes(trace, 8.0).iter().map(|a| a.1).fold(0.0, f64::max);
     vec![
-        ((last.x[0] - 1.0).abs() < 0.05, format!("still reaches x = 1: x(10) = {:.3} m", last.x[0])),
-        (tail > 0.15, format!("but stalls (the paper: near 0.3 m): apex after 8 s {tail:.3} m")),
+        (
+            (last.x[0] - 1.0).abs() < 0.05,
+            format!("still reaches x = 1: x(10) = {:.3} m", last.x[0]),
+        ),
+        (
+            tail > 0.15,
+            format!("but stalls (the paper: near 0.3 m): apex after 8 s {tail:.3} m"),
+        ),
     ]
 }
 
@@ -305,9 +336,18 @@ fn judge_walker(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let (speed, low) = walker_gait(trace);
     // A touchdown and a liftoff per step: fewer than 10 events in 10 s is not walking.
     vec![
-        ((speed - 1.1).abs() <= 0.1, format!("walks at 1.1 +/- 0.1 m/s: mean speed {speed:.3} m/s")),
-        (low > 0.6, format!("without falling: lowest body height {low:.3} m (> 0.6 m)")),
-        (trace.events >= 10, format!("by stepping: {} touchdowns and liftoffs", trace.events)),
+        (
+            (speed - 1.1).abs() <= 0.1,
+            format!("walks at 1.1 +/- 0.1 m/s: mean speed {speed:.3} m/s"),
+        ),
+        (
+            low > 0.6,
+            format!("without falling: lowest body height {low:.3} m (> 0.6 m)"),
+        ),
+        (
+            trace.events >= 10,
+            format!("by stepping: {} touchdowns and liftoffs", trace.events),
+        ),
     ]
 }
 
@@ -351,6 +391,12 @@ pub fn slip_gait(trace: &Trace, model: &sac_models::slip::Slip) -> SlipGait {
     }
 }
 
+/// The paper's SLIP over its four stairs (the registry's default parameters).
+pub fn paper_slip() -> sac_models::slip::Slip {
+    let p = sac_models::model("slip").expect("slip is registered").default_preset();
+    sac_models::slip::Slip::of_preset(&p).expect("the slip preset builds")
+}
+
 /// The SLIP and the goal (x speed, y speed, height) of a case's preset.
 fn slip_of(case: &Case) -> (sac_models::slip::Slip, [f64; 3]) {
     let p = case.setup().preset;
@@ -377,12 +423,24 @@ fn judge_slip(case: &Case, trace: &Trace) -> Vec<(bool, String)> {
         ),
         (
             g.final_terrain > top - 0.1,
-            format!("up all {} steps: terrain under the body at the end {:.3} m", slip.terrain.steps, g.final_terrain),
+            format!(
+                "up all {} steps: terrain under the body at the end {:.3} m",
+                slip.terrain.steps, g.final_terrain
+            ),
         ),
-        (!g.fell, format!("the body stays above the terrain: lowest clearance {:.3} m", g.body_clearance)),
+        (
+            !g.fell,
+            format!(
+                "the body stays above the terrain: lowest clearance {:.3} m",
+                g.body_clearance
+            ),
+        ),
         (
             g.toe_clearance >= -1e-6,
-            format!("the toe never enters a step in flight: lowest toe clearance {:.4} m", g.toe_clearance),
+            format!(
+                "the toe never enters a step in flight: lowest toe clearance {:.4} m",
+                g.toe_clearance
+            ),
         ),
     ]
 }
@@ -428,10 +486,16 @@ fn judge_slip_trial(case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let g = slip_gait(trace, &slip);
     let steps = (g.final_terrain / slip.terrain.rise).round();
     vec![
-        (!g.fell, format!("no fall: lowest body clearance {:.3} m", g.body_clearance)),
+        (
+            !g.fell,
+            format!("no fall: lowest body clearance {:.3} m", g.body_clearance),
+        ),
         (
             g.toe_clearance >= -1e-6,
-            format!("the toe never enters a step in flight: lowest toe clearance {:.4} m", g.toe_clearance),
+            format!(
+                "the toe never enters a step in flight: lowest toe clearance {:.4} m",
+                g.toe_clearance
+            ),
         ),
         (
             steps >= 2.0,

@@ -7,6 +7,7 @@
 
 #![deny(missing_docs)]
 
+pub mod analysis;
 pub mod case;
 pub mod plot;
 pub mod report;

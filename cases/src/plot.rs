@@ -165,7 +165,9 @@ pub fn slip_path(path: &Path, title: &str, trace: &Trace, slip: &sac_models::sli
     let (lo, hi) = trace
         .plant
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| (a.min(s.x[0].min(s.x[6])), b.max(s.x[0].max(s.x[6]))));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| {
+            (a.min(s.x[0].min(s.x[6])), b.max(s.x[0].max(s.x[6])))
+        });
     let terrain: Vec<(f64, f64)> = (0..=800)
         .map(|i| lo + (hi - lo) * i as f64 / 800.0)
         .map(|x| (x, slip.terrain.height(x).0))
@@ -183,7 +185,12 @@ pub fn slip_path(path: &Path, title: &str, trace: &Trace, slip: &sac_models::sli
         }
     }
     let body_y = trace.plant.iter().map(|s| (s.x[0], s.x[2])).collect();
-    let toe_y = trace.plant.iter().filter(|s| s.q != FLIGHT).map(|s| (s.x[6], s.x[7])).collect();
+    let toe_y = trace
+        .plant
+        .iter()
+        .filter(|s| s.q != FLIGHT)
+        .map(|s| (s.x[6], s.x[7]))
+        .collect();
     panels_over(
         path,
         title,
@@ -191,9 +198,16 @@ pub fn slip_path(path: &Path, title: &str, trace: &Trace, slip: &sac_models::sli
         &[
             (
                 "z [m]".into(),
-                vec![("terrain".into(), terrain), ("body".into(), body_z), ("toe in flight".into(), toe)],
+                vec![
+                    ("terrain".into(), terrain),
+                    ("body".into(), body_z),
+                    ("toe in flight".into(), toe),
+                ],
             ),
-            ("y [m]".into(), vec![("body".into(), body_y), ("toe on the ground".into(), toe_y)]),
+            (
+                "y [m]".into(),
+                vec![("body".into(), body_y), ("toe on the ground".into(), toe_y)],
+            ),
         ],
     )
 }

@@ -150,7 +150,10 @@ pub fn slip_trials(
     progress: bool,
 ) -> Result<(Vec<SlipTrial>, f64), RunError> {
     let started = Instant::now();
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build().expect("thread pool");
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .expect("thread pool");
     let done = AtomicUsize::new(0);
     let results: Result<Vec<SlipTrial>, RunError> = pool.install(|| {
         (0..n)
@@ -162,7 +165,10 @@ pub fn slip_trials(
                 let verdict = case.judge(&trace);
                 let k = done.fetch_add(1, Ordering::Relaxed) + 1;
                 if progress {
-                    eprintln!("slip-random: {k}/{n} (trial {i}: {})", if verdict.pass { "climbs" } else { "FAILS" });
+                    eprintln!(
+                        "slip-random: {k}/{n} (trial {i}: {})",
+                        if verdict.pass { "climbs" } else { "FAILS" }
+                    );
                 }
                 Ok(SlipTrial {
                     i,

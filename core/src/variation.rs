@@ -54,7 +54,12 @@ where
     // depend on u, so ν(τ) = 0.
     let mut psi = (n0.f(w) - n0.f(&n0.u)) * a;
     let mut nu = 0.0;
-    out.push(VariationPoint { t: n0.t, nu, psi, inner: nu + n0.rho.dot(&psi) });
+    out.push(VariationPoint {
+        t: n0.t,
+        nu,
+        psi,
+        inner: nu + n0.rho.dot(&psi),
+    });
     for i in first..nodes.len() - 1 {
         let (na, nb) = (&nodes[i], &nodes[i + 1]);
         if na.event != NO_EVENT {
@@ -62,7 +67,10 @@ where
             let k = na.event as usize;
             let dphi = model.guard_gradient(na.t, na.q, k, &na.x);
             let rate = dphi.dot(&na.f(&na.u));
-            shifts.push(EventShift { t: na.t, dt_deps: -dphi.dot(&psi) / rate });
+            shifts.push(EventShift {
+                t: na.t,
+                dt_deps: -dphi.dot(&psi) / rate,
+            });
             let dl = cost.running(nb.t, &nb.x) - cost.running(na.t, &na.x);
             nu += dl * dphi.dot(&psi) / rate;
             psi = reset_matrix(model, na, nb) * psi;
@@ -76,8 +84,11 @@ where
             let aa = model.jacobian(na.t, na.q, &na.x, &u);
             let am = model.jacobian(tm, na.q, &xm, &u);
             let ab = model.jacobian(nb.t, nb.q, &nb.x, &u);
-            let (ga, gm, gb) =
-                (cost.running_gradient(na.t, &na.x), cost.running_gradient(tm, &xm), cost.running_gradient(nb.t, &nb.x));
+            let (ga, gm, gb) = (
+                cost.running_gradient(na.t, &na.x),
+                cost.running_gradient(tm, &xm),
+                cost.running_gradient(nb.t, &nb.x),
+            );
             let k1 = aa * psi;
             let k2 = am * (psi + k1 * (0.5 * h));
             let k3 = am * (psi + k2 * (0.5 * h));
@@ -89,7 +100,12 @@ where
             psi += (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
             nu += (l1 + 2.0 * (l2 + l3) + l4) * (h / 6.0);
         }
-        out.push(VariationPoint { t: nb.t, nu, psi, inner: nu + nb.rho.dot(&psi) });
+        out.push(VariationPoint {
+            t: nb.t,
+            nu,
+            psi,
+            inner: nu + nb.rho.dot(&psi),
+        });
     }
     (out, shifts)
 }

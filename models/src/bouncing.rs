@@ -56,7 +56,10 @@ impl Model<2, 1> for BouncingMass {
 
 impl RegistryModel<2, 1> for BouncingMass {
     fn from_preset(p: &Preset) -> Result<Self, PresetError> {
-        Ok(BouncingMass { gravity: positive(p, "g")?, restitution: restitution(p)? })
+        Ok(BouncingMass {
+            gravity: positive(p, "g")?,
+            restitution: restitution(p)?,
+        })
     }
 }
 
@@ -65,7 +68,10 @@ fn restitution(p: &Preset) -> Result<f64, PresetError> {
     if (0.0..=1.0).contains(&e) {
         Ok(e)
     } else {
-        Err(PresetError::BadValue { key: "params.e".into(), reason: format!("restitution must be in [0, 1], got {e}") })
+        Err(PresetError::BadValue {
+            key: "params.e".into(),
+            reason: format!("restitution must be in [0, 1], got {e}"),
+        })
     }
 }
 
@@ -88,7 +94,10 @@ impl BouncingBall {
     /// The floor's slope s = dz_F/dx and its derivative.
     fn slope(&self, x: f64) -> (f64, f64) {
         let (s, c) = (self.wavenumber * x).sin_cos();
-        (-self.amplitude * self.wavenumber * s, -self.amplitude * self.wavenumber * self.wavenumber * c)
+        (
+            -self.amplitude * self.wavenumber * s,
+            -self.amplitude * self.wavenumber * self.wavenumber * c,
+        )
     }
 
     /// The floor height z_F(x).
@@ -166,7 +175,12 @@ impl RegistryModel<4, 2> for BouncingBall {
                 reason: "floor amplitude and wavenumber must be finite and >= 0".into(),
             });
         }
-        Ok(BouncingBall { gravity: positive(p, "g")?, restitution: restitution(p)?, amplitude: a, wavenumber: k })
+        Ok(BouncingBall {
+            gravity: positive(p, "g")?,
+            restitution: restitution(p)?,
+            amplitude: a,
+            wavenumber: k,
+        })
     }
 }
 
@@ -186,7 +200,13 @@ pub(crate) fn mass_preset() -> Preset {
             t_calc: 0.0,
             alpha: Alpha::Relative(-10.0),
             time_search: TimeSearch::Off,
-            line_search: LineSearch { dt_init: 0.1, omega: 0.5, k_max: 6, dj_min: 0.0, dj_min_frac: 0.0 },
+            line_search: LineSearch {
+                dt_init: 0.1,
+                omega: 0.5,
+                k_max: 6,
+                dj_min: 0.0,
+                dj_min_frac: 0.0,
+            },
             ..base_config()
         },
         q: vec![400.0, 0.02],
@@ -230,7 +250,13 @@ pub(crate) fn ball_up_preset() -> Preset {
             t_calc: 0.0,
             alpha: Alpha::Relative(-10.0),
             time_search: TimeSearch::Off,
-            line_search: LineSearch { dt_init: 0.1, omega: 0.5, k_max: 6, dj_min: 0.0, dj_min_frac: 0.0 },
+            line_search: LineSearch {
+                dt_init: 0.1,
+                omega: 0.5,
+                k_max: 6,
+                dj_min: 0.0,
+                dj_min_frac: 0.0,
+            },
             ..base_config()
         },
         q: vec![0.0, 10.0, 0.0, 0.0],

@@ -24,8 +24,8 @@
 
 #![deny(missing_docs)]
 
-mod build;
 pub mod bouncing;
+mod build;
 pub mod cart_pendulum;
 pub mod diff_drive;
 pub mod preset;
@@ -222,14 +222,27 @@ fn build_registry() -> Vec<ModelEntry> {
     let pb = Pendubot(two_link::TwoLink::new(two_link::Actuation::Base, pb_default()));
     let ab = Acrobot(two_link::TwoLink::new(two_link::Actuation::Elbow, pb_default()));
     let dd = diff_drive::DiffDrive;
-    let mass = bouncing::BouncingMass { gravity: 9.81, restitution: 1.0 };
-    let ball = bouncing::BouncingBall { gravity: 9.81, restitution: 1.0, amplitude: 0.0, wavenumber: 0.0 };
+    let mass = bouncing::BouncingMass {
+        gravity: 9.81,
+        restitution: 1.0,
+    };
+    let ball = bouncing::BouncingBall {
+        gravity: 9.81,
+        restitution: 1.0,
+        amplitude: 0.0,
+        wavenumber: 0.0,
+    };
     let slip = slip::Slip {
         mass: 1.0,
         stiffness: 100.0,
         rest_length: 1.0,
         gravity: 9.81,
-        terrain: slip::Stairs { steps: 4, rise: 0.5, run: 0.7, sharpness: 75.0 },
+        terrain: slip::Stairs {
+            steps: 4,
+            rise: 0.5,
+            run: 0.7,
+            sharpness: 75.0,
+        },
         scuff: true,
     };
     vec![
@@ -325,13 +338,25 @@ fn build_registry() -> Vec<ModelEntry> {
                     ("wavenumber", "rad/m", "floor wavenumber k"),
                 ],
             ),
-            presets: || vec![bouncing::ball_up_preset(), bouncing::ball_down_preset(), bouncing::ball_wavy_preset()],
+            presets: || {
+                vec![
+                    bouncing::ball_up_preset(),
+                    bouncing::ball_down_preset(),
+                    bouncing::ball_wavy_preset(),
+                ]
+            },
             controller: build::controller::<bouncing::BouncingBall, 4, 2>,
             plant: build::plant::<bouncing::BouncingBall, 4, 2>,
         },
         ModelEntry {
             info: info(
-                &walker::Walker { mass: 80.0, stiffness: 14000.0, rest_length: 1.0, gravity: 9.81, swing_angle: 0.0 },
+                &walker::Walker {
+                    mass: 80.0,
+                    stiffness: 14000.0,
+                    rest_length: 1.0,
+                    gravity: 9.81,
+                    swing_angle: 0.0,
+                },
                 "walker",
                 "Geyer's double-spring biped (hybrid: left stance q=0 / double q=1 / right stance q=2; alpha from the ground ahead)",
                 (["m", "m/s", "m", "m/s", "m", "m", "rad"], ["rad/s", "m/s^2"]),
@@ -341,7 +366,11 @@ fn build_registry() -> Vec<ModelEntry> {
                     ("k", "N/m", "leg stiffness"),
                     ("l0", "m", "leg rest length"),
                     ("g", "m/s^2", "gravity"),
-                    ("swing_angle", "rad", "swing angle after liftoff (0: the lifted leg's angle with the ground)"),
+                    (
+                        "swing_angle",
+                        "rad",
+                        "swing angle after liftoff (0: the lifted leg's angle with the ground)",
+                    ),
                 ],
             ),
             presets: || vec![walker::paper_preset()],
@@ -364,7 +393,11 @@ fn build_registry() -> Vec<ModelEntry> {
                     ("rise", "m", "height of each stair"),
                     ("run", "m", "depth of each stair"),
                     ("sharpness", "1/m", "logistic sharpness of the stair edges"),
-                    ("scuff", "", "1: a third location where the toe slides along the terrain instead of chattering; 0: the paper's two"),
+                    (
+                        "scuff",
+                        "",
+                        "1: a third location where the toe slides along the terrain instead of chattering; 0: the paper's two",
+                    ),
                 ],
             ),
             presets: || vec![slip::stairs_preset(), slip::paper_preset(), slip::flat_preset()],

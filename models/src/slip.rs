@@ -120,7 +120,13 @@ impl Slip {
     /// the state: d = (x_m − x_t, y_m − y_t, z_m − z_G(x_t)).
     #[inline]
     fn chain(dd: [f64; 3], slope: f64) -> [(usize, f64); 5] {
-        [(0, dd[0]), (2, dd[1]), (4, dd[2]), (6, -dd[0] - slope * dd[2]), (7, -dd[1])]
+        [
+            (0, dd[0]),
+            (2, dd[1]),
+            (4, dd[2]),
+            (6, -dd[0] - slope * dd[2]),
+            (7, -dd[1]),
+        ]
     }
 
     /// The 3D toe in flight: at (x_t, y_t), the leg at its rest length below the
@@ -264,15 +270,27 @@ impl Model<8, 3> for Slip {
             // Liftoff: flight, unless flight would drive the toe straight back
             // into the terrain (ż < s ẋ).
             STANCE => {
-                if self.scuff && self.flight_pushes_in(x) { SCUFF } else { FLIGHT }
+                if self.scuff && self.flight_pushes_in(x) {
+                    SCUFF
+                } else {
+                    FLIGHT
+                }
             }
             // Touchdown: stance, unless the body is already leaving the toe
             // (N > 0) while flight pushes it in: the toe would chatter.
             FLIGHT => {
-                if self.scuff && self.guard(0.0, SCUFF, 1, x) > 0.0 && self.flight_pushes_in(x) { SCUFF } else { STANCE }
+                if self.scuff && self.guard(0.0, SCUFF, 1, x) > 0.0 && self.flight_pushes_in(x) {
+                    SCUFF
+                } else {
+                    STANCE
+                }
             }
             _ => {
-                if k == 0 { FLIGHT } else { STANCE }
+                if k == 0 {
+                    FLIGHT
+                } else {
+                    STANCE
+                }
             }
         };
         (next, *x)
@@ -335,7 +353,10 @@ impl RegistryModel<8, 3> for Slip {
         }
         let rise = p.param("rise");
         if !rise.is_finite() {
-            return Err(PresetError::BadValue { key: "params.rise".into(), reason: "must be finite".into() });
+            return Err(PresetError::BadValue {
+                key: "params.rise".into(),
+                reason: "must be finite".into(),
+            });
         }
         let scuff = p.param("scuff");
         if scuff != 0.0 && scuff != 1.0 {
@@ -368,14 +389,20 @@ impl RegistryModel<8, 3> for Slip {
             });
         };
         if !(vx.is_finite() && vy.is_finite() && height.is_finite()) {
-            return Err(PresetError::BadValue { key: "reference.params".into(), reason: "must be finite".into() });
+            return Err(PresetError::BadValue {
+                key: "reference.params".into(),
+                reason: "must be finite".into(),
+            });
         }
         let terrain = self.terrain;
         let goal = move |x: &Vector<8>| {
             let (zg, slope) = terrain.height(x[6]);
             let mut d = Matrix::<8, 8>::zeros();
             d[(4, 6)] = slope;
-            (Vector::<8>::from_column_slice(&[0.0, vx, 0.0, vy, zg + height, 0.0, 0.0, 0.0]), d)
+            (
+                Vector::<8>::from_column_slice(&[0.0, vx, 0.0, vy, zg + height, 0.0, 0.0, 0.0]),
+                d,
+            )
         };
         match name {
             // The authors' rule: the height over the ground under the toe at the
@@ -424,8 +451,17 @@ pub(crate) fn paper_preset() -> Preset {
             sample_time: 0.01,
             t_calc: 0.01,
             alpha: Alpha::Relative(-10.0),
-            time_search: TimeSearch::On { beta: 1.6, refine: true },
-            line_search: LineSearch { dt_init: 0.2, omega: 0.5, k_max: 4, dj_min: 0.0, dj_min_frac: -0.01 },
+            time_search: TimeSearch::On {
+                beta: 1.6,
+                refine: true,
+            },
+            line_search: LineSearch {
+                dt_init: 0.2,
+                omega: 0.5,
+                k_max: 4,
+                dj_min: 0.0,
+                dj_min_frac: -0.01,
+            },
             ..base_config()
         },
         q: vec![0.0, 70.0, 0.0, 70.0, 50.0, 0.0, 0.0, 0.0],

@@ -3,8 +3,8 @@
 
 use sac_core::variation::needle;
 use sac_core::{
-    AdjointKind, Alpha, ApplyWindow, Bounds, Cost, LineSearch, Matrix, Problem, Sac, SacConfig, Saturation,
-    TimeSearch, Vector,
+    AdjointKind, Alpha, ApplyWindow, Bounds, Cost, LineSearch, Matrix, Problem, Sac, SacConfig, Saturation, TimeSearch,
+    Vector,
 };
 use sac_models::bouncing::{BouncingBall, BouncingMass};
 
@@ -16,7 +16,13 @@ fn config(horizon: f64, dt: f64, adjoint: AdjointKind) -> SacConfig {
         t_calc: 0.0,
         alpha: Alpha::Relative(-10.0),
         time_search: TimeSearch::Off,
-        line_search: LineSearch { dt_init: 0.1, omega: 0.5, k_max: 6, dj_min: 0.0, dj_min_frac: 0.0 },
+        line_search: LineSearch {
+            dt_init: 0.1,
+            omega: 0.5,
+            k_max: 6,
+            dj_min: 0.0,
+            dj_min_frac: 0.0,
+        },
         saturation: Saturation::Elementwise,
         apply: ApplyWindow::Sample,
         adjoint,
@@ -25,7 +31,10 @@ fn config(horizon: f64, dt: f64, adjoint: AdjointKind) -> SacConfig {
 }
 
 fn mass_sac(tf: f64) -> Sac<BouncingMass, 2, 1> {
-    let model = BouncingMass { gravity: 9.81, restitution: 1.0 };
+    let model = BouncingMass {
+        gravity: 9.81,
+        restitution: 1.0,
+    };
     // The paper's J = ∫ xᵀQx has no ½: Q here is twice Diag[200, 0.01].
     let cost = Cost::new(
         Matrix::<2, 2>::from_diagonal(&Vector::<2>::new(400.0, 0.02)),
@@ -34,7 +43,12 @@ fn mass_sac(tf: f64) -> Sac<BouncingMass, 2, 1> {
         Vector::<2>::zeros(),
         [false, false],
     );
-    let problem = Problem { model, cost, bounds: Bounds::symmetric(Vector::<1>::new(10.0)), terminal: None };
+    let problem = Problem {
+        model,
+        cost,
+        bounds: Bounds::symmetric(Vector::<1>::new(10.0)),
+        terminal: None,
+    };
     Sac::new(problem, config(tf, 0.001, AdjointKind::Hybrid)).unwrap()
 }
 
@@ -53,15 +67,29 @@ fn mass_1d_reproduces_the_papers_variation_adjoint_and_reset() {
     let nu_tf = var.last().unwrap().nu;
     // ρ̄·Ψ̄ is constant after τ and equals ν(t_f) (Fig. 11's dashed line).
     for p in &var {
-        assert!((p.inner - nu_tf).abs() <= 1e-6 * nu_tf.abs(), "ρ̄·Ψ̄ = {} at t = {} vs ν(t_f) = {nu_tf}", p.inner, p.t);
+        assert!(
+            (p.inner - nu_tf).abs() <= 1e-6 * nu_tf.abs(),
+            "ρ̄·Ψ̄ = {} at t = {} vs ν(t_f) = {nu_tf}",
+            p.inner,
+            p.t
+        );
     }
-    assert!((nu_tf - 4.0).abs() < 0.05, "ν(t_f) = {nu_tf} (paper 4, independent check 4.01)");
+    assert!(
+        (nu_tf - 4.0).abs() < 0.05,
+        "ν(t_f) = {nu_tf} (paper 4, independent check 4.01)"
+    );
     // The predicted impact-time change, ε dΔt/dε with ε = 0.1 s.
     assert_eq!(shifts.len(), 1, "one impact in the horizon");
     let dt = 0.1 * shifts[0].dt_deps;
-    assert!((dt - (-0.04)).abs() <= 0.05 * 0.04, "impact time change {dt} (paper -0.04 s)");
+    assert!(
+        (dt - (-0.04)).abs() <= 0.05 * 0.04,
+        "impact time change {dt} (paper -0.04 s)"
+    );
     // Π of eq. 34: [[-1, 0], [2(u - g)/ż⁻, -1]] with ż⁻ = -√(2g).
-    let i = nodes.iter().position(|n| n.event != sac_core::rollout::NO_EVENT).unwrap();
+    let i = nodes
+        .iter()
+        .position(|n| n.event != sac_core::rollout::NO_EVENT)
+        .unwrap();
     let pi = sac_core::adjoint::reset_matrix(&model, &nodes[i], &nodes[i + 1]);
     let zdot = nodes[i].x[1];
     let expected = Matrix::<2, 2>::new(-1.0, 0.0, 2.0 * (0.0 - 9.81) / zdot, -1.0);
@@ -73,7 +101,11 @@ fn mass_1d_reproduces_the_papers_variation_adjoint_and_reset() {
     // the paper's ε = 0.1 s is large (its needle drifts the position by a
     // further −½wε² ≈ −0.025 m), so check ε = 0.1 and 0.01 against each other.
     let at = |nodes: &[sac_core::Node<2, 1>], t: f64| {
-        nodes.iter().find(|n| (n.t - t).abs() < 1e-9 && n.event == sac_core::rollout::NO_EVENT).unwrap().x
+        nodes
+            .iter()
+            .find(|n| (n.t - t).abs() < 1e-9 && n.event == sac_core::rollout::NO_EVENT)
+            .unwrap()
+            .x
     };
     for t in [0.2, 0.3, 0.55, 0.65] {
         let p = var.iter().find(|p| (p.t - t).abs() < 1e-9).unwrap();
@@ -86,9 +118,16 @@ fn mass_1d_reproduces_the_papers_variation_adjoint_and_reset() {
             errs.push(((model - real).abs(), (real - at(&nodes, t)[0]).abs()));
         }
         let (e1, e2) = (errs[0].0, errs[1].0);
-        assert!(e2 < 0.1 * errs[1].1, "t = {t}: first-order error {e2} vs change {}", errs[1].1);
+        assert!(
+            e2 < 0.1 * errs[1].1,
+            "t = {t}: first-order error {e2} vs change {}",
+            errs[1].1
+        );
         let order = (e1 / e2).log10();
-        assert!(order > 1.6, "t = {t}: error should shrink like ε² (ratio 10^{order:.2})");
+        assert!(
+            order > 1.6,
+            "t = {t}: error should shrink like ε² (ratio 10^{order:.2})"
+        );
     }
 
     // The sensitivity to the perturbation changes sign at the impact (Fig. 12):
@@ -99,7 +138,11 @@ fn mass_1d_reproduces_the_papers_variation_adjoint_and_reset() {
         // (Very early pushes, before ~0.09 s, lower the cost too: they move the
         // whole bounce earlier. The paper's figure starts at the needle's τ.)
         if n.t >= 0.1 && n.t < t_impact - 0.01 {
-            assert!(s > 0.0, "before the impact (t = {}) the perturbation should raise the cost: {s}", n.t);
+            assert!(
+                s > 0.0,
+                "before the impact (t = {}) the perturbation should raise the cost: {s}",
+                n.t
+            );
         } else if n.t > t_impact + 0.01 && n.t < tf - 0.05 {
             assert!(s < 0.0, "after the impact (t = {}) it should lower the cost: {s}", n.t);
         }
@@ -107,7 +150,12 @@ fn mass_1d_reproduces_the_papers_variation_adjoint_and_reset() {
 }
 
 fn ball_sac(adjoint: AdjointKind) -> Sac<BouncingBall, 4, 2> {
-    let model = BouncingBall { gravity: 9.81, restitution: 1.0, amplitude: 0.1, wavenumber: 2.0 };
+    let model = BouncingBall {
+        gravity: 9.81,
+        restitution: 1.0,
+        amplitude: 0.1,
+        wavenumber: 2.0,
+    };
     let cost = Cost::new(
         Matrix::<4, 4>::from_diagonal(&Vector::<4>::new(0.0, 10.0, 0.0, 1.0)),
         Matrix::<4, 4>::from_diagonal(&Vector::<4>::new(10.0, 0.0, 0.0, 0.0)),
@@ -115,8 +163,20 @@ fn ball_sac(adjoint: AdjointKind) -> Sac<BouncingBall, 4, 2> {
         Vector::<4>::new(1.0, 1.0, 0.0, 0.0),
         [false; 4],
     );
-    let bounds = Bounds { min: Vector::<2>::new(-10.0, -10.0), max: Vector::<2>::new(10.0, 0.0) };
-    Sac::new(Problem { model, cost, bounds, terminal: None }, config(0.6, 0.001, adjoint)).unwrap()
+    let bounds = Bounds {
+        min: Vector::<2>::new(-10.0, -10.0),
+        max: Vector::<2>::new(10.0, 0.0),
+    };
+    Sac::new(
+        Problem {
+            model,
+            cost,
+            bounds,
+            terminal: None,
+        },
+        config(0.6, 0.001, adjoint),
+    )
+    .unwrap()
 }
 
 #[test]
@@ -128,7 +188,12 @@ fn the_hybrid_mode_insertion_gradient_matches_finite_differences_through_a_reset
     for (kind, must_match) in [(AdjointKind::Hybrid, true), (AdjointKind::Smooth, false)] {
         let mut sac = ball_sac(kind);
         sac.sensitivity(0.0, &x0, 0).unwrap();
-        let impact = sac.nominal().iter().find(|n| n.event != sac_core::rollout::NO_EVENT).unwrap().t;
+        let impact = sac
+            .nominal()
+            .iter()
+            .find(|n| n.event != sac_core::rollout::NO_EVENT)
+            .unwrap()
+            .t;
         for s in [0.02, 0.05, 0.1] {
             assert!(s < impact - 0.02, "the action must come before the impact at {impact}");
             let node = *sac.nominal().iter().find(|n| (n.t - s).abs() < 1e-9).unwrap();
@@ -143,7 +208,10 @@ fn the_hybrid_mode_insertion_gradient_matches_finite_differences_through_a_reset
             if must_match {
                 assert!(last < 0.01, "hybrid at s = {s}: relative errors {errors:?}");
             } else {
-                assert!(last > 0.1, "the smooth adjoint should miss the reset's effect at s = {s}: {errors:?}");
+                assert!(
+                    last > 0.1,
+                    "the smooth adjoint should miss the reset's effect at s = {s}: {errors:?}"
+                );
             }
         }
     }
@@ -153,16 +221,43 @@ fn the_hybrid_mode_insertion_gradient_matches_finite_differences_through_a_reset
 fn impact_times_do_not_depend_on_the_integration_step() {
     use sac_core::{Plant, PlantConfig, Schedule};
     for (a, k) in [(0.0, 0.0), (0.2, 3.0)] {
-        let model = BouncingBall { gravity: 9.81, restitution: 0.9, amplitude: a, wavenumber: k };
+        let model = BouncingBall {
+            gravity: 9.81,
+            restitution: 0.9,
+            amplitude: a,
+            wavenumber: k,
+        };
         let mut runs = vec![];
         for dt in [0.001, 0.0037, 0.01] {
-            let metric = Cost::new(Matrix::<4, 4>::zeros(), Matrix::<4, 4>::zeros(), Matrix::<2, 2>::identity(), Vector::<4>::zeros(), [false; 4]);
-            let mut plant = Plant::new(model, PlantConfig { dt, metric, max_events: 1000 }, 0.0, Vector::<4>::new(0.1, 1.0, 0.4, 0.0), 0);
+            let metric = Cost::new(
+                Matrix::<4, 4>::zeros(),
+                Matrix::<4, 4>::zeros(),
+                Matrix::<2, 2>::identity(),
+                Vector::<4>::zeros(),
+                [false; 4],
+            );
+            let mut plant = Plant::new(
+                model,
+                PlantConfig {
+                    dt,
+                    metric,
+                    max_events: 1000,
+                },
+                0.0,
+                Vector::<4>::new(0.1, 1.0, 0.4, 0.0),
+                0,
+            );
             let schedule = Schedule::<2>::with_capacity(4);
             let mut impacts = vec![];
             for s in 0..300 {
                 plant.advance((s + 1) as f64 * 0.01, &schedule).unwrap();
-                impacts.extend(plant.last_nodes().iter().filter(|n| n.event != sac_core::rollout::NO_EVENT).map(|n| n.t));
+                impacts.extend(
+                    plant
+                        .last_nodes()
+                        .iter()
+                        .filter(|n| n.event != sac_core::rollout::NO_EVENT)
+                        .map(|n| n.t),
+                );
             }
             assert!(impacts.len() >= 3, "{impacts:?}");
             runs.push(impacts);

@@ -24,7 +24,11 @@ fn check<P: Model<N, M>, const N: usize, const M: usize>(name: &str, model: &P, 
 }
 
 /// D_x f against central differences in every location, at states drawn by `sample`.
-fn check_with<P: Model<N, M>, const N: usize, const M: usize>(name: &str, model: &P, sample: impl Fn(&mut Lcg) -> Vector<N>) {
+fn check_with<P: Model<N, M>, const N: usize, const M: usize>(
+    name: &str,
+    model: &P,
+    sample: impl Fn(&mut Lcg) -> Vector<N>,
+) {
     let mut rng = Lcg(42);
     for _ in 0..500 {
         let x = sample(&mut rng);
@@ -196,7 +200,11 @@ fn combined_evaluation_agrees_with_the_separate_ones() {
 }
 
 /// Guard gradients and reset Jacobians against finite differences.
-fn check_hybrid<P: Model<N, M>, const N: usize, const M: usize>(name: &str, model: &P, sample: impl Fn(&mut Lcg) -> Vector<N>) {
+fn check_hybrid<P: Model<N, M>, const N: usize, const M: usize>(
+    name: &str,
+    model: &P,
+    sample: impl Fn(&mut Lcg) -> Vector<N>,
+) {
     let mut rng = Lcg(17);
     for _ in 0..300 {
         let x = sample(&mut rng);
@@ -214,9 +222,15 @@ fn check_hybrid<P: Model<N, M>, const N: usize, const M: usize>(name: &str, mode
                     let col = (model.reset(0.0, q, k, &xp).1 - model.reset(0.0, q, k, &xm).1) / (2.0 * h);
                     jr.set_column(j, &col);
                 }
-                assert!((g - gf).abs().max() <= 1e-5 * (1.0 + g.abs().max()), "{name}: guard {q}/{k} gradient {g} vs {gf}");
+                assert!(
+                    (g - gf).abs().max() <= 1e-5 * (1.0 + g.abs().max()),
+                    "{name}: guard {q}/{k} gradient {g} vs {gf}"
+                );
                 let j = model.reset_jacobian(0.0, q, k, &x);
-                assert!((j - jr).abs().max() <= 1e-5 * (1.0 + j.abs().max()), "{name}: reset {q}/{k} Jacobian\n{j}\n{jr}");
+                assert!(
+                    (j - jr).abs().max() <= 1e-5 * (1.0 + j.abs().max()),
+                    "{name}: reset {q}/{k} Jacobian\n{j}\n{jr}"
+                );
             }
         }
     }
@@ -225,14 +239,29 @@ fn check_hybrid<P: Model<N, M>, const N: usize, const M: usize>(name: &str, mode
 #[test]
 fn hybrid_guards_and_resets_match_finite_differences() {
     use sac_models::bouncing::{BouncingBall, BouncingMass};
-    let mass = BouncingMass { gravity: 9.81, restitution: 0.8 };
+    let mass = BouncingMass {
+        gravity: 9.81,
+        restitution: 0.8,
+    };
     check("bouncing-mass", &mass, 3.0);
-    check_hybrid("bouncing-mass", &mass, |r| Vector::<2>::new(r.uniform(-0.1, 2.0), r.uniform(-5.0, 5.0)));
+    check_hybrid("bouncing-mass", &mass, |r| {
+        Vector::<2>::new(r.uniform(-0.1, 2.0), r.uniform(-5.0, 5.0))
+    });
     for (a, k) in [(0.0, 0.0), (0.3, 8.0), (0.1, 3.0)] {
-        let ball = BouncingBall { gravity: 9.81, restitution: 0.9, amplitude: a, wavenumber: k };
+        let ball = BouncingBall {
+            gravity: 9.81,
+            restitution: 0.9,
+            amplitude: a,
+            wavenumber: k,
+        };
         check("bouncing-ball", &ball, 3.0);
         check_hybrid("bouncing-ball", &ball, |r| {
-            Vector::<4>::new(r.uniform(-2.0, 2.0), r.uniform(-0.5, 1.5), r.uniform(-3.0, 3.0), r.uniform(-5.0, 5.0))
+            Vector::<4>::new(
+                r.uniform(-2.0, 2.0),
+                r.uniform(-0.5, 1.5),
+                r.uniform(-3.0, 3.0),
+                r.uniform(-5.0, 5.0),
+            )
         });
     }
 }
@@ -248,7 +277,12 @@ fn slip_dynamics_guards_and_resets_match_finite_differences() {
             rest_length: 1.0,
             gravity: 9.81,
             // A softer edge than the paper's 75 keeps the central differences honest.
-            terrain: Stairs { steps, rise: 0.5, run: 0.7, sharpness: 9.0 },
+            terrain: Stairs {
+                steps,
+                rise: 0.5,
+                run: 0.7,
+                sharpness: 9.0,
+            },
         };
         // Scuff's toe rate is N / D: keep D = (d_x + d_z s) ẋ + d_y ẏ away from
         // zero, where the rate (and any finite difference of it) blows up.

@@ -85,6 +85,10 @@ fn main() -> ExitCode {
             "cp-740"
         );
         println!(
+            "{:<11} V-A variations, adjoint and sensitivity through one impact (Fig. 10-12)",
+            "mass-1d"
+        );
+        println!(
             "{:<11} V-C SLIP from {} seeded random starts and goals (slip-random/I for one)",
             "slip-random",
             case::SLIP_TRIALS
@@ -118,6 +122,8 @@ fn main() -> ExitCode {
             run_sweep(&args, &overrides)
         } else if id == "slip-random" {
             run_slip_trials(&args, &overrides)
+        } else if id == "mass-1d" {
+            Ok(run_mass_1d(&args))
         } else {
             let Some(mut c) = case(id) else {
                 eprintln!("unknown case {id:?}; --list shows them");
@@ -314,11 +320,23 @@ fn run_slip_trials(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sa
     let longest = results.iter().map(|r| r.wall_s).fold(0.0, f64::max);
     let mut ns: Vec<u64> = results.iter().flat_map(|r| r.step_ns.iter().copied()).collect();
     ns.sort_unstable();
-    let pct = |p: f64| if ns.is_empty() { 0.0 } else { ns[((p / 100.0) * (ns.len() - 1) as f64).round() as usize] as f64 * 1e-3 };
+    let pct = |p: f64| {
+        if ns.is_empty() {
+            0.0
+        } else {
+            ns[((p / 100.0) * (ns.len() - 1) as f64).round() as usize] as f64 * 1e-3
+        }
+    };
     let mut checks = vec![
-        format!("[{}] {ok}/{n} climb without falling (at least 24; the authors' code: 16)", if ok >= 24 { "ok" } else { "FAIL" }),
+        format!(
+            "[{}] {ok}/{n} climb without falling (at least 24; the authors' code: 16)",
+            if ok >= 24 { "ok" } else { "FAIL" }
+        ),
         format!("[ok] none hangs: the longest trial took {longest:.2} s of wall time"),
-        format!("compute {:.3} s per 10 s trial; {wall:.1} s wall on {threads} threads", compute / n as f64),
+        format!(
+            "compute {:.3} s per 10 s trial; {wall:.1} s wall on {threads} threads",
+            compute / n as f64
+        ),
     ];
     for r in results.iter().filter(|r| !r.pass) {
         checks.push(format!("  trial {} fails:", r.i));
@@ -350,4 +368,52 @@ fn run_slip_trials(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sa
         }
     }
     Ok(row)
+}
+
+fn run_mass_1d(args: &Args) -> Row {
+    let started = std::time::Instant::now();
+    let m = sac_cases::analysis::mass_1d();
+    let wall = started.elapsed().as_secs_f64();
+    let judged = m.checks();
+    let pass = judged.iter().all(|(ok, _)| *ok);
+    let checks = judged
+        .iter()
+        .map(|(ok, l)| format!("[{}] {l}", if *ok { "ok" } else { "FAIL" }))
+        .collect();
+    let mut row = Row {
+        id: "mass-1d".into(),
+        title: "V-A bouncing mass: variations, hybrid adjoint, Pi and sensitivity (Fig. 10-12)".into(),
+        pass,
+        cost: m.nu_tf,
+        final_error: (m.pi - m.pi_expected).norm(),
+        steps: 0,
+        compute_s: wall,
+        wall_s: wall,
+        step_p50_us: 0.0,
+        step_p99_us: 0.0,
+        checks,
+        paper: "nu(t_f) = 4; impact 0.04 s earlier; Pi of eq. 34; sensitivity changes sign at the impact".into(),
+        csv: None,
+        plot: None,
+    };
+    if !args.no_plots {
+        let p = args.out.join("mass-1d.svg");
+        let v = &m.variations;
+        let panels = vec![
+            ("z [m] (Fig. 10)".to_string(), m.heights.clone()),
+            ("Psi (Fig. 11)".to_string(), vec![v[1].clone(), v[2].clone()]),
+            ("cost variation (Fig. 11)".to_string(), vec![v[0].clone(), v[3].clone()]),
+            ("sensitivity (Fig. 12)".to_string(), m.sensitivity.clone()),
+        ];
+        if plot::panels(
+            &p,
+            "mass-1d: a needle w = -5 at tau = 0.1 s through one impact",
+            &panels,
+        )
+        .is_ok()
+        {
+            row.plot = Some(p);
+        }
+    }
+    row
 }
