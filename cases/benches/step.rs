@@ -4,7 +4,8 @@
 //! States come from each case's own closed loop (its SAC phase, before any LQR
 //! catch), replayed in order through a controller with the terminal controller
 //! off, so a step does the same work it does in the case. After criterion's
-//! output a table prints the step / rollout ratio per model.
+//! output a table prints the step / rollout ratio per model. Hybrid cases
+//! replay each state with its location, so rollouts cross the same events.
 
 use std::hint::black_box;
 
@@ -13,10 +14,21 @@ use sac_cases::{case, run_in_process};
 use sac_core::{DynController, DynOutcome, StepStatus};
 use sac_models::Value;
 
-const CASES: [&str; 6] = ["cp-10hz", "cp-1khz", "cp-740", "pendubot", "acrobot", "diff-drive"];
+const CASES: [&str; 10] = [
+    "cp-10hz",
+    "cp-1khz",
+    "cp-740",
+    "pendubot",
+    "acrobot",
+    "diff-drive",
+    "ball-up",
+    "ball-down",
+    "slip",
+    "walker",
+];
 
 struct Replay {
-    states: Vec<(f64, Vec<f64>)>,
+    states: Vec<(f64, Vec<f64>, u16)>,
     controller: Box<dyn DynController>,
     fresh: Box<dyn Fn() -> Box<dyn DynController>>,
 }
@@ -28,12 +40,12 @@ fn replay(id: &str) -> Replay {
         case(id).unwrap()
     };
     let trace = run_in_process(&c.setup()).unwrap();
-    let states: Vec<(f64, Vec<f64>)> = trace
+    let states: Vec<(f64, Vec<f64>, u16)> = trace
         .steps
         .iter()
         .filter(|s| s.status != StepStatus::Terminal)
         .take(2000)
-        .map(|s| (s.t0, s.x.clone()))
+        .map(|s| (s.t0, s.x.clone(), s.q))
         .collect();
     let mut overrides = c.overrides.clone();
     overrides.push(("terminal".into(), Value::Bool(false)));
@@ -58,8 +70,8 @@ fn benches(c: &mut Criterion) {
                     k = 0;
                     r.controller = (r.fresh)();
                 }
-                let (t, x) = &r.states[k];
-                r.controller.step(*t, x, 0, &mut out).unwrap();
+                let (t, x, q) = &r.states[k];
+                r.controller.step(*t, x, *q, &mut out).unwrap();
                 k += 1;
                 black_box(out.j_pred)
             })
@@ -68,9 +80,9 @@ fn benches(c: &mut Criterion) {
         let mut k = 0;
         g.bench_function("rollout", |b| {
             b.iter(|| {
-                let (t, x) = &r.states[k % r.states.len()];
+                let (t, x, q) = &r.states[k % r.states.len()];
                 k += 1;
-                black_box(probe.predict(*t, x, 0).unwrap())
+                black_box(probe.predict(*t, x, *q).unwrap())
             })
         });
         g.finish();

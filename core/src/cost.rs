@@ -102,6 +102,7 @@ impl<const N: usize> Reference<N> {
     pub fn at_state(&self, t: f64, x: &Vector<N>) -> Vector<N> {
         match self {
             Reference::Constant(g) => *g,
+            Reference::Held { value, .. } => *value,
             Reference::OfState(f) => f(t, x).0,
             _ => self.at_varying(t),
         }
@@ -140,6 +141,11 @@ pub struct Cost<const N: usize, const M: usize> {
     pub reference: Reference<N>,
     /// Which error components wrap to [-π, π] (normally the model's angles).
     pub angles: [bool; N],
+    /// Q's diagonal when Q is diagonal, set by [`Cost::prepare`]: the quadratic
+    /// form is then N multiplies instead of N² (most of a rollout's cost for
+    /// the 7- and 8-state hybrid models).
+    #[doc(hidden)]
+    pub q_diag: Option<Vector<N>>,
 }
 
 impl<const N: usize, const M: usize> Cost<N, M> {
@@ -152,6 +158,24 @@ impl<const N: usize, const M: usize> Cost<N, M> {
             r,
             reference: Reference::Constant(goal),
             angles,
+            q_diag: None,
+        }
+    }
+
+    /// Caches what the hot path can use (Q's diagonal, when Q is diagonal).
+    /// Controllers and plants call it when they take the cost over; a cost
+    /// whose Q is changed afterwards must be prepared again.
+    pub fn prepare(&mut self) {
+        let d = self.q.diagonal();
+        self.q_diag = (self.q == Matrix::<N, N>::from_diagonal(&d)).then_some(d);
+    }
+
+    /// Q e, using the cached diagonal when there is one.
+    #[inline(always)]
+    fn q_times(&self, e: &Vector<N>) -> Vector<N> {
+        match &self.q_diag {
+            Some(d) => d.component_mul(e),
+            None => self.q * e,
         }
     }
 
@@ -180,7 +204,7 @@ impl<const N: usize, const M: usize> Cost<N, M> {
     #[inline(always)]
     pub fn running(&self, t: f64, x: &Vector<N>) -> f64 {
         let e = self.error(t, x);
-        let mut l = 0.5 * (e.transpose() * self.q * e)[0];
+        let mut l = 0.5 * e.dot(&self.q_times(&e));
         if !self.barriers.is_empty() {
             let d = self.weight_diag_extra(x);
             for i in 0..N {
@@ -197,7 +221,7 @@ impl<const N: usize, const M: usize> Cost<N, M> {
     pub fn running_gradient(&self, t: f64, x: &Vector<N>) -> Vector<N> {
         let e = self.error(t, x);
         // Q is symmetric, so D_e (½ eᵀQe) = Q e; the barrier adds w eᵢ.
-        let mut v = self.q * e;
+        let mut v = self.q_times(&e);
         for b in &self.barriers {
             let s = (x[b.of_state] - b.center) / b.scale;
             v[b.index] += s.powi(b.power as i32) * e[b.index];

@@ -56,7 +56,8 @@ pub struct Plant<P, const N: usize, const M: usize> {
 
 impl<P: Model<N, M>, const N: usize, const M: usize> Plant<P, N, M> {
     /// A plant at state `x` in location `q` at time `t`.
-    pub fn new(model: P, config: PlantConfig<N, M>, t: f64, x: Vector<N>, q: Location) -> Self {
+    pub fn new(model: P, mut config: PlantConfig<N, M>, t: f64, x: Vector<N>, q: Location) -> Self {
+        config.metric.prepare();
         Plant {
             model,
             config,

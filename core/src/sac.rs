@@ -248,9 +248,10 @@ where
     P: Model<N, M>,
 {
     /// Builds a controller after validating the problem and the configuration.
-    pub fn new(problem: Problem<P, N, M>, config: SacConfig) -> Result<Self, ConfigError> {
+    pub fn new(mut problem: Problem<P, N, M>, config: SacConfig) -> Result<Self, ConfigError> {
         config.validate()?;
         problem.validate(&config)?;
+        problem.cost.prepare();
         let r_inv = problem
             .cost
             .r
@@ -270,9 +271,10 @@ where
 
     /// Replaces the problem and configuration between steps, keeping the committed
     /// schedule, so a live session can be retuned without dropping a step.
-    pub fn reconfigure(&mut self, problem: Problem<P, N, M>, config: SacConfig) -> Result<(), ConfigError> {
+    pub fn reconfigure(&mut self, mut problem: Problem<P, N, M>, config: SacConfig) -> Result<(), ConfigError> {
         config.validate()?;
         problem.validate(&config)?;
+        problem.cost.prepare();
         self.r_inv = problem
             .cost
             .r

@@ -118,6 +118,7 @@ fn cost<P: RegistryModel<N, M>, const N: usize, const M: usize>(
         r: square::<M>("cost.r", r)?,
         reference,
         angles: model.angles(),
+        q_diag: None,
     })
 }
 

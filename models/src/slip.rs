@@ -52,13 +52,16 @@ impl Stairs {
     pub fn height(&self, x: f64) -> (f64, f64) {
         let (mut z, mut dz) = (0.0, 0.0);
         for i in 1..=self.steps {
-            let e = (-self.sharpness * (x - i as f64 * self.run)).exp();
-            if e.is_infinite() {
-                continue; // far below this step's edge: σ = 0, σ' = 0
+            let a = self.sharpness * (x - i as f64 * self.run);
+            // Beyond |a| = 37 the logistic is 0 or 1 to the last bit: skip the
+            // exponential (at most one edge is ever in between).
+            if a > 37.0 {
+                z += self.rise;
+            } else if a > -37.0 {
+                let s = 1.0 / (1.0 + (-a).exp());
+                z += self.rise * s;
+                dz += self.rise * self.sharpness * s * (1.0 - s);
             }
-            let s = 1.0 / (1.0 + e);
-            z += self.rise * s;
-            dz += self.rise * self.sharpness * s * (1.0 - s);
         }
         (z, dz)
     }
@@ -68,11 +71,11 @@ impl Stairs {
     pub fn curvature(&self, x: f64) -> f64 {
         let mut c = 0.0;
         for i in 1..=self.steps {
-            let e = (-self.sharpness * (x - i as f64 * self.run)).exp();
-            if e.is_infinite() {
+            let a = self.sharpness * (x - i as f64 * self.run);
+            if a.abs() >= 37.0 {
                 continue;
             }
-            let s = 1.0 / (1.0 + e);
+            let s = 1.0 / (1.0 + (-a).exp());
             c += self.rise * self.sharpness * self.sharpness * s * (1.0 - s) * (1.0 - 2.0 * s);
         }
         c
