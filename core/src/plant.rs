@@ -120,6 +120,7 @@ impl<P: Model<N, M>, const N: usize, const M: usize> Plant<P, N, M> {
             event_tol: 1e-12,
             jacobians: false,
             budget: f64::INFINITY,
+            record: true,
         };
         let start = Start {
             t: self.t,

@@ -90,6 +90,10 @@ pub(crate) struct Options {
     /// final cost can only be higher, so a line-search trial that crosses its
     /// acceptance threshold is rejected without simulating the rest.
     pub budget: f64,
+    /// Keep every node in `out`; when false only the last one is kept (a
+    /// line-search trial needs only the final cost, and copying ~1 kB nodes
+    /// was a tenth of a hybrid step).
+    pub record: bool,
 }
 
 /// Runs `model` over the nodes of `plan` from `start`, applying `control(t_mid)`
@@ -148,17 +152,19 @@ where
                     if dphi.dot(&fe).abs() <= 1e-9 * (dphi.norm() * fe.norm()).max(1e-300) {
                         end.grazing = true;
                     }
-                    out.push(node);
-                    out.push(Node {
-                        t: ts,
-                        x: xe,
-                        g: ge,
-                        h: he,
-                        cost: ce,
-                        event: k as u16,
-                        has_a: false,
-                        ..node
-                    });
+                    if opts.record {
+                        out.push(node);
+                        out.push(Node {
+                            t: ts,
+                            x: xe,
+                            g: ge,
+                            h: he,
+                            cost: ce,
+                            event: k as u16,
+                            has_a: false,
+                            ..node
+                        });
+                    }
                     let (q2, x2) = model.reset(ts, node.q, k, &xe);
                     node = make_node(model, ts, q2, x2, ce, u, opts.jacobians);
                     just_reset = true;
@@ -176,7 +182,9 @@ where
                     break;
                 }
             }
-            out.push(node);
+            if opts.record {
+                out.push(node);
+            }
             just_reset = false;
             if !x1.iter().all(|v| v.is_finite()) || !c1.is_finite() {
                 return Err(SacError::Diverged { t: b });

@@ -333,7 +333,8 @@ where
         &self.ws.nominal
     }
 
-    /// The last line-search trial's prediction.
+    /// The prediction of the last [`Sac::cost_with_action`] (line-search trials
+    /// keep only their last node).
     pub fn trial(&self) -> &[Node<N, M>] {
         &self.ws.trial
     }
@@ -408,7 +409,7 @@ where
         let mut lambda = ls.dt_init;
         for k in 0..=ls.k_max {
             let (s, e) = fit_window(at.t, lambda, t_act, tf);
-            let j_new = self.trial_cost(t0, t_act, tf, s, e, &u, j_init + threshold)?;
+            let j_new = self.trial_cost(t0, t_act, tf, s, e, &u, j_init + threshold, false)?;
             out.iterations = k + 1;
             if j_new - j_init < threshold {
                 out.j_pred = j_new;
@@ -486,7 +487,7 @@ where
     pub fn cost_with_action(&mut self, s: f64, e: f64, u: &Vector<M>) -> Result<f64, SacError> {
         let t0 = self.ws.nominal[0].t;
         let tf = self.ws.nominal[self.ws.nominal.len() - 1].t;
-        self.trial_cost(t0, t0 + self.config.t_calc, tf, s, e, u, f64::INFINITY)
+        self.trial_cost(t0, t0 + self.config.t_calc, tf, s, e, u, f64::INFINITY, true)
     }
 
     fn check_input(&self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<(), SacError> {
@@ -509,6 +510,7 @@ where
             event_tol: 1e-12,
             jacobians,
             budget: f64::INFINITY,
+            record: true,
         }
     }
 
@@ -555,6 +557,8 @@ where
     /// J₁ with `u` applied on [s, e) and the schedule elsewhere, re-simulating only
     /// from the last nominal node at or before s.
     /// Returns +∞ as soon as the cost passes `budget` (the trial cannot be accepted).
+    /// `record` keeps every node in `ws.trial`, else only the last.
+    #[allow(clippy::too_many_arguments)]
     fn trial_cost(
         &mut self,
         t0: f64,
@@ -564,12 +568,14 @@ where
         e: f64,
         u: &Vector<M>,
         budget: f64,
+        record: bool,
     ) -> Result<f64, SacError> {
         let k0 = self.node_at(s);
         let n0 = self.ws.nominal[k0];
         let (opts, dt) = (
             Options {
                 budget,
+                record,
                 ..self.options(false)
             },
             self.config.dt,

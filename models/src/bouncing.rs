@@ -236,7 +236,7 @@ fn ball_params(amplitude: f64, wavenumber: f64) -> Vec<(String, f64)> {
 /// ball-up (Sec. V-B): toward (1, 1) from (0, 0.5) at rest, flat floor; a_x ∈
 /// [−10, 10], a_z ∈ [−10, 0]; Q = Diag[0, 10, 0, 0], P₁ = Diag[10, 0, 0, 0], R = I,
 /// T = 0.5 s, γ = −10, 100 Hz, no time search (footnote 23). Chosen: Δt_init =
-/// 0.1 s, ω = 0.5, k_max = 6, RK4 at 10 ms (exact between impacts: the flight
+/// 0.1 s, ω = 0.5, k_max = 6, RK4 at 20 ms (exact between impacts: the flight
 /// is a polynomial), impacts located on the step itself.
 pub(crate) fn ball_up_preset() -> Preset {
     Preset {
@@ -245,7 +245,7 @@ pub(crate) fn ball_up_preset() -> Preset {
         params: ball_params(0.0, 0.0),
         sac: SacConfig {
             horizon: 0.5,
-            dt: 0.01,
+            dt: 0.02,
             sample_time: 0.01,
             t_calc: 0.0,
             alpha: Alpha::Relative(-10.0),

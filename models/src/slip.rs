@@ -442,7 +442,9 @@ fn slip_params(steps: f64) -> Vec<(String, f64)> {
 /// in x and y, 1.4 m over the ground under the toe (held over each horizon, as
 /// the authors' code does); Q = Diag[0, 70, 0, 70, 50, 0, 0, 0], R = I, P₁ = 0,
 /// T = 0.6 s, γ = −10, 100 Hz, the time search on. Chosen: t_calc = t_s,
-/// Δt_init = 0.2 s, four halvings, the 1% rule (the authors' code).
+/// Δt_init = 0.2 s, four halvings, the 1% rule (the authors' code); RK4 at
+/// 20 ms (stance oscillates at 10 rad/s; 10 ms gives the same runs at twice
+/// the cost).
 pub(crate) fn paper_preset() -> Preset {
     Preset {
         name: "paper-stairs".into(),
@@ -450,7 +452,7 @@ pub(crate) fn paper_preset() -> Preset {
         params: slip_params(4.0),
         sac: SacConfig {
             horizon: 0.6,
-            dt: 0.01,
+            dt: 0.02,
             sample_time: 0.01,
             t_calc: 0.01,
             alpha: Alpha::Relative(-10.0),

@@ -355,14 +355,14 @@ impl RegistryModel<7, 2> for Walker {
 /// rule (accept when J₁,new − J₁,init < −0.01 J₁,init), t_s = t_calc = 10 ms,
 /// no time search, the authors' mirrored swing reset.
 ///
-/// Chosen: RK4 at 10 ms (5 ms gives the same gait at twice the cost). These
-/// settings walk as they are; nothing was tuned. With them: 10 s at 1.09 m/s
-/// mean (the first 0.5 s accelerate from rest), lowest body height 0.917 m, 48
-/// events; after a start-up transient the gait settles at about 70.4° and
+/// Chosen: RK4 at 20 ms (10 ms gives the same gait, 1.09 m/s, at 1.7 times
+/// the cost; 5 ms at 3.5 times). These settings walk as they are; nothing was
+/// tuned. At 10 ms: 10 s at 1.09 m/s mean (the first 0.5 s accelerate from
+/// rest), lowest body height 0.917 m, 48 events; after a start-up transient the gait settles at about 70.4° and
 /// holds 1.10 m/s for 30 s. Tried, 10 s each, all walking: T = 0.5 to 0.8 s
 /// is 1.5 to 3 times faster but steps irregularly (up to 18 single supports
-/// under 0.1 s); T = 1.2 s is no better and slower; dt = 20 ms halves the
-/// compute with two more short single supports; k_max 2 or 3, Δt_init 0.1 or
+/// under 0.1 s); T = 1.2 s is no better and slower; dt = 20 ms (the choice)
+/// halves the compute with two more short single supports; k_max 2 or 3, Δt_init 0.1 or
 /// 0.4 s, or no 1% rule change the speed by < 0.03 m/s; a fixed swing angle of
 /// 69° or 70° steps cleanly but its vertical bounce grows (|ż| up to 1.1 m/s
 /// after 30 s). α̇ alone cannot start from rest; a_x alone also walks.
@@ -379,7 +379,7 @@ pub(crate) fn paper_preset() -> Preset {
         ],
         sac: SacConfig {
             horizon: 1.0,
-            dt: 0.01,
+            dt: 0.02,
             sample_time: 0.01,
             t_calc: 0.01,
             alpha: Alpha::Relative(-10.0),

@@ -54,6 +54,10 @@ fn steps_do_not_allocate() {
         ("pendubot", "paper"),
         ("acrobot", "paper"),
         ("diff-drive", "circle"),
+        ("bouncing-ball", "paper-up"),
+        ("bouncing-ball", "paper-down"),
+        ("slip", "stairs"),
+        ("walker", "paper"),
     ] {
         let (entry, p) = sac_models::resolve(model, Some(preset), &[]).unwrap();
         let mut ctl = entry.controller(&p).unwrap();
@@ -70,7 +74,7 @@ fn steps_do_not_allocate() {
             x.copy_from_slice(plant.state());
             TRACKING.with(|t| t.set(track));
             let before = ALLOCATIONS.load(Ordering::Relaxed);
-            ctl.step(k as f64 * ts, &x, 0, &mut out).unwrap();
+            ctl.step(k as f64 * ts, &x, plant.location(), &mut out).unwrap();
             let after = ALLOCATIONS.load(Ordering::Relaxed);
             TRACKING.with(|t| t.set(false));
             if track {
