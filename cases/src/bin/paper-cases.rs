@@ -110,6 +110,15 @@ fn main() -> ExitCode {
             "cp-740".into(),
             "pendubot".into(),
             "acrobot".into(),
+            "mass-1d".into(),
+            "ball-up".into(),
+            "ball-up-smooth".into(),
+            "ball-down".into(),
+            "ball-down-smooth".into(),
+            "slip".into(),
+            "slip-paper".into(),
+            "slip-random".into(),
+            "walker".into(),
             "diff-drive".into(),
         ]
     } else {
