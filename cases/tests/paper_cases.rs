@@ -129,7 +129,7 @@ fn slip_climbs_all_four_steps_without_falling_tripping_or_zeno() {
         "slip fails more than its speed:\n{}",
         v.checks.join("\n")
     );
-    let g = sac_cases::case::slip_gait(&trace, &sac_cases::case::paper_slip());
+    let g = case::slip_gait(&trace, &case::paper_slip());
     assert!(
         g.mean_v.0 > 0.45 && g.mean_v.1 > 0.45,
         "slower than before: {:?}",
@@ -139,7 +139,7 @@ fn slip_climbs_all_four_steps_without_falling_tripping_or_zeno() {
 
 #[test]
 fn slip_random_trials_climb_and_none_hangs() {
-    let (results, _) = sweep::slip_trials(sac_cases::case::SLIP_TRIALS, &[], 2, false).unwrap();
+    let (results, _) = sweep::slip_trials(case::SLIP_TRIALS, &[], 2, false).unwrap();
     let ok = results.iter().filter(|r| r.pass).count();
     assert!(
         ok >= 24,

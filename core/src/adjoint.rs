@@ -84,7 +84,8 @@ where
 {
     let (c, rate) = guard_row(model, pre);
     let dphi_norm = (c * rate).norm();
-    if !(rate.abs() > 1e-12 * dphi_norm * pre.f(&pre.u).norm()) {
+    let grazing = rate.abs() <= 1e-12 * dphi_norm * pre.f(&pre.u).norm();
+    if grazing || rate.is_nan() {
         // A grazing contact: Π divides by D_xΦ·f ≈ 0. Keep the reset's own
         // linearization rather than a blown-up jump; the rollout reports it.
         let k = pre.event as usize;

@@ -285,11 +285,13 @@ pub const ZENO_WINDOW: f64 = 1e-6;
 /// step to `x1`, and its crossing time, located on the RK4 step itself (not on an
 /// interpolant) so event times do not depend on where the step started.
 ///
-/// Right after a reset (`just_reset`), a guard that is already non-positive and
-/// falling fires at once: the reset landed outside the new location's domain
-/// and the flow pushes it further out (a toe that touches a riser and is
-/// pulled off it at once, say). Skipping it would let the state flow on
-/// through the guard unseen.
+/// Right after a reset (`just_reset`) the state may sit on a guard of the new
+/// location (at or just past zero). If the flow pushes it further out the
+/// guard fires at once: the reset landed outside the location's domain (a
+/// toe that touches a riser and is pulled off it, say). If the flow lifts it
+/// off and it comes back within the same step (a small bounce), the crossing
+/// is bracketed from a point where the guard is positive. Skipping either
+/// would let the state flow on through the guard unseen.
 #[allow(clippy::too_many_arguments)]
 fn first_crossing<P, const N: usize, const M: usize>(
     model: &P,
@@ -309,18 +311,37 @@ where
     for k in 0..model.guard_count(n.q) {
         let p0 = model.guard(n.t, n.q, k, &n.x);
         let p1 = model.guard(t1, n.q, k, x1);
-        if just_reset && p0 <= 0.0 && p1 < p0 {
-            best = Some((k, n.t));
-            break;
-        }
-        if !(p0 > 0.0 && p1 <= 0.0) {
-            continue;
-        }
         let phi = |s: f64| {
             let (xs, _) = rk4(model, cost, n, u, s, false);
             model.guard(n.t + s, n.q, k, &xs)
         };
-        let s = illinois(phi, 0.0, p0, hs, p1, opts.event_tol);
+        // The bracket's positive end: the step's start, or right after a reset
+        // that left the state on the guard, a point the flow has lifted off it.
+        let (mut a, mut pa) = (0.0, p0);
+        if just_reset && p0 <= 0.0 {
+            if model.guard_gradient(n.t, n.q, k, &n.x).dot(&n.f(u)) < 0.0 {
+                best = Some((k, n.t));
+                break;
+            }
+            if p1 > 0.0 {
+                continue;
+            }
+            // Off the guard and back within the step (a small bounce): find
+            // where it is above, scanning down from mid-step.
+            let mut s = 0.5 * hs;
+            while s > 1e-9 * hs && phi(s) <= 0.0 {
+                s *= 0.5;
+            }
+            pa = phi(s);
+            if pa <= 0.0 {
+                continue;
+            }
+            a = s;
+        }
+        if !(pa > 0.0 && p1 <= 0.0) {
+            continue;
+        }
+        let s = illinois(phi, a, pa, hs, p1, opts.event_tol);
         let ts = n.t + s;
         if best.is_none_or(|(_, tb)| ts < tb) {
             best = Some((k, ts));
@@ -366,6 +387,138 @@ fn illinois(f: impl Fn(f64) -> f64, mut a: f64, mut fa: f64, mut b: f64, mut fb:
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A mass bouncing on z = 0 with restitution `e` (as sac-models' bouncing
+    /// mass, which core cannot depend on).
+    struct Bounce(f64);
+    impl Model<2, 1> for Bounce {
+        const HYBRID: bool = true;
+        fn affine(&self, _t: f64, _q: Location, x: &Vector<2>) -> (Vector<2>, Matrix<2, 1>) {
+            (Vector::<2>::new(x[1], -9.81), Matrix::<2, 1>::new(0.0, 1.0))
+        }
+        fn jacobian(&self, _t: f64, _q: Location, _x: &Vector<2>, _u: &Vector<1>) -> Matrix<2, 2> {
+            Matrix::<2, 2>::new(0.0, 1.0, 0.0, 0.0)
+        }
+        fn state_names(&self) -> [&'static str; 2] {
+            ["z", "z_dot"]
+        }
+        fn control_names(&self) -> [&'static str; 1] {
+            ["u"]
+        }
+        fn guard_count(&self, _q: Location) -> usize {
+            1
+        }
+        fn guard(&self, _t: f64, _q: Location, _k: usize, x: &Vector<2>) -> f64 {
+            x[0]
+        }
+        fn guard_gradient(&self, _t: f64, _q: Location, _k: usize, _x: &Vector<2>) -> Vector<2> {
+            Vector::<2>::new(1.0, 0.0)
+        }
+        fn reset(&self, _t: f64, q: Location, _k: usize, x: &Vector<2>) -> (Location, Vector<2>) {
+            (q, Vector::<2>::new(x[0], -self.0 * x[1]))
+        }
+    }
+
+    /// Uniform motion in the plane past a guard that only touches zero:
+    /// Φ = x₂ + (x₁ − 1)², tangent to the flow (1, 0) at x₁ = 1.
+    struct Skim;
+    impl Model<2, 1> for Skim {
+        const HYBRID: bool = true;
+        fn affine(&self, _t: f64, _q: Location, _x: &Vector<2>) -> (Vector<2>, Matrix<2, 1>) {
+            (Vector::<2>::new(1.0, 0.0), Matrix::<2, 1>::zeros())
+        }
+        fn jacobian(&self, _t: f64, _q: Location, _x: &Vector<2>, _u: &Vector<1>) -> Matrix<2, 2> {
+            Matrix::<2, 2>::zeros()
+        }
+        fn state_names(&self) -> [&'static str; 2] {
+            ["x1", "x2"]
+        }
+        fn control_names(&self) -> [&'static str; 1] {
+            ["u"]
+        }
+        fn locations(&self) -> usize {
+            2
+        }
+        // Location 1, entered by the crossing, has no guard.
+        fn guard_count(&self, q: Location) -> usize {
+            if q == 0 { 1 } else { 0 }
+        }
+        fn guard(&self, _t: f64, _q: Location, _k: usize, x: &Vector<2>) -> f64 {
+            x[1] + (x[0] - 1.0).powi(2)
+        }
+        fn reset(&self, _t: f64, _q: Location, _k: usize, x: &Vector<2>) -> (Location, Vector<2>) {
+            (1, *x)
+        }
+        fn guard_gradient(&self, _t: f64, _q: Location, _k: usize, x: &Vector<2>) -> Vector<2> {
+            Vector::<2>::new(2.0 * (x[0] - 1.0), 1.0)
+        }
+    }
+
+    fn run<P: Model<2, 1>>(
+        model: &P,
+        x0: Vector<2>,
+        tf: f64,
+        dt: f64,
+        max_events: usize,
+    ) -> (RolloutEnd, Vec<Node<2, 1>>) {
+        let cost = Cost::new(
+            Matrix::<2, 2>::zeros(),
+            Matrix::<2, 2>::zeros(),
+            Matrix::<1, 1>::new(1.0),
+            Vector::<2>::zeros(),
+            [false; 2],
+        );
+        let plan: Vec<f64> = (0..=(tf / dt).round() as usize).map(|i| i as f64 * dt).collect();
+        let opts = Options {
+            control_cost: false,
+            max_events,
+            event_tol: 1e-12,
+            jacobians: false,
+            budget: f64::INFINITY,
+            record: true,
+        };
+        let start = Start {
+            t: 0.0,
+            q: 0,
+            x: x0,
+            cost: 0.0,
+        };
+        let mut out = Vec::new();
+        let end = rollout(model, &cost, &plan, start, |_| Vector::<1>::zeros(), opts, &mut out).unwrap();
+        (end, out)
+    }
+
+    #[test]
+    fn zeno_chatter_is_reported_and_not_looped_on() {
+        // With e = 0.5 the bounces pile up at t* = t₁ (1 + 2e / (1 − e)) = 3 t₁
+        // ≈ 1.354 s: infinitely many events before 2 s. The burst rule stops it
+        // long before the event budget.
+        let (end, out) = run(&Bounce(0.5), Vector::<2>::new(1.0, 0.0), 2.0, 0.01, 10_000);
+        assert!(end.zeno, "{end:?}");
+        assert!(end.events < 60, "stopped after {} events", end.events);
+        let t_star = 3.0 * (2.0f64 / 9.81).sqrt();
+        let last = out.iter().rev().find(|n| n.event != NO_EVENT).unwrap().t;
+        assert!(
+            (last - t_star).abs() < 1e-5,
+            "last event at {last}, accumulation point {t_star}"
+        );
+        assert_eq!(out.last().unwrap().t, 2.0, "the rollout still reaches the horizon");
+        // Elastic bounces are not Zeno.
+        let (end, _) = run(&Bounce(1.0), Vector::<2>::new(1.0, 0.0), 2.0, 0.01, 10_000);
+        assert!(!end.zeno && end.events == 2, "{end:?}");
+        // And the plain event budget also stops chatter.
+        let (end, _) = run(&Bounce(0.5), Vector::<2>::new(1.0, 0.0), 2.0, 0.01, 5);
+        assert!(end.zeno && end.events == 5, "{end:?}");
+    }
+
+    #[test]
+    fn a_tangent_crossing_is_reported_as_grazing() {
+        let (end, _) = run(&Skim, Vector::<2>::new(0.0, 0.0), 2.0, 0.25, 100);
+        assert!(end.grazing && end.events == 1, "{end:?}");
+        // Crossing transversally (the guard shifted down) is not grazing.
+        let (end, _) = run(&Skim, Vector::<2>::new(0.0, -0.01), 2.0, 0.25, 100);
+        assert!(!end.grazing && end.events == 1, "{end:?}");
+    }
 
     #[test]
     fn illinois_finds_roots_to_tolerance() {
