@@ -69,15 +69,16 @@ impl Row {
 /// The table, as printed.
 pub fn table(rows: &[Row]) -> String {
     let mut s = String::new();
+    let w = rows.iter().map(|r| r.id.len()).max().unwrap_or(0).max(11);
     let _ = writeln!(
         s,
-        "{:<11} {:<5} {:>10} {:>11} {:>9} {:>11} {:>9} {:>9} {:>9}",
+        "{:<w$} {:<5} {:>10} {:>11} {:>9} {:>11} {:>9} {:>9} {:>9}",
         "case", "pass", "cost", "final err", "steps", "compute s", "wall s", "p50 us", "p99 us"
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<11} {:<5} {:>10.1} {:>11.3e} {:>9} {:>11.4} {:>9.3} {:>9.2} {:>9.2}",
+            "{:<w$} {:<5} {:>10.1} {:>11.3e} {:>9} {:>11.4} {:>9.3} {:>9.2} {:>9.2}",
             r.id,
             if r.pass { "PASS" } else { "FAIL" },
             r.cost,
