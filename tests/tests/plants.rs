@@ -1,5 +1,5 @@
 //! Remote plants (`sac-plant`, a separate process) against the real `sacd`:
-//! every smooth paper case passes over the network with the same actions as in
+//! every closed-loop paper case (smooth and hybrid) passes over the network with the same actions as in
 //! process; fifty plants at once all swing up; a plant started before its
 //! daemon waits for it; a daemon killed under a running plant is a typed
 //! error, not a hang.
@@ -27,7 +27,7 @@ fn json_of(out: &std::process::Output) -> Vec<serde_json::Value> {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn every_smooth_case_passes_over_the_network_with_in_process_actions() {
+async fn every_case_passes_over_the_network_with_in_process_actions() {
     let ns = unique_ns("cases-net");
     let d = Daemon::start(&ns, &[]).await;
     let cases = [
@@ -38,6 +38,11 @@ async fn every_smooth_case_passes_over_the_network_with_in_process_actions() {
         "diff-drive",
         "cp-740/6/0",
         "cp-740/13/30",
+        // Hybrid: the location travels with each state, events happen on both sides.
+        "ball-up",
+        "ball-down-smooth",
+        "walker",
+        "slip-random/3",
     ];
     for id in cases {
         let out = plant(&d, &["--case", id]).output().unwrap();
