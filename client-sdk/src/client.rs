@@ -163,7 +163,7 @@ impl Client {
         self.servers_within(self.timeout).await
     }
 
-    async fn servers_within(&self, timeout: Duration) -> Result<Vec<ServerStatus>> {
+    pub(crate) async fn servers_within(&self, timeout: Duration) -> Result<Vec<ServerStatus>> {
         let key = keys::all_server_status(self.namespace());
         let mut all: Vec<ServerStatus> = self.query_all(&key, timeout).await?;
         all.retain(|s| {
@@ -283,10 +283,10 @@ impl Client {
             }
         };
         let info = self.create_on(&server, &req).await?;
-        Session::open(self.clone(), info, req.action_format).await
+        Session::open(self.clone(), info, req.action_format, req.clone()).await
     }
 
-    async fn create_on(&self, server: &str, req: &SessionRequest) -> Result<SessionInfo> {
+    pub(crate) async fn create_on(&self, server: &str, req: &SessionRequest) -> Result<SessionInfo> {
         let key = keys::sessions(self.namespace(), server);
         let payload = sac_proto::encode(&req.to_create_request(self.id()), Format::Json);
         let info: SessionInfo = self

@@ -5,7 +5,8 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use sac_proto::{
-    ActionMsg, ControlRequest, ErrorReply, Format, Param, Percentiles, SessionInfo, SessionStatus, StateMsg, keys,
+    ActionMsg, ControlRequest, ErrorReply, Format, Param, Percentiles, ServerStatus, SessionInfo, SessionStatus,
+    StateMsg, keys,
 };
 use zenoh::bytes::Encoding;
 use zenoh::handlers::{FifoChannel, FifoChannelHandler};
@@ -13,7 +14,7 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::{Sample, SampleKind};
 
-use crate::client::{Client, decode_sample};
+use crate::client::{Client, SessionRequest, decode_sample};
 use crate::error::{ClientError, Result, ends_session};
 
 /// Capacity of the action and error channels: a plant that stops reading
@@ -62,6 +63,10 @@ pub struct Session {
     gone: bool,
     error_samples: u64,
     latency: LatencyRing,
+    /// What created it, with every later update appended: what a failover
+    /// re-creates.
+    request: Mutex<SessionRequest>,
+    failovers: u32,
 }
 
 impl std::fmt::Debug for Session {
@@ -79,7 +84,12 @@ impl std::fmt::Debug for Session {
 
 impl Session {
     /// Declares the session's publisher and subscribers.
-    pub(crate) async fn open(client: Client, info: SessionInfo, state_format: Format) -> Result<Session> {
+    pub(crate) async fn open(
+        client: Client,
+        info: SessionInfo,
+        state_format: Format,
+        request: SessionRequest,
+    ) -> Result<Session> {
         let z = client.zenoh();
         let k = &info.keys;
         let state_encoding = Encoding::from(state_format.encoding());
@@ -136,7 +146,66 @@ impl Session {
             gone: false,
             error_samples: 0,
             latency: LatencyRing::new(LATENCY_WINDOW),
+            request: Mutex::new(request),
+            failovers: 0,
         })
+    }
+
+    /// Re-creates this session on another live server after its own has gone
+    /// ([`ClientError::ServerGone`] / [`Event::ServerGone`]), with the same
+    /// model, preset and overrides (updates included), and switches every key
+    /// over; the session id changes. Tries every `retry` until `timeout`.
+    /// Latency statistics and error counts carry over. Returns the new server.
+    ///
+    /// The new controller starts with an empty schedule: actions the old one
+    /// committed keep playing in the caller's [`crate::ActionSchedule`].
+    ///
+    /// Errors: [`ClientError::NoServer`] when no other server answered in time,
+    /// or the last create's rejection.
+    pub async fn failover(&mut self, timeout: Duration) -> Result<String> {
+        let gone = self.info.server.clone();
+        let mut req = self.request.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        req.server = None;
+        let deadline = Instant::now() + timeout;
+        let retry = Duration::from_millis(20);
+        let mut last = ClientError::NoServer;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let servers = self
+                .client
+                .servers_within(left.min(self.client.timeout()))
+                .await
+                .unwrap_or_default();
+            let live: Vec<ServerStatus> = servers
+                .into_iter()
+                .filter(|s| s.server != gone && s.models.contains(&req.model))
+                .collect();
+            if let Some(s) = crate::client::pick_server(&live) {
+                match self.client.create_on(&s.server, &req).await {
+                    Ok(info) => {
+                        let fresh = Session::open(self.client.clone(), info, self.state_format, req.clone()).await?;
+                        let old = std::mem::replace(self, fresh);
+                        self.latency = old.latency.clone();
+                        self.error_samples = old.error_samples;
+                        self.failovers = old.failovers + 1;
+                        tracing::info!(from = %gone, to = %self.info.server, session = %self.info.session, "failed over");
+                        // The old server is gone: only the local declarations remain.
+                        let _ = old.close().await;
+                        return Ok(self.info.server.clone());
+                    }
+                    Err(e) => last = e,
+                }
+            }
+            if Instant::now() >= deadline {
+                return Err(last);
+            }
+            tokio::time::sleep(retry).await;
+        }
+    }
+
+    /// How many times [`Session::failover`] moved this session.
+    pub fn failovers(&self) -> u32 {
+        self.failovers
     }
 
     /// What the server said when it created the session (dimensions, names,
@@ -319,8 +388,19 @@ impl Session {
     pub async fn update(&self, overrides: Vec<Param>) -> Result<Vec<Param>> {
         let reply = self
             .client
-            .control_at(&self.info.keys.control, &ControlRequest::Update { overrides })
+            .control_at(
+                &self.info.keys.control,
+                &ControlRequest::Update {
+                    overrides: overrides.clone(),
+                },
+            )
             .await?;
+        // A failover re-creates the session as it is now.
+        self.request
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .overrides
+            .extend(overrides);
         Ok(reply.params)
     }
 
@@ -516,7 +596,9 @@ mod wire_tests {
             action_format: Format::Bincode,
             keys: SessionKeys::new(&ns, SESSION),
         };
-        let session = Session::open(client.clone(), info, state_format).await.unwrap();
+        let session = Session::open(client.clone(), info, state_format, SessionRequest::new("m"))
+            .await
+            .unwrap();
         // Publish until the network side hears a state: from then on it also
         // knows the session's subscriptions (declared before the puts).
         let mut seq = 0;

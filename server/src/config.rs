@@ -179,7 +179,10 @@ impl ServerConfig {
                 .map_err(|e| anyhow::anyhow!("zenoh config {k} = {v}: {e}"))
         };
         set(&mut c, "mode", serde_json::to_string(&z.mode)?)?;
-        set(&mut c, "listen/endpoints", serde_json::to_string(&z.listen)?)?;
+        // A client reaches everything through its routers and listens on
+        // nothing (so several daemons behind one router share a host).
+        let listen: &[String] = if z.mode == "client" { &[] } else { &z.listen };
+        set(&mut c, "listen/endpoints", serde_json::to_string(listen)?)?;
         set(&mut c, "connect/endpoints", serde_json::to_string(&z.connect)?)?;
         if z.config_file.is_empty() {
             set(&mut c, "scouting/multicast/enabled", "false".into())?;

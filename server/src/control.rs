@@ -317,6 +317,9 @@ pub(crate) async fn control(shared: &Arc<Shared>, q: Query) {
         return; // a wildcard: requests go to one session
     }
     let Some(s) = shared.session(id) else {
+        if !shared.may_deny(id) {
+            return; // another server of the mesh may host it
+        }
         let e = ErrorReply::new(
             ErrorCode::UnknownSession,
             format!("no session {id} on server {}", shared.id),

@@ -38,13 +38,15 @@ fn format_of(shared: &Shared, enc: &Encoding, payload: &[u8]) -> Result<Format, 
 
 /// The state subscriber's callback.
 /// The wildcard subscriber's callback: states for sessions this server does
-/// not host get `unknown_session`; live sessions have their own subscriber.
+/// not host get `unknown_session` — when it is the only server, or the session
+/// ended here (in a mesh another server may host it); live sessions have
+/// their own subscriber.
 pub(crate) fn on_unknown_state(shared: &Arc<Shared>, sample: Sample) {
     let now = Instant::now();
     let Some(id) = keys::session_of_state_key(&shared.ns, sample.key_expr().as_str()) else {
         return;
     };
-    if shared.session(id).is_none() {
+    if shared.session(id).is_none() && shared.may_deny(id) {
         let mut told = lock(&shared.unknown_told);
         if told.len() > 4096 {
             told.clear();

@@ -59,6 +59,11 @@ pub(crate) struct Shared {
     pub total_states: AtomicU64,
     /// Unknown session ids recently told so (throttling).
     pub unknown_told: Mutex<HashMap<String, Instant>>,
+    /// Other servers of the namespace whose liveliness tokens are up.
+    pub peers: Mutex<std::collections::HashSet<String>>,
+    /// Sessions that ended here, newest last (bounded): in a mesh only their
+    /// last host may call them unknown.
+    pub ended: Mutex<std::collections::VecDeque<String>>,
     pub rates: Mutex<Rates>,
     pub bincode_encoding: Encoding,
 }
@@ -101,9 +106,23 @@ impl Shared {
     }
 
     /// Removes a session and tells its client why.
+    /// Whether this server may answer "unknown session" for `id`: when it is
+    /// the namespace's only server, or the session ended here. Otherwise
+    /// another server may host it, and silence lets that one answer.
+    pub fn may_deny(&self, id: &str) -> bool {
+        lock(&self.peers).is_empty() || lock(&self.ended).iter().any(|e| e == id)
+    }
+
     pub async fn end(&self, id: &str, reason: EndReason) {
         let removed = self.sessions.write().unwrap_or_else(|e| e.into_inner()).remove(id);
         if let Some(s) = removed {
+            {
+                let mut ended = lock(&self.ended);
+                if ended.len() >= 4096 {
+                    ended.pop_front();
+                }
+                ended.push_back(id.to_string());
+            }
             s.closed.store(true, Ordering::Release);
             // Undeclaring its subscriber breaks the callback's reference cycle.
             drop(lock(&s.state_sub).take());
@@ -173,6 +192,8 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         pool: Arc::new(PoolStats::default()),
         total_states: AtomicU64::new(0),
         unknown_told: Mutex::new(HashMap::new()),
+        peers: Mutex::new(std::collections::HashSet::new()),
+        ended: Mutex::new(std::collections::VecDeque::new()),
         rates: Mutex::new(Rates::default()),
         bincode_encoding: Encoding::from(sac_proto::codec::BINCODE_ENCODING),
     });
@@ -214,6 +235,12 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     let token = zenoh
         .liveliness()
         .declare_token(keys::server_alive(&ns, &id))
+        .await
+        .map_err(z)?;
+    let servers = zenoh
+        .liveliness()
+        .declare_subscriber(keys::all_servers_alive(&ns))
+        .history(true)
         .await
         .map_err(z)?;
     let _echo = if shared.cfg.bench_echo {
@@ -263,6 +290,19 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
                     for sid in owned {
                         shared.end(&sid, EndReason::OwnerGone).await;
                     }
+                }
+            }
+            Ok(s) = servers.recv_async() => {
+                if let Some(other) = keys::server_of_alive_key(&ns, s.key_expr().as_str())
+                    && other != id
+                {
+                    let mut peers = lock(&shared.peers);
+                    if s.kind() == SampleKind::Delete {
+                        peers.remove(other);
+                    } else {
+                        peers.insert(other.to_string());
+                    }
+                    tracing::debug!(peers = peers.len(), "{other} {}", if s.kind() == SampleKind::Delete { "left" } else { "joined" });
                 }
             }
             Some((key, e)) = erx.recv() => {

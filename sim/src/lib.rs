@@ -56,6 +56,10 @@ pub struct PlantSpec {
     pub step_timeout: Duration,
     /// Server to use (`None`: the least loaded).
     pub server: Option<String>,
+    /// When the server goes, re-create the session on another one within this
+    /// time and keep going ([`sac_client::Session::failover`]); `None` ends the
+    /// run with the server-gone error.
+    pub failover: Option<Duration>,
 }
 
 impl PlantSpec {
@@ -71,6 +75,7 @@ impl PlantSpec {
             mode,
             step_timeout: Duration::from_secs(5),
             server: None,
+            failover: Some(Duration::from_secs(5)),
             case: Some(case),
         }
     }
@@ -97,6 +102,10 @@ pub struct PlantReport {
     pub late: u64,
     /// Error samples the server sent.
     pub errors: u64,
+    /// Failovers: (plant time the server was found gone, new server).
+    pub failovers: Vec<(f64, String)>,
+    /// The longest stretch of plant time between two fresh actions.
+    pub max_gap_s: f64,
 }
 
 impl PlantReport {
@@ -234,6 +243,7 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
     let mut schedule = ActionSchedule::new(nu);
     let mut rtts = Vec::with_capacity(n as usize);
     let mut errors = 0;
+    let mut failovers = Vec::new();
     let mut x = vec![0.0; plant.state_dim()];
 
     match spec.mode {
@@ -245,6 +255,15 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
                 let tic = Instant::now();
                 let a = match session.step(k + 1, t, &x, q, spec.step_timeout).await {
                     Ok(a) => a,
+                    Err(ClientError::ServerGone { server }) => {
+                        // The plant waits (lockstep): re-create and redo this step.
+                        let to = fail_over(&mut session, spec, &server).await?;
+                        failovers.push((t, to));
+                        match session.step(k + 1, t, &x, q, spec.step_timeout).await {
+                            Ok(a) => a,
+                            Err(e) => return Err(e.into()),
+                        }
+                    }
                     Err(ClientError::Rejected(_)) => {
                         errors += 1;
                         plant.advance((k + 1) as f64 * ts, &Applied(&schedule))?;
@@ -295,7 +314,12 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
                             }
                             Event::Error(_) => errors += 1,
                             Event::ServerGone => {
-                                return Err(ClientError::ServerGone { server: info.server.clone() }.into());
+                                // The plant keeps moving under the schedule it
+                                // has while the session moves.
+                                let gone = session.server().to_string();
+                                let to = fail_over(&mut session, spec, &gone).await?;
+                                failovers.push((t, to));
+                                break;
                             }
                         },
                         _ = tokio::time::sleep_until(next) => break,
@@ -314,12 +338,21 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
     trace.wall_s = started.elapsed().as_secs_f64();
     let (applied, partly_late, late) = (schedule.applied(), schedule.partly_late(), schedule.late());
     let errors = errors.max(session.error_samples());
-    let session_id = info.session.clone();
+    let (session_id, server) = (session.id().to_string(), session.server().to_string());
     let _ = session.close().await;
     let verdict = spec.case.as_ref().map(|c| c.judge(&trace));
+    // Fresh actions answer states sampled every t_s; the longest stretch of
+    // plant time without one is the failover gap (t_s when nothing failed).
+    let mut max_gap_s: f64 = 0.0;
+    for w in trace.steps.windows(2) {
+        max_gap_s = max_gap_s.max(w[1].t0 - w[0].t0);
+    }
+    if let (Some(last), Some(end)) = (trace.steps.last(), trace.plant.last()) {
+        max_gap_s = max_gap_s.max(end.t - ts - last.t0);
+    }
     Ok(PlantReport {
         session: session_id,
-        server: info.server,
+        server,
         trace,
         verdict,
         rtt_us: percentiles(rtts),
@@ -327,5 +360,30 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
         partly_late,
         late,
         errors,
+        failovers,
+        max_gap_s,
     })
+}
+
+/// Moves the session off `gone` if the spec allows, else reports it gone.
+async fn fail_over(session: &mut sac_client::Session, spec: &PlantSpec, gone: &str) -> Result<String, SimError> {
+    let Some(within) = spec.failover else {
+        return Err(ClientError::ServerGone {
+            server: gone.to_string(),
+        }
+        .into());
+    };
+    match session.failover(within).await {
+        Ok(to) => {
+            tracing::warn!(from = %gone, to = %to, "server gone: session re-created");
+            Ok(to)
+        }
+        Err(e) => {
+            tracing::error!(error = %e, "server {gone} gone and no other server took the session");
+            Err(ClientError::ServerGone {
+                server: gone.to_string(),
+            }
+            .into())
+        }
+    }
 }

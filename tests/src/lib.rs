@@ -219,6 +219,43 @@ impl Daemon {
     }
 }
 
+/// A running `sac-router` (a zenoh router) on a free loopback port.
+#[derive(Debug)]
+pub struct Router {
+    /// The process.
+    pub proc: Proc,
+    /// The endpoint it listens on.
+    pub endpoint: String,
+}
+
+impl Router {
+    /// Starts a router listening on a free port, with extra arguments.
+    pub fn start(extra: &[&str]) -> Router {
+        Self::start_on(&format!("tcp/127.0.0.1:{}", free_port()), extra)
+    }
+
+    /// Starts a router listening on `endpoint` (e.g. again after a kill).
+    pub fn start_on(endpoint: &str, extra: &[&str]) -> Router {
+        let mut cmd = Command::new(bin("sac-router"));
+        cmd.args(["--listen", endpoint]).args(extra);
+        cmd.env("RUST_LOG", "warn");
+        Router {
+            proc: Proc::spawn("sac-router", cmd),
+            endpoint: endpoint.to_string(),
+        }
+    }
+}
+
+impl Daemon {
+    /// Starts `sacd` in client mode behind `router` and waits until it answers
+    /// through it.
+    pub async fn behind(ns: &str, router: &str, extra: &[&str]) -> Daemon {
+        let mut args = vec!["--mode", "client", "--connect", router];
+        args.extend_from_slice(extra);
+        Self::start_on(ns, router, &args).await
+    }
+}
+
 /// A zenoh peer session on loopback that connects to `endpoint` (multicast off,
 /// no listener, a short lease so the daemon notices when it goes away).
 pub async fn client_session(endpoint: &str) -> zenoh::Session {

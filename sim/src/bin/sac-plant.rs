@@ -67,6 +67,10 @@ struct Args {
     /// How long a lockstep step waits for its action, ms.
     #[arg(long, default_value_t = 5000)]
     step_timeout_ms: u64,
+    /// When the server goes, move the session to another live server within
+    /// this many ms and keep controlling (0: end the run with an error).
+    #[arg(long, default_value_t = 5000)]
+    failover_ms: u64,
     /// Directory for CSVs and plots.
     #[arg(long, default_value = "out/sac-plant")]
     out: PathBuf,
@@ -112,6 +116,8 @@ fn summary_json(i: usize, r: &PlantReport) -> serde_json::Value {
         "rtt_us": { "p50": r.rtt_us.p50, "p90": r.rtt_us.p90, "p99": r.rtt_us.p99, "max": r.rtt_us.max },
         "applied": r.applied, "partly_late": r.partly_late, "late": r.late, "errors": r.errors,
         "wall_s": r.trace.wall_s,
+        "failovers": r.failovers.iter().map(|(t, s)| serde_json::json!({ "t": t, "to": s })).collect::<Vec<_>>(),
+        "max_gap_s": r.max_gap_s,
         "actions_digest": format!("{:016x}", r.trace.actions_digest()),
         "checks": r.verdict.as_ref().map(|v| v.checks.clone()).unwrap_or_default(),
     })
@@ -138,6 +144,7 @@ async fn run(args: Args) -> Result<bool, String> {
             mode,
             step_timeout: Duration::from_secs(5),
             server: None,
+            failover: None,
         },
         (None, None) => return Err("give --case or --model (see --help)".into()),
     };
@@ -154,6 +161,7 @@ async fn run(args: Args) -> Result<bool, String> {
     }
     spec.step_timeout = Duration::from_millis(args.step_timeout_ms);
     spec.server = args.server.clone();
+    spec.failover = (args.failover_ms > 0).then(|| Duration::from_millis(args.failover_ms));
 
     // Through a router (client mode) zenoh fails at once if it is not up yet:
     // keep trying for as long as we would wait for a server.
@@ -231,6 +239,15 @@ async fn run(args: Args) -> Result<bool, String> {
                 r.errors,
                 r.trace.wall_s
             );
+            for (t, to) in &r.failovers {
+                println!("  failover at t = {t:.3} s to server {to}");
+            }
+            if !r.failovers.is_empty() {
+                println!(
+                    "  longest stretch without a fresh action: {:.3} s of plant time",
+                    r.max_gap_s
+                );
+            }
             if let Some(v) = &r.verdict {
                 for c in &v.checks {
                     println!("  {c}");

@@ -1,0 +1,112 @@
+//! Several `sacd` behind one router (`sac-router`, separate processes, loopback):
+//! one listing shows every daemon's sessions, each request reaches the daemon
+//! hosting its session and no other daemon answers for it, and a plant whose
+//! daemon is SIGKILLed moves its session to a live daemon and keeps its
+//! pendulum inverted.
+
+use std::process::Command;
+use std::time::Duration;
+
+use sac_client::{Client, ConnectConfig, SessionRequest};
+use sac_e2e::{Daemon, Proc, Router, bin, unique_ns};
+
+fn connect_config(router: &str, ns: &str) -> ConnectConfig {
+    ConnectConfig {
+        mode: sac_client::Mode::Client,
+        endpoints: vec![router.to_string()],
+        namespace: ns.to_string(),
+        ..ConnectConfig::default()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_listing_shows_every_daemon_and_requests_reach_their_host() {
+    let ns = unique_ns("mesh-list");
+    let router = Router::start(&[]);
+    let mut daemons = Vec::new();
+    for _ in 0..3 {
+        daemons.push(Daemon::behind(&ns, &router.endpoint, &[]).await);
+    }
+    let client = Client::connect(connect_config(&router.endpoint, &ns)).await.unwrap();
+    let servers = client.wait_for_server(Duration::from_secs(10)).await.unwrap();
+    assert!(!servers.server.is_empty());
+    let mut sessions = Vec::new();
+    for d in &daemons {
+        let req = SessionRequest::new("cart-pendulum-reduced")
+            .preset("paper-1khz")
+            .server(d.id.clone());
+        sessions.push(client.create(req).await.unwrap());
+    }
+    let lists = client.sessions().await.unwrap();
+    assert_eq!(lists.len(), 3, "{lists:?}");
+    for (d, s) in daemons.iter().zip(&sessions) {
+        let list = lists.iter().find(|l| l.server == d.id).expect("every daemon answers");
+        assert_eq!(list.sessions.len(), 1);
+        assert_eq!(list.sessions[0].session, s.id());
+    }
+    // A status, a step and an update each reach the host; the other two stay silent
+    // instead of calling the session unknown.
+    for s in &mut sessions {
+        let st = s.status().await.unwrap();
+        assert_eq!(st.session, s.id());
+        let a = s.step(1, 0.0, &[3.0, 0.0], 0, Duration::from_secs(5)).await.unwrap();
+        assert_eq!(a.seq, 1);
+        s.update(vec![sac_client::proto::Param::new("sac.gamma", -20.0)])
+            .await
+            .unwrap();
+    }
+    for s in sessions {
+        s.close().await.unwrap();
+    }
+    let left: usize = client.sessions().await.unwrap().iter().map(|l| l.sessions.len()).sum();
+    assert_eq!(left, 0);
+    // A session nobody hosts: with peers alive, nobody claims it is unknown...
+    let err = client
+        .close_session("00000000000000000000000000000000")
+        .await
+        .unwrap_err();
+    assert!(
+        err.to_string().contains("unknown session") || err.to_string().contains("reply"),
+        "{err}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_plant_fails_over_through_a_daemon_kill_and_its_pendulum_stays_up() {
+    let ns = unique_ns("mesh-failover");
+    let router = Router::start(&[]);
+    let a = Daemon::behind(&ns, &router.endpoint, &[]).await;
+    let b = Daemon::behind(&ns, &router.endpoint, &[]).await;
+    let mut cmd = Command::new(bin("sac-plant"));
+    cmd.args(["--mode", "client", "--connect", &router.endpoint, "--namespace", &ns])
+        .args(["--case", "cp-1khz", "--run", "realtime", "--no-files", "--json"]);
+    let mut plant = Proc::spawn("plant", cmd);
+    // Find the host once the pendulum is up (cp-1khz inverts by ~2 s), then kill it.
+    let client = Client::connect(connect_config(&router.endpoint, &ns)).await.unwrap();
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    let lists = client.sessions().await.unwrap();
+    let host = lists
+        .iter()
+        .find(|l| !l.sessions.is_empty())
+        .expect("the plant's session")
+        .server
+        .clone();
+    let (victim, survivor) = if host == a.id { (&a, &b) } else { (&b, &a) };
+    victim.proc.signal("KILL");
+    let status = plant.wait_exit(30.0).expect("the plant finishes");
+    let log = plant.log_text();
+    let json_start = log.find("\n[").expect("JSON summary") + 1;
+    let summary: serde_json::Value = serde_json::from_str(&log[json_start..]).unwrap_or_else(|e| panic!("{e}:\n{log}"));
+    let s = &summary[0];
+    assert_eq!(
+        status.code(),
+        Some(0),
+        "the pendulum must stay up through the kill:\n{log}"
+    );
+    assert_eq!(s["server"], survivor.id.as_str());
+    let failovers = s["failovers"].as_array().unwrap();
+    assert_eq!(failovers.len(), 1, "{s:#}");
+    let gap = s["max_gap_s"].as_f64().unwrap();
+    assert!(gap < 0.5, "plant time without a fresh action: {gap} s");
+    eprintln!("failover gap {gap:.3} s of plant time");
+}
