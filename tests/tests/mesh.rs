@@ -10,6 +10,10 @@ use std::time::Duration;
 use sac_client::{Client, ConnectConfig, SessionRequest};
 use sac_e2e::{Daemon, Proc, Router, bin, unique_ns};
 
+/// The failover test runs a real-time 1 kHz plant: keep the other mesh test
+/// off the two cores while it does.
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 fn connect_config(router: &str, ns: &str) -> ConnectConfig {
     ConnectConfig {
         mode: sac_client::Mode::Client,
@@ -21,6 +25,7 @@ fn connect_config(router: &str, ns: &str) -> ConnectConfig {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn one_listing_shows_every_daemon_and_requests_reach_their_host() {
+    let _serial = SERIAL.lock().await;
     let ns = unique_ns("mesh-list");
     let router = Router::start(&[]);
     let mut daemons = Vec::new();
@@ -73,6 +78,7 @@ async fn one_listing_shows_every_daemon_and_requests_reach_their_host() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_plant_fails_over_through_a_daemon_kill_and_its_pendulum_stays_up() {
+    let _serial = SERIAL.lock().await;
     let ns = unique_ns("mesh-failover");
     let router = Router::start(&[]);
     let a = Daemon::behind(&ns, &router.endpoint, &[]).await;
