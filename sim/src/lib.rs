@@ -81,6 +81,18 @@ impl PlantSpec {
     }
 }
 
+/// One move of the session to another server.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Failover {
+    /// Plant time when the old server was found gone.
+    pub t: f64,
+    /// The server that took the session.
+    pub to: String,
+    /// Plant time from the last fresh action before the loss to the first
+    /// after it (t_s when nothing was missed).
+    pub gap_s: f64,
+}
+
 /// What a run produced.
 #[derive(Debug)]
 pub struct PlantReport {
@@ -102,8 +114,8 @@ pub struct PlantReport {
     pub late: u64,
     /// Error samples the server sent.
     pub errors: u64,
-    /// Failovers: (plant time the server was found gone, new server).
-    pub failovers: Vec<(f64, String)>,
+    /// Every failover the run went through.
+    pub failovers: Vec<Failover>,
     /// The longest stretch of plant time between two fresh actions.
     pub max_gap_s: f64,
 }
@@ -343,6 +355,18 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
     let verdict = spec.case.as_ref().map(|c| c.judge(&trace));
     // Fresh actions answer states sampled every t_s; the longest stretch of
     // plant time without one is the failover gap (t_s when nothing failed).
+    let failovers: Vec<Failover> = failovers
+        .into_iter()
+        .map(|(t, to): (f64, String)| {
+            let before = trace.steps.iter().rev().find(|s| s.t0 <= t).map_or(0.0, |s| s.t0);
+            let after = trace.steps.iter().find(|s| s.t0 > t).map_or(f64::INFINITY, |s| s.t0);
+            Failover {
+                t,
+                to,
+                gap_s: after - before,
+            }
+        })
+        .collect();
     let mut max_gap_s: f64 = 0.0;
     for w in trace.steps.windows(2) {
         max_gap_s = max_gap_s.max(w[1].t0 - w[0].t0);

@@ -116,7 +116,7 @@ fn summary_json(i: usize, r: &PlantReport) -> serde_json::Value {
         "rtt_us": { "p50": r.rtt_us.p50, "p90": r.rtt_us.p90, "p99": r.rtt_us.p99, "max": r.rtt_us.max },
         "applied": r.applied, "partly_late": r.partly_late, "late": r.late, "errors": r.errors,
         "wall_s": r.trace.wall_s,
-        "failovers": r.failovers.iter().map(|(t, s)| serde_json::json!({ "t": t, "to": s })).collect::<Vec<_>>(),
+        "failovers": r.failovers.iter().map(|f| serde_json::json!({ "t": f.t, "to": f.to, "gap_s": f.gap_s })).collect::<Vec<_>>(),
         "max_gap_s": r.max_gap_s,
         "actions_digest": format!("{:016x}", r.trace.actions_digest()),
         "checks": r.verdict.as_ref().map(|v| v.checks.clone()).unwrap_or_default(),
@@ -239,8 +239,11 @@ async fn run(args: Args) -> Result<bool, String> {
                 r.errors,
                 r.trace.wall_s
             );
-            for (t, to) in &r.failovers {
-                println!("  failover at t = {t:.3} s to server {to}");
+            for f in &r.failovers {
+                println!(
+                    "  failover at t = {:.3} s to server {}: {:.3} s without a fresh action",
+                    f.t, f.to, f.gap_s
+                );
             }
             if !r.failovers.is_empty() {
                 println!(
