@@ -1,8 +1,9 @@
 //! Several `sacd` behind one router (`sac-router`, separate processes, loopback):
 //! one listing shows every daemon's sessions, each request reaches the daemon
-//! hosting its session and no other daemon answers for it, and a plant whose
+//! hosting its session and no other daemon answers for it, a plant whose
 //! daemon is SIGKILLed moves its session to a live daemon and keeps its
-//! pendulum inverted.
+//! pendulum inverted, and a router killed and restarted is rejoined by the
+//! same daemons and plant.
 
 use std::process::Command;
 use std::time::Duration;
@@ -115,4 +116,44 @@ async fn a_plant_fails_over_through_a_daemon_kill_and_its_pendulum_stays_up() {
     let gap = s["max_gap_s"].as_f64().unwrap();
     assert!(gap < 0.5, "plant time without a fresh action: {gap} s");
     eprintln!("failover gap {gap:.3} s of plant time");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_router_is_rejoined_without_restarting_daemons_or_plants() {
+    let _serial = SERIAL.lock().await;
+    let ns = unique_ns("mesh-router");
+    let mut router = Router::start(&[]);
+    let mut a = Daemon::behind(&ns, &router.endpoint, &[]).await;
+    let mut b = Daemon::behind(&ns, &router.endpoint, &[]).await;
+    let mut cmd = Command::new(bin("sac-plant"));
+    cmd.args(["--mode", "client", "--connect", &router.endpoint, "--namespace", &ns])
+        .args(["--case", "cp-1khz", "--run", "realtime", "--no-files", "--json"]);
+    cmd.env("RUST_LOG", "error");
+    let mut plant = Proc::spawn("plant", cmd);
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    router.proc.signal("KILL");
+    router.proc.wait_exit(5.0).expect("the router dies");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let endpoint = router.endpoint.clone();
+    router = Router::start_on(&endpoint, &[]);
+    let status = plant.wait_exit(30.0).expect("the plant finishes");
+    let log = plant.log_text();
+    assert_eq!(status.code(), Some(0), "the pendulum must stay up through the router restart:\n{log}");
+    // The same daemon processes answer through the new router.
+    assert!(a.proc.child.try_wait().unwrap().is_none() && b.proc.child.try_wait().unwrap().is_none());
+    let client = Client::connect(connect_config(&router.endpoint, &ns)).await.unwrap();
+    let mut seen = Vec::new();
+    for _ in 0..50 {
+        seen = client.servers().await.unwrap().into_iter().map(|s| s.server).collect();
+        if seen.len() == 2 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    seen.sort();
+    let mut want = vec![a.id.clone(), b.id.clone()];
+    want.sort();
+    assert_eq!(seen, want, "both daemons rejoined");
+    let summary: serde_json::Value = serde_json::from_str(&log[log.find('[').unwrap()..]).unwrap();
+    eprintln!("router restart: failovers {}, gap {} s", summary[0]["failovers"], summary[0]["max_gap_s"]);
 }
