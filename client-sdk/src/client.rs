@@ -151,7 +151,7 @@ impl Client {
     pub async fn models(&self) -> Result<Vec<ModelInfo>> {
         let key = keys::models(self.namespace());
         let list: ModelList = self
-            .query_first(&key, None, QueryTarget::All, self.timeout)
+            .query_first(&key, None, None, QueryTarget::All, self.timeout)
             .await?
             .ok_or(ClientError::NoServer)?;
         Ok(list.models)
@@ -225,7 +225,7 @@ impl Client {
 
     pub(crate) async fn status_at(&self, key: &str) -> Result<SessionStatus> {
         let s: SessionStatus = self
-            .query_first(key, None, QueryTarget::BestMatching, self.timeout)
+            .query_first(key, None, None, QueryTarget::BestMatching, self.timeout)
             .await?
             .ok_or_else(|| ClientError::timeout(format!("a reply on {key} (unknown session?)")))?;
         check_version(s.version)?;
@@ -246,7 +246,7 @@ impl Client {
         check_id("server", server)?;
         let key = keys::server_status(self.namespace(), server);
         let s: ServerStatus = self
-            .query_first(&key, None, QueryTarget::BestMatching, self.timeout)
+            .query_first(&key, None, None, QueryTarget::BestMatching, self.timeout)
             .await?
             .ok_or(ClientError::NoServer)?;
         check_version(s.version)?;
@@ -290,7 +290,7 @@ impl Client {
         let key = keys::sessions(self.namespace(), server);
         let payload = sac_proto::encode(&req.to_create_request(self.id()), Format::Json);
         let info: SessionInfo = self
-            .query_first(&key, Some(payload), QueryTarget::BestMatching, self.timeout)
+            .query_first(&key, Some(payload), None, QueryTarget::BestMatching, self.timeout)
             .await?
             .ok_or(ClientError::NoServer)?;
         check_version(info.version)?;
@@ -300,27 +300,34 @@ impl Client {
         Ok(info)
     }
 
-    /// Sends a control request to session `id` (`{ns}/ses/{id}/control`).
-    pub async fn control(&self, id: &str, req: &ControlRequest) -> Result<ControlReply> {
+    /// Sends a control request to session `id` (`{ns}/ses/{id}/control`),
+    /// attaching `owner`, the session's capability ([`SessionInfo::owner`]);
+    /// without the right one the server answers `not_owner`.
+    pub async fn control(&self, id: &str, owner: &str, req: &ControlRequest) -> Result<ControlReply> {
         check_id("session", id)?;
-        self.control_at(&keys::control(self.namespace(), id), req).await
+        self.control_at(&keys::control(self.namespace(), id), owner, req).await
     }
 
-    pub(crate) async fn control_at(&self, key: &str, req: &ControlRequest) -> Result<ControlReply> {
+    pub(crate) async fn control_at(&self, key: &str, owner: &str, req: &ControlRequest) -> Result<ControlReply> {
         let payload = sac_proto::encode(req, Format::Json);
-        self.query_first(key, Some(payload), QueryTarget::BestMatching, self.timeout)
+        self.query_first(key, Some(payload), Some(owner), QueryTarget::BestMatching, self.timeout)
             .await?
             .ok_or_else(|| ClientError::timeout(format!("a reply on {key} (unknown session?)")))
     }
 
-    /// Closes session `id`, whoever holds it (`"close"` on its control key).
-    pub async fn close_session(&self, id: &str) -> Result<ControlReply> {
-        self.control(id, &ControlRequest::Close).await
+    /// Closes session `id` held by the owner of capability `owner` (`"close"`
+    /// on its control key).
+    pub async fn close_session(&self, id: &str, owner: &str) -> Result<ControlReply> {
+        self.control(id, owner, &ControlRequest::Close).await
     }
 
-    /// Updates parameters of session `id`; returns the resolved set in force.
-    pub async fn update_session(&self, id: &str, overrides: Vec<Param>) -> Result<Vec<Param>> {
-        Ok(self.control(id, &ControlRequest::Update { overrides }).await?.params)
+    /// Updates parameters of session `id` (capability `owner`); returns the
+    /// resolved set in force.
+    pub async fn update_session(&self, id: &str, owner: &str, overrides: Vec<Param>) -> Result<Vec<Param>> {
+        Ok(self
+            .control(id, owner, &ControlRequest::Update { overrides })
+            .await?
+            .params)
     }
 
     /// Sends a get and returns its reply channel.
@@ -328,6 +335,7 @@ impl Client {
         &self,
         key: &str,
         payload: Option<Vec<u8>>,
+        attachment: Option<&str>,
         target: QueryTarget,
         timeout: Duration,
     ) -> Result<zenoh::handlers::FifoChannelHandler<Reply>> {
@@ -340,6 +348,9 @@ impl Client {
         if let Some(p) = payload {
             get = get.payload(p).encoding(Encoding::APPLICATION_JSON);
         }
+        if let Some(a) = attachment {
+            get = get.attachment(a.as_bytes().to_vec());
+        }
         get.await.map_err(|e| ClientError::zenoh(format!("get {key}"), e))
     }
 
@@ -351,10 +362,11 @@ impl Client {
         &self,
         key: &str,
         payload: Option<Vec<u8>>,
+        attachment: Option<&str>,
         target: QueryTarget,
         timeout: Duration,
     ) -> Result<Option<T>> {
-        let rx = self.get(key, payload, target, timeout).await?;
+        let rx = self.get(key, payload, attachment, target, timeout).await?;
         let mut first_err = None;
         let deadline = tokio::time::Instant::now() + timeout + Duration::from_millis(500);
         loop {
@@ -388,7 +400,7 @@ impl Client {
     /// Every valid reply on `key` until the query ends; undecodable and error
     /// replies are logged and skipped.
     async fn query_all<T: DeserializeOwned>(&self, key: &str, timeout: Duration) -> Result<Vec<T>> {
-        let rx = self.get(key, None, QueryTarget::All, timeout).await?;
+        let rx = self.get(key, None, None, QueryTarget::All, timeout).await?;
         let deadline = tokio::time::Instant::now() + timeout + Duration::from_millis(500);
         let mut out = Vec::new();
         while let Ok(Ok(reply)) = tokio::time::timeout_at(deadline, rx.recv_async()).await {

@@ -5,8 +5,8 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use sac_proto::{
-    ActionMsg, ControlRequest, ErrorReply, Format, Param, Percentiles, ServerStatus, SessionInfo, SessionStatus,
-    StateMsg, keys,
+    ActionMsg, ControlRequest, ErrorCode, ErrorReply, Format, Param, Percentiles, ServerStatus, SessionInfo,
+    SessionStatus, StateMsg, keys,
 };
 use zenoh::bytes::Encoding;
 use zenoh::handlers::{FifoChannel, FifoChannelHandler};
@@ -60,6 +60,8 @@ pub struct Session {
     alive: Subscriber<FifoChannelHandler<Sample>>,
     /// Reused state message, so publishing allocates only the payload.
     scratch: Mutex<StateMsg>,
+    /// The owner capability, attached to every state and control request.
+    owner: zenoh::bytes::ZBytes,
     gone: bool,
     error_samples: u64,
     latency: LatencyRing,
@@ -132,8 +134,10 @@ impl Session {
             x: Vec::with_capacity(info.nx as usize),
             q: 0,
         });
+        let owner = zenoh::bytes::ZBytes::from(info.owner.as_bytes().to_vec());
         Ok(Session {
             client,
+            owner,
             info,
             publisher,
             state_format,
@@ -259,6 +263,7 @@ impl Session {
         self.publisher
             .put(payload)
             .encoding(self.state_encoding.clone())
+            .attachment(self.owner.clone())
             .await
             .map_err(|e| ClientError::zenoh(format!("put on {}", self.info.keys.state), e))
     }
@@ -368,6 +373,11 @@ impl Session {
                     tracing::debug!(want = seq, got = a.seq, "discarding an action for another state");
                 }
                 Event::Error(e) if ends_session(e.code) => return Err(self.gone_error()),
+                // This session always attaches its capability, so `not_owner`
+                // is about someone else's state on our key: not our answer.
+                Event::Error(e) if e.code == ErrorCode::NotOwner => {
+                    tracing::debug!(error = %e, "a stranger's state on this session was refused")
+                }
                 Event::Error(e) if e.seq.is_none() || e.seq == Some(seq) => return Err(ClientError::Rejected(e)),
                 Event::Error(e) => tracing::debug!(error = %e, "error sample about another state"),
                 Event::ServerGone => return Err(self.gone_error()),
@@ -390,6 +400,7 @@ impl Session {
             .client
             .control_at(
                 &self.info.keys.control,
+                &self.info.owner,
                 &ControlRequest::Update {
                     overrides: overrides.clone(),
                 },
@@ -419,7 +430,7 @@ impl Session {
             Ok(())
         } else {
             self.client
-                .control_at(&self.info.keys.control, &ControlRequest::Close)
+                .control_at(&self.info.keys.control, &self.info.owner, &ControlRequest::Close)
                 .await
                 .map(|_| ())
         };
@@ -595,6 +606,7 @@ mod wire_tests {
             lease_ms: 1000,
             action_format: Format::Bincode,
             keys: SessionKeys::new(&ns, SESSION),
+            owner: "0123456789abcdef0123456789abcdef".into(),
         };
         let session = Session::open(client.clone(), info, state_format, SessionRequest::new("m"))
             .await

@@ -90,7 +90,10 @@ async fn queries_without_a_server_end_quickly() {
             c.server_status("srv-1").await,
             Err(ClientError::NoServer | ClientError::Timeout { .. })
         ));
-        assert!(matches!(c.close_session("s-1").await, Err(ClientError::Timeout { .. })));
+        assert!(matches!(
+            c.close_session("s-1", "0123").await,
+            Err(ClientError::Timeout { .. })
+        ));
 
         let t = Instant::now();
         assert!(matches!(

@@ -372,7 +372,17 @@ pub struct SessionInfo {
     pub action_format: Format,
     /// The session's keys.
     pub keys: SessionKeys,
+    /// The owner's capability: 32 hex digits known only to the creator. Every
+    /// state put on `keys.state` and every request on `keys.control` must carry
+    /// exactly these bytes as its Zenoh attachment ([`OWNER_ATTACHMENT`]);
+    /// anything else is refused with `not_owner` and counted. Status reads
+    /// need none. Listings and status replies never show it.
+    pub owner: String,
 }
+
+/// How a state or control request proves it comes from the session's creator:
+/// the Zenoh attachment holds the UTF-8 bytes of [`SessionInfo::owner`].
+pub const OWNER_ATTACHMENT: &str = "the UTF-8 bytes of SessionInfo.owner";
 
 /// The reply to a successful [`ControlRequest`](crate::ControlRequest). JSON.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -443,6 +453,9 @@ pub struct Counters {
     /// Errors of any kind reported for this session (rejections and
     /// internal failures).
     pub errors: u64,
+    /// States and control requests refused for a missing or wrong owner
+    /// attachment (also counted in `rejected` for states).
+    pub not_owner: u64,
 }
 
 /// Summary of a distribution of samples. All values are 0 when `count` is 0.

@@ -215,12 +215,14 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
         preset,
         controller,
         owner: req.client.clone(),
+        token: session_id(),
         format,
         lease_ms,
         max_rate_hz: limits.max_state_rate_hz,
         adapt: opts.adapt,
         allowance_s: shared.cfg.timing.network_allowance_ms * 1e-3,
     };
+    let owner_token = spec.token.clone();
     let session = Arc::new(Session::new(
         spec,
         shared.started,
@@ -265,6 +267,7 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
         lease_ms,
         action_format: format,
         keys: SessionKeys::new(&shared.ns, &id),
+        owner: owner_token,
     })
 }
 
@@ -326,6 +329,14 @@ pub(crate) async fn control(shared: &Arc<Shared>, q: Query) {
         );
         return reply_err(&q, &e).await;
     };
+    if !s.is_owner(q.attachment()) {
+        s.count.not_owner.fetch_add(1, Ordering::Relaxed);
+        let e = ErrorReply::new(
+            ErrorCode::NotOwner,
+            "a control request must attach the session's owner capability (SessionInfo.owner)",
+        );
+        return reply_err(&q, &e).await;
+    }
     let req: ControlRequest = match decode(&bytes, f) {
         Ok(r) => r,
         Err(e) => return reply_err(&q, &e).await,

@@ -73,6 +73,16 @@ pub(crate) fn on_unknown_state(shared: &Arc<Shared>, sample: Sample) {
 /// every sample, which grows with the number of sessions.
 pub(crate) fn on_state(shared: &Arc<Shared>, s: &SessionRef, sample: Sample) {
     let now = Instant::now();
+    if !s.is_owner(sample.attachment()) {
+        s.count.not_owner.fetch_add(1, Ordering::Relaxed);
+        s.count.rejected.fetch_add(1, Ordering::Relaxed);
+        let e = ErrorReply::new(
+            ErrorCode::NotOwner,
+            "a state must attach the session's owner capability (SessionInfo.owner)",
+        );
+        report(shared, s, e, now);
+        return;
+    }
     let payload = sample.payload().to_bytes();
     let max = shared.cfg.limits.max_payload_bytes;
     if payload.len() > max {

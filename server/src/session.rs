@@ -101,6 +101,8 @@ pub struct Count {
     pub deadline_misses: AtomicU64,
     /// Steps that failed.
     pub errors: AtomicU64,
+    /// States and control requests without the owner capability.
+    pub not_owner: AtomicU64,
 }
 
 /// What the status reply reports about recent steps.
@@ -153,6 +155,8 @@ pub struct Session {
     pub preset_name: String,
     /// The creating client's id, if it gave one.
     pub owner: Option<String>,
+    /// The owner capability (never shown in status or listings).
+    token: String,
     /// State and control dimensions, locations.
     pub nx: usize,
     /// Control dimension.
@@ -219,6 +223,8 @@ pub struct Spec {
     pub controller: Box<dyn DynController>,
     /// Owner client id.
     pub owner: Option<String>,
+    /// The owner capability every state and control request must attach.
+    pub token: String,
     /// Action encoding.
     pub format: Format,
     /// Lease, ms.
@@ -259,6 +265,7 @@ impl Session {
             entry: spec.entry,
             preset_name: spec.preset_name,
             owner: spec.owner,
+            token: spec.token,
             nx,
             nu,
             locations: spec.controller.locations(),
@@ -295,6 +302,16 @@ impl Session {
             zenoh,
             allowance_s: spec.allowance_s,
         }
+    }
+
+    /// Whether a sample's or query's attachment is this session's owner
+    /// capability.
+    pub fn is_owner(&self, attachment: Option<&zenoh::bytes::ZBytes>) -> bool {
+        attachment.is_some_and(|a| {
+            let b = a.to_bytes();
+            // Constant time in the length, so the comparison leaks nothing.
+            b.len() == self.token.len() && b.iter().zip(self.token.as_bytes()).fold(0u8, |d, (x, y)| d | (x ^ y)) == 0
+        })
     }
 
     /// Seconds since the last accepted state (or creation).
@@ -508,6 +525,7 @@ impl Session {
             no_action: c.no_action.load(Ordering::Relaxed),
             deadline_misses: c.deadline_misses.load(Ordering::Relaxed),
             errors: c.errors.load(Ordering::Relaxed),
+            not_owner: c.not_owner.load(Ordering::Relaxed),
         };
         let (params, t_calc) = {
             let core = lock(&self.core);

@@ -292,13 +292,16 @@ pub mod raw {
     use zenoh::pubsub::Subscriber;
     use zenoh::sample::Sample;
 
-    /// A raw client: a zenoh session and a namespace.
+    /// A raw client: a zenoh session and a namespace. It remembers the owner
+    /// capability of every session it created and attaches it to states and
+    /// control requests for that session (the `_as` variants choose).
     #[derive(Debug, Clone)]
     pub struct Raw {
         /// The session.
         pub z: zenoh::Session,
         /// The namespace.
         pub ns: String,
+        owners: std::sync::Arc<std::sync::Mutex<std::collections::HashMap<String, String>>>,
     }
 
     /// A reply: the decoded payload or the server's error.
@@ -313,6 +316,7 @@ pub mod raw {
             Raw {
                 z: crate::client_session(endpoint).await,
                 ns: ns.to_string(),
+                owners: Default::default(),
             }
         }
 
@@ -322,9 +326,22 @@ pub mod raw {
             key: &str,
             payload: Option<Vec<u8>>,
         ) -> Option<Reply<T>> {
+            self.get_as(key, payload, None).await
+        }
+
+        /// A get with an optional payload and attachment.
+        pub async fn get_as<T: serde::de::DeserializeOwned>(
+            &self,
+            key: &str,
+            payload: Option<Vec<u8>>,
+            attachment: Option<&str>,
+        ) -> Option<Reply<T>> {
             let mut g = self.z.get(key).timeout(Duration::from_secs(5));
             if let Some(p) = payload {
                 g = g.payload(p).encoding(Encoding::APPLICATION_JSON);
+            }
+            if let Some(a) = attachment {
+                g = g.attachment(a.as_bytes().to_vec());
             }
             let replies = g.await.expect("get");
             let reply = replies.recv_async().await.ok()?;
@@ -369,16 +386,41 @@ pub mod raw {
         /// Creates a session from a full request.
         pub async fn create_with(&self, server: &str, req: &CreateRequest) -> Reply<SessionInfo> {
             let payload = codec::encode(req, Format::Json);
-            self.get(&keys::sessions(&self.ns, server), Some(payload))
+            let r: Reply<SessionInfo> = self
+                .get(&keys::sessions(&self.ns, server), Some(payload))
                 .await
-                .expect("the server replies to a create")
+                .expect("the server replies to a create");
+            if let Ok(info) = &r {
+                self.owners
+                    .lock()
+                    .unwrap()
+                    .insert(info.session.clone(), info.owner.clone());
+            }
+            r
         }
 
-        /// Sends a control request.
+        /// The owner capability of a session this client created.
+        pub fn owner(&self, session: &str) -> Option<String> {
+            self.owners.lock().unwrap().get(session).cloned()
+        }
+
+        /// Sends a control request (with the session's owner capability, when known).
         pub async fn control(&self, session: &str, req: &ControlRequest) -> Option<Reply<ControlReply>> {
-            self.get(
+            let owner = self.owner(session);
+            self.control_as(session, req, owner.as_deref()).await
+        }
+
+        /// Sends a control request with the given attachment (or none).
+        pub async fn control_as(
+            &self,
+            session: &str,
+            req: &ControlRequest,
+            owner: Option<&str>,
+        ) -> Option<Reply<ControlReply>> {
+            self.get_as(
                 &keys::control(&self.ns, session),
                 Some(codec::encode(req, Format::Json)),
+                owner,
             )
             .await
         }
@@ -388,13 +430,20 @@ pub mod raw {
             self.z.declare_subscriber(key.to_string()).await.expect("subscriber")
         }
 
-        /// Puts raw bytes with an encoding.
+        /// Puts raw bytes with an encoding (on a state key of a session this
+        /// client created, with its owner capability attached).
         pub async fn put_raw(&self, key: &str, bytes: Vec<u8>, encoding: &str) {
-            self.z
-                .put(key, bytes)
-                .encoding(encoding.to_string())
-                .await
-                .expect("put");
+            let owner = keys::session_of_state_key(&self.ns, key).and_then(|s| self.owner(s));
+            self.put_raw_as(key, bytes, encoding, owner.as_deref()).await;
+        }
+
+        /// Puts raw bytes with an encoding and the given attachment (or none).
+        pub async fn put_raw_as(&self, key: &str, bytes: Vec<u8>, encoding: &str, owner: Option<&str>) {
+            let mut p = self.z.put(key, bytes).encoding(encoding.to_string());
+            if let Some(a) = owner {
+                p = p.attachment(a.as_bytes().to_vec());
+            }
+            p.await.expect("put");
         }
 
         /// Puts a state in bincode.
@@ -403,6 +452,17 @@ pub mod raw {
                 &keys::state(&self.ns, session),
                 codec::encode(s, Format::Bincode),
                 codec::BINCODE_ENCODING,
+            )
+            .await;
+        }
+
+        /// Puts a state in bincode with the given attachment (or none).
+        pub async fn put_state_as(&self, session: &str, s: &StateMsg, owner: Option<&str>) {
+            self.put_raw_as(
+                &keys::state(&self.ns, session),
+                codec::encode(s, Format::Bincode),
+                codec::BINCODE_ENCODING,
+                owner,
             )
             .await;
         }

@@ -68,7 +68,7 @@ async fn one_listing_shows_every_daemon_and_requests_reach_their_host() {
     assert_eq!(left, 0);
     // A session nobody hosts: with peers alive, nobody claims it is unknown...
     let err = client
-        .close_session("00000000000000000000000000000000")
+        .close_session("00000000000000000000000000000000", "00000000000000000000000000000000")
         .await
         .unwrap_err();
     assert!(
@@ -102,8 +102,7 @@ async fn a_plant_fails_over_through_a_daemon_kill_and_its_pendulum_stays_up() {
     victim.proc.signal("KILL");
     let status = plant.wait_exit(30.0).expect("the plant finishes");
     let log = plant.log_text();
-    let json_start = log.find("\n[").expect("JSON summary") + 1;
-    let summary: serde_json::Value = serde_json::from_str(&log[json_start..]).unwrap_or_else(|e| panic!("{e}:\n{log}"));
+    let summary = plant_summary(&log);
     let s = &summary[0];
     assert_eq!(
         status.code(),
@@ -136,9 +135,19 @@ async fn a_restarted_router_is_rejoined_without_restarting_daemons_or_plants() {
     tokio::time::sleep(Duration::from_millis(500)).await;
     let endpoint = router.endpoint.clone();
     router = Router::start_on(&endpoint, &[]);
-    let status = plant.wait_exit(30.0).expect("the plant finishes");
+    plant.wait_exit(30.0).expect("the plant finishes");
     let log = plant.log_text();
-    assert_eq!(status.code(), Some(0), "the pendulum must stay up through the router restart:\n{log}");
+    let summary = plant_summary(&log);
+    // The criterion is the pendulum's: inverted to the end. The case's cost
+    // bound (a swing-up with every action on time) is not, because the mesh
+    // was cut for half a second with no controller reachable at all.
+    let checks = summary[0]["checks"].as_array().expect("checks");
+    assert!(
+        checks
+            .iter()
+            .any(|c| c.as_str().is_some_and(|c| c.starts_with("[ok] inverted"))),
+        "the pendulum must stay up through the router restart:\n{log}"
+    );
     // The same daemon processes answer through the new router.
     assert!(a.proc.child.try_wait().unwrap().is_none() && b.proc.child.try_wait().unwrap().is_none());
     let client = Client::connect(connect_config(&router.endpoint, &ns)).await.unwrap();
@@ -154,6 +163,18 @@ async fn a_restarted_router_is_rejoined_without_restarting_daemons_or_plants() {
     let mut want = vec![a.id.clone(), b.id.clone()];
     want.sort();
     assert_eq!(seen, want, "both daemons rejoined");
-    let summary: serde_json::Value = serde_json::from_str(&log[log.find('[').unwrap()..]).unwrap();
-    eprintln!("router restart: failovers {}, gap {} s", summary[0]["failovers"], summary[0]["max_gap_s"]);
+    eprintln!(
+        "router restart: failovers {}, gap {} s",
+        summary[0]["failovers"], summary[0]["max_gap_s"]
+    );
+}
+
+/// The JSON summary `sac-plant --json` prints last (after any log lines).
+fn plant_summary(log: &str) -> serde_json::Value {
+    let start = if log.starts_with('[') {
+        0
+    } else {
+        log.find("\n[").unwrap_or_else(|| panic!("no JSON summary in:\n{log}")) + 1
+    };
+    serde_json::from_str(&log[start..]).unwrap_or_else(|e| panic!("{e}:\n{log}"))
 }

@@ -72,10 +72,14 @@ enum Command {
         #[arg(long)]
         once: bool,
     },
-    /// Close a session now (the server stops computing for it).
+    /// Close a session now (the server stops computing for it). Only its
+    /// owner can: give the capability its creator got (`SessionInfo.owner`).
     Close {
         /// The session id (see `sac sessions`).
         session: String,
+        /// The session's owner capability (32 hex digits).
+        #[arg(long, env = "SAC_OWNER")]
+        owner: String,
     },
 }
 
@@ -147,8 +151,8 @@ async fn command(client: &Client, command: Command) -> anyhow::Result<()> {
                 out = status_text(&s);
             }
         }
-        Command::Close { session } => {
-            let reply = client.close_session(&session).await?;
+        Command::Close { session, owner } => {
+            let reply = client.close_session(&session, &owner).await?;
             if !reply.closed {
                 anyhow::bail!("server answered but did not close session {session}");
             }
