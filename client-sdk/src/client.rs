@@ -259,7 +259,7 @@ impl Client {
     /// [`pick_server`] prefers among those hosting `req.model` (among all if
     /// none lists it, so that the server's `unknown_model` reply explains).
     /// It is always sent to that server's concrete key
-    /// `{ns}/srv/{server}/sessions`, never to a wildcard.
+    /// `{ns}/srv/{server}/create`, never to a wildcard.
     ///
     /// Errors: [`ClientError::Rejected`] with the server's reason
     /// (`unknown_model`, `unknown_preset`, `invalid_params`,
@@ -287,7 +287,7 @@ impl Client {
     }
 
     pub(crate) async fn create_on(&self, server: &str, req: &SessionRequest) -> Result<SessionInfo> {
-        let key = keys::sessions(self.namespace(), server);
+        let key = keys::create(self.namespace(), server);
         let payload = sac_proto::encode(&req.to_create_request(self.id()), Format::Json);
         let info: SessionInfo = self
             .query_first(&key, Some(payload), None, QueryTarget::BestMatching, self.timeout)

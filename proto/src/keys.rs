@@ -15,6 +15,7 @@
 //! | function | key |
 //! |---|---|
 //! | [`models`] | `{ns}/models` |
+//! | [`create`] | `{ns}/srv/{server}/create` |
 //! | [`sessions`] / [`all_sessions`] | `{ns}/srv/{server}/sessions` / `{ns}/srv/*/sessions` |
 //! | [`server_status`] / [`all_server_status`] | `{ns}/srv/{server}/status` / `{ns}/srv/*/status` |
 //! | [`state`] / [`all_states`] | `{ns}/ses/{session}/state` / `{ns}/ses/*/state` |
@@ -94,17 +95,27 @@ pub fn models(ns: &str) -> String {
     format!("{ns}/models")
 }
 
+/// `{ns}/srv/{server}/create`.
+///
+/// - Declared by: server `server`, as a queryable.
+/// - Read by: clients with a get whose payload is a
+///   [`CreateRequest`](crate::CreateRequest) (JSON).
+/// - Reply: a [`SessionInfo`](crate::SessionInfo) (JSON), or an error reply
+///   carrying an [`ErrorReply`](crate::ErrorReply) (JSON). Servers create
+///   sessions only for queries addressed to this exact concrete key, never
+///   for a wildcard query (which would create one on every server).
+/// - Separate from [`sessions`] so that access control can let plants create
+///   without letting them list everyone's sessions.
+pub fn create(ns: &str, server: &str) -> String {
+    format!("{ns}/srv/{server}/create")
+}
+
 /// `{ns}/srv/{server}/sessions`.
 ///
 /// - Declared by: server `server`, as a queryable.
-/// - Read by: clients with a get.
-/// - A query **with** a payload is a [`CreateRequest`](crate::CreateRequest)
-///   (JSON): the reply is a [`SessionInfo`](crate::SessionInfo) (JSON), or an
-///   error reply carrying an [`ErrorReply`](crate::ErrorReply) (JSON). Servers
-///   create sessions only for queries addressed to this exact concrete key,
-///   never for a wildcard query such as [`all_sessions`].
-/// - A query **without** a payload lists: the reply is a
-///   [`SessionList`](crate::SessionList) (JSON).
+/// - Read by: clients and tools with a get without payload.
+/// - Reply: a [`SessionList`](crate::SessionList) (JSON). A query with a
+///   payload gets an error reply (`malformed`) naming [`create`].
 pub fn sessions(ns: &str, server: &str) -> String {
     format!("{ns}/srv/{server}/sessions")
 }
@@ -265,6 +276,7 @@ mod tests {
     fn builders_match_the_documented_strings() {
         let ns = "sac";
         assert_eq!(models(ns), "sac/models");
+        assert_eq!(create(ns, "s1"), "sac/srv/s1/create");
         assert_eq!(sessions(ns, "s1"), "sac/srv/s1/sessions");
         assert_eq!(all_sessions(ns), "sac/srv/*/sessions");
         assert_eq!(server_status(ns, "s1"), "sac/srv/s1/status");

@@ -10,9 +10,9 @@
 //!
 //! Every key lives under a namespace (`"sac"` by default, see [`keys`]):
 //!
-//! - `{ns}/models`, `{ns}/srv/{server}/sessions`, `{ns}/srv/{server}/status`:
-//!   queryables of each server (discover models, create and list sessions,
-//!   server health);
+//! - `{ns}/models`, `{ns}/srv/{server}/create`, `{ns}/srv/{server}/sessions`,
+//!   `{ns}/srv/{server}/status`: queryables of each server (discover models,
+//!   create sessions, list them, server health);
 //! - `{ns}/ses/{session}/{state,action,error,status,control}`: one session's
 //!   hot path (the client puts states, the server puts actions and errors) and
 //!   its queryables (status, parameter updates, close);

@@ -182,9 +182,15 @@ impl ServerConfig {
         // A client reaches everything through its routers and listens on
         // nothing (so several daemons behind one router share a host).
         let listen: &[String] = if z.mode == "client" { &[] } else { &z.listen };
-        set(&mut c, "listen/endpoints", serde_json::to_string(listen)?)?;
-        set(&mut c, "connect/endpoints", serde_json::to_string(&z.connect)?)?;
-        if z.config_file.is_empty() {
+        let file = !z.config_file.is_empty();
+        // With a file, an empty list keeps the file's endpoints (as in the SDK).
+        if !file || !listen.is_empty() || z.mode == "client" {
+            set(&mut c, "listen/endpoints", serde_json::to_string(listen)?)?;
+        }
+        if !file || !z.connect.is_empty() {
+            set(&mut c, "connect/endpoints", serde_json::to_string(&z.connect)?)?;
+        }
+        if !file {
             set(&mut c, "scouting/multicast/enabled", "false".into())?;
         }
         if z.mode == "client" {

@@ -109,7 +109,7 @@ fn session_id() -> String {
     b.iter().map(|x| format!("{x:02x}")).collect()
 }
 
-/// `{ns}/srv/{id}/sessions`: create with a payload, list without.
+/// `{ns}/srv/{id}/sessions`: the list (a payload here is a misdirected create).
 pub(crate) async fn sessions(shared: &Arc<Shared>, q: Query) {
     let own_key = keys::sessions(&shared.ns, &shared.id);
     match payload(shared, &q) {
@@ -121,9 +121,33 @@ pub(crate) async fn sessions(shared: &Arc<Shared>, q: Query) {
             };
             reply(&q, &own_key, &list).await;
         }
-        // A create addressed through a wildcard would create one session on
-        // every server that sees it: only the exact key creates.
-        Ok(Some(_)) if q.key_expr().as_str() != own_key => {}
+        Ok(Some(_)) => {
+            let e = ErrorReply::new(
+                ErrorCode::Malformed,
+                format!(
+                    "{own_key} lists and takes no payload; create on {}",
+                    keys::create(&shared.ns, &shared.id)
+                ),
+            );
+            reply_err(&q, &e).await
+        }
+        Err(e) => reply_err(&q, &e).await,
+    }
+}
+
+/// `{ns}/srv/{id}/create`: a `CreateRequest` in, a `SessionInfo` out.
+pub(crate) async fn create_query(shared: &Arc<Shared>, q: Query) {
+    let own_key = keys::create(&shared.ns, &shared.id);
+    // A create addressed through a wildcard would create one session on
+    // every server that sees it: only the exact key creates.
+    if q.key_expr().as_str() != own_key {
+        return;
+    }
+    match payload(shared, &q) {
+        Ok(None) => {
+            let e = ErrorReply::new(ErrorCode::Malformed, "a create needs a CreateRequest payload");
+            reply_err(&q, &e).await
+        }
         Ok(Some((bytes, f))) => match create(shared, &bytes, f).await {
             Ok(info) => reply(&q, &own_key, &info).await,
             Err(e) => reply_err(&q, &e).await,

@@ -218,6 +218,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         .map_err(z)?;
     let models_q = zenoh.declare_queryable(keys::models(&ns)).await.map_err(z)?;
     let sessions_q = zenoh.declare_queryable(keys::sessions(&ns, &id)).await.map_err(z)?;
+    let create_q = zenoh.declare_queryable(keys::create(&ns, &id)).await.map_err(z)?;
     let status_q = zenoh
         .declare_queryable(keys::server_status(&ns, &id))
         .await
@@ -274,6 +275,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
             _ = &mut shutdown => break,
             Ok(q) = models_q.recv_async() => control::reply_raw(&q, &keys::models(&ns), &models_json).await,
             Ok(q) = sessions_q.recv_async() => control::sessions(&shared, q).await,
+            Ok(q) = create_q.recv_async() => control::create_query(&shared, q).await,
             Ok(q) = status_q.recv_async() => control::server_status(&shared, q).await,
             Ok(q) = ses_status_q.recv_async() => control::session_status(&shared, q).await,
             Ok(q) = control_q.recv_async() => control::control(&shared, q).await,
@@ -345,6 +347,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     tracing::info!(server = %id, "shutting down");
     shared.draining.store(true, Ordering::Release);
     drop(sessions_q);
+    drop(create_q);
     drop(state_sub);
     for s in shared.all_sessions() {
         shared.end(&s.id, EndReason::Shutdown).await;

@@ -198,13 +198,18 @@ impl Daemon {
     /// Waits until the daemon answers its status query.
     pub async fn wait_ready(&self, secs: f64) {
         let z = client_session(&self.endpoint).await;
+        self.wait_ready_on(&z, secs).await;
+        let _ = z.close().await;
+    }
+
+    /// Waits until the daemon answers its status query through `z`.
+    pub async fn wait_ready_on(&self, z: &zenoh::Session, secs: f64) {
         let key = sac_proto::keys::server_status(&self.ns, &self.id);
         let deadline = Instant::now() + Duration::from_secs_f64(secs);
         loop {
             if let Ok(r) = z.get(&key).timeout(Duration::from_millis(500)).await {
                 while let Ok(reply) = r.recv_async().await {
                     if reply.result().is_ok() {
-                        let _ = z.close().await;
                         return;
                     }
                 }
@@ -280,6 +285,8 @@ pub fn client_config(endpoint: &str) -> zenoh::Config {
     }
     c
 }
+
+pub mod secure;
 
 /// Speaking the wire directly (no SDK), as a client in another language would.
 pub mod raw {
@@ -387,7 +394,7 @@ pub mod raw {
         pub async fn create_with(&self, server: &str, req: &CreateRequest) -> Reply<SessionInfo> {
             let payload = codec::encode(req, Format::Json);
             let r: Reply<SessionInfo> = self
-                .get(&keys::sessions(&self.ns, server), Some(payload))
+                .get(&keys::create(&self.ns, server), Some(payload))
                 .await
                 .expect("the server replies to a create");
             if let Ok(info) = &r {

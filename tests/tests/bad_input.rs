@@ -237,8 +237,14 @@ async fn oversized_payloads_get_payload_too_large() {
     assert_eq!(next_error(&errors).await.code, ErrorCode::PayloadTooLarge);
     let huge = vec![b' '; 100_000];
     let r: Option<Result<sac_proto::SessionInfo, ErrorReply>> =
-        s.raw.get(&keys::sessions(&s.d.ns, &s.d.id), Some(huge)).await;
+        s.raw.get(&keys::create(&s.d.ns, &s.d.id), Some(huge)).await;
     assert_eq!(r.unwrap().unwrap_err().code, ErrorCode::PayloadTooLarge);
+    // A create sent to the listing key is refused, naming the create key.
+    let r: Option<Result<sac_proto::SessionList, ErrorReply>> =
+        s.raw.get(&keys::sessions(&s.d.ns, &s.d.id), Some(b"{}".to_vec())).await;
+    let e = r.unwrap().unwrap_err();
+    assert_eq!(e.code, ErrorCode::Malformed);
+    assert!(e.message.contains(&keys::create(&s.d.ns, &s.d.id)), "{e:?}");
     s.finish().await;
 }
 

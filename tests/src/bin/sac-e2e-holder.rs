@@ -32,7 +32,7 @@ async fn main() {
         action_format: None,
     };
     let replies = z
-        .get(keys::sessions(&ns, &server))
+        .get(keys::create(&ns, &server))
         .payload(codec::encode(&req, Format::Json))
         .encoding(codec::JSON_ENCODING)
         .timeout(Duration::from_secs(5))
