@@ -23,6 +23,10 @@ pub struct ServerConfig {
     pub compute_spin_us: u64,
     /// Echo `<ns>/bench/ping` to `<ns>/bench/pong` (benchmark baseline).
     pub bench_echo: bool,
+    /// Subscribe to every session's states to answer `unknown_session` for
+    /// the ones not hosted (off in a mesh: each daemon would receive every
+    /// plant's states).
+    pub answer_unknown_sessions: bool,
     /// The zenoh session.
     pub zenoh: ZenohSection,
     /// Admission and input limits.

@@ -7,8 +7,8 @@ use std::time::Instant;
 
 use sac_proto::codec::{self, Format};
 use sac_proto::{
-    ControlReply, ControlRequest, CreateRequest, ErrorCode, ErrorReply, PROTOCOL_VERSION, Param, ServerStatus,
-    SessionInfo, SessionKeys, SessionList, Value, keys,
+    ControlReply, ControlRequest, ErrorCode, ErrorReply, PROTOCOL_VERSION, Param, ServerStatus, SessionInfo,
+    SessionKeys, SessionList, keys,
 };
 use serde::Serialize;
 use zenoh::bytes::Encoding;
@@ -17,7 +17,7 @@ use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::Query;
 
 use crate::session::{EndReason, Session, Spec, lock};
-use crate::{Shared, convert};
+use crate::{Shared, convert, request};
 
 /// The registry as JSON, built once.
 pub(crate) fn models_json() -> Vec<u8> {
@@ -70,36 +70,6 @@ fn payload(shared: &Shared, q: &Query) -> Result<Option<(Vec<u8>, Format)>, Erro
 
 fn decode<T: serde::de::DeserializeOwned>(bytes: &[u8], f: Format) -> Result<T, ErrorReply> {
     codec::decode(bytes, f).map_err(|e| ErrorReply::new(e.error_code(), e.to_string()))
-}
-
-/// Server-side session options travel as `server.*` overrides.
-#[derive(Clone, Copy, Debug)]
-struct Options {
-    adapt: bool,
-}
-
-fn split_overrides(params: &[Param], mut opts: Options) -> Result<(Vec<Param>, Options), ErrorReply> {
-    let mut rest = Vec::new();
-    for p in params {
-        match p.key.as_str() {
-            "server.adapt_t_calc" => match p.value {
-                Value::Bool(b) => opts.adapt = b,
-                _ => {
-                    return Err(
-                        ErrorReply::new(ErrorCode::InvalidParams, "server.adapt_t_calc takes a bool")
-                            .with_field(&p.key),
-                    );
-                }
-            },
-            k if k.starts_with("server.") => {
-                return Err(
-                    ErrorReply::new(ErrorCode::InvalidParams, format!("unknown server option {k:?}")).with_field(k),
-                );
-            }
-            _ => rest.push(p.clone()),
-        }
-    }
-    Ok((rest, opts))
 }
 
 fn session_id() -> String {
@@ -157,16 +127,7 @@ pub(crate) async fn create_query(shared: &Arc<Shared>, q: Query) {
 }
 
 async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<SessionInfo, ErrorReply> {
-    let req: CreateRequest = decode(bytes, f)?;
-    if req.version != PROTOCOL_VERSION {
-        return Err(ErrorReply::new(
-            ErrorCode::UnsupportedVersion,
-            format!(
-                "protocol version {} is not supported (this server speaks {PROTOCOL_VERSION})",
-                req.version
-            ),
-        ));
-    }
+    let req = request::decode_create(bytes, f)?;
     if shared.draining.load(Ordering::Acquire) {
         return Err(ErrorReply::new(ErrorCode::ShuttingDown, "the server is shutting down"));
     }
@@ -180,23 +141,13 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
             ),
         ));
     }
-    if let Some(c) = &req.client {
-        keys::validate_id(c)
-            .map_err(|e| ErrorReply::new(ErrorCode::Malformed, format!("client id: {e}")).with_field("client"))?;
-    }
-    let (overrides, opts) = split_overrides(
-        &req.overrides,
-        Options {
-            adapt: shared.cfg.timing.adapt_t_calc,
-        },
-    )?;
-    let (entry, preset) = sac_models::resolve(&req.model, req.preset.as_deref(), &convert::overrides_in(&overrides))
-        .map_err(|e| convert::preset_error(&e))?;
-    let controller = entry.controller(&preset).map_err(|e| convert::preset_error(&e))?;
-    let lease_ms = req
-        .lease_ms
-        .unwrap_or(limits.default_lease_ms)
-        .clamp(limits.min_lease_ms, limits.max_lease_ms);
+    let request::Prepared {
+        entry,
+        preset,
+        controller,
+        opts,
+        lease_ms,
+    } = request::prepare_create(&req, &shared.cfg)?;
     let id = session_id();
     let format = req.action_format.unwrap_or(Format::Bincode);
     let z = |e: zenoh::Error| ErrorReply::new(ErrorCode::Internal, format!("zenoh: {e}"));
@@ -401,7 +352,7 @@ pub(crate) async fn control(shared: &Arc<Shared>, q: Query) {
 /// controller between two steps (keeping its committed schedule).
 fn update(s: &Session, overrides: &[Param]) -> Result<Vec<Param>, ErrorReply> {
     let adapt = lock(&s.core).adapt;
-    let (rest, opts) = split_overrides(overrides, Options { adapt })?;
+    let (rest, opts) = request::split_overrides(overrides, request::Options { adapt })?;
     let mut preset = lock(&s.core).preset.clone();
     preset
         .apply(&convert::overrides_in(&rest))

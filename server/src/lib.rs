@@ -25,6 +25,7 @@ pub mod config;
 mod control;
 mod convert;
 mod ingest;
+pub mod request;
 pub mod session;
 pub mod stats;
 
@@ -210,12 +211,18 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     drop(qrx);
 
     let z = |e: zenoh::Error| anyhow::anyhow!("{e}");
-    let sh = shared.clone();
-    let state_sub = zenoh
-        .declare_subscriber(keys::all_states(&ns))
-        .callback(move |sample| ingest::on_unknown_state(&sh, sample))
-        .await
-        .map_err(z)?;
+    let state_sub = if shared.cfg.answer_unknown_sessions {
+        let sh = shared.clone();
+        Some(
+            zenoh
+                .declare_subscriber(keys::all_states(&ns))
+                .callback(move |sample| ingest::on_unknown_state(&sh, sample))
+                .await
+                .map_err(z)?,
+        )
+    } else {
+        None
+    };
     let models_q = zenoh.declare_queryable(keys::models(&ns)).await.map_err(z)?;
     let sessions_q = zenoh.declare_queryable(keys::sessions(&ns, &id)).await.map_err(z)?;
     let create_q = zenoh.declare_queryable(keys::create(&ns, &id)).await.map_err(z)?;

@@ -323,33 +323,8 @@ impl Session {
     /// Accepts a decoded state into the inbox, or says why not. Returns whether
     /// the session must be queued for compute.
     pub fn offer(&self, msg: StateMsg, now: Instant) -> Result<bool, ErrorReply> {
+        crate::request::check_state(&msg, self.nx, self.locations, self.entry.info.name)?;
         let reject = |code, text: String| ErrorReply::new(code, text).with_seq(msg.seq);
-        if msg.x.len() != self.nx {
-            return Err(reject(
-                ErrorCode::DimensionMismatch,
-                format!(
-                    "state has {} entries, model {} needs {}",
-                    msg.x.len(),
-                    self.entry.info.name,
-                    self.nx
-                ),
-            ));
-        }
-        if msg.q as usize >= self.locations {
-            return Err(reject(
-                ErrorCode::DimensionMismatch,
-                format!("location {} does not exist", msg.q),
-            ));
-        }
-        if !msg.t.is_finite() {
-            return Err(reject(ErrorCode::NonFinite, "state time is not finite".into()));
-        }
-        if let Some(i) = msg.x.iter().position(|v| !v.is_finite()) {
-            return Err(reject(
-                ErrorCode::NonFinite,
-                format!("state component {i} is not finite"),
-            ));
-        }
         let mut inbox = lock(&self.inbox);
         if let Some(last) = inbox.last_seq
             && msg.seq <= last

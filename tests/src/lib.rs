@@ -251,7 +251,31 @@ impl Router {
     }
 }
 
+/// `deploy/<rel>`: the deployment files the tests start processes with.
+pub fn deploy_file(rel: &str) -> PathBuf {
+    workspace().join("deploy").join(rel)
+}
+
+impl Router {
+    /// Starts a router with `deploy/zenohd.json5` on a free port.
+    pub fn deployed() -> Router {
+        Self::deployed_on(&format!("tcp/127.0.0.1:{}", free_port()))
+    }
+
+    /// Starts a router with `deploy/zenohd.json5` listening on `endpoint`.
+    pub fn deployed_on(endpoint: &str) -> Router {
+        let cfg = deploy_file("zenohd.json5").display().to_string();
+        Self::start_on(endpoint, &["-c", &cfg])
+    }
+}
+
 impl Daemon {
+    /// Starts a mesh daemon behind `router` with `deploy/mesh/sacd.json5`.
+    pub async fn in_mesh(ns: &str, router: &str) -> Daemon {
+        let cfg = deploy_file("mesh/sacd.json5").display().to_string();
+        Self::behind(ns, router, &["--config", &cfg]).await
+    }
+
     /// Starts `sacd` in client mode behind `router` and waits until it answers
     /// through it.
     pub async fn behind(ns: &str, router: &str, extra: &[&str]) -> Daemon {
@@ -286,6 +310,7 @@ pub fn client_config(endpoint: &str) -> zenoh::Config {
     c
 }
 
+pub mod load;
 pub mod secure;
 
 /// Speaking the wire directly (no SDK), as a client in another language would.

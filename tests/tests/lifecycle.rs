@@ -90,10 +90,16 @@ async fn a_vanished_client_frees_its_sessions() {
     assert!(sessions_on(&raw, &d).await.contains(&id));
     let st: SessionStatus = raw.get(&keys::session_status(&ns, &id), None).await.unwrap().unwrap();
     assert_eq!(st.owner.as_deref(), Some("holder-1"));
+    // Another client's session steps throughout, checked action by action.
+    let bystander = sac_e2e::healthy::Healthy::start(&d.endpoint, &ns, &d.id, Duration::from_millis(2)).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
     holder.signal("KILL");
     // Its lease is ten minutes: only the liveliness token can end it this fast.
     let took = wait_gone(&raw, &d, &id, 5.0).await;
     eprintln!("session freed {took:?} after the client was killed");
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let verified = bystander.finish().await;
+    assert!(verified > 50, "the bystander kept stepping: {verified} actions");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

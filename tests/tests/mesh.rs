@@ -28,10 +28,10 @@ fn connect_config(router: &str, ns: &str) -> ConnectConfig {
 async fn one_listing_shows_every_daemon_and_requests_reach_their_host() {
     let _serial = SERIAL.lock().await;
     let ns = unique_ns("mesh-list");
-    let router = Router::start(&[]);
+    let router = Router::deployed();
     let mut daemons = Vec::new();
     for _ in 0..3 {
-        daemons.push(Daemon::behind(&ns, &router.endpoint, &[]).await);
+        daemons.push(Daemon::in_mesh(&ns, &router.endpoint).await);
     }
     let client = Client::connect(connect_config(&router.endpoint, &ns)).await.unwrap();
     let servers = client.wait_for_server(Duration::from_secs(10)).await.unwrap();
@@ -81,9 +81,9 @@ async fn one_listing_shows_every_daemon_and_requests_reach_their_host() {
 async fn a_plant_fails_over_through_a_daemon_kill_and_its_pendulum_stays_up() {
     let _serial = SERIAL.lock().await;
     let ns = unique_ns("mesh-failover");
-    let router = Router::start(&[]);
-    let a = Daemon::behind(&ns, &router.endpoint, &[]).await;
-    let b = Daemon::behind(&ns, &router.endpoint, &[]).await;
+    let router = Router::deployed();
+    let a = Daemon::in_mesh(&ns, &router.endpoint).await;
+    let b = Daemon::in_mesh(&ns, &router.endpoint).await;
     let mut cmd = Command::new(bin("sac-plant"));
     cmd.args(["--mode", "client", "--connect", &router.endpoint, "--namespace", &ns])
         .args(["--case", "cp-1khz", "--run", "realtime", "--no-files", "--json"]);
@@ -121,9 +121,9 @@ async fn a_plant_fails_over_through_a_daemon_kill_and_its_pendulum_stays_up() {
 async fn a_restarted_router_is_rejoined_without_restarting_daemons_or_plants() {
     let _serial = SERIAL.lock().await;
     let ns = unique_ns("mesh-router");
-    let mut router = Router::start(&[]);
-    let mut a = Daemon::behind(&ns, &router.endpoint, &[]).await;
-    let mut b = Daemon::behind(&ns, &router.endpoint, &[]).await;
+    let mut router = Router::deployed();
+    let mut a = Daemon::in_mesh(&ns, &router.endpoint).await;
+    let mut b = Daemon::in_mesh(&ns, &router.endpoint).await;
     let mut cmd = Command::new(bin("sac-plant"));
     cmd.args(["--mode", "client", "--connect", &router.endpoint, "--namespace", &ns])
         .args(["--case", "cp-1khz", "--run", "realtime", "--no-files", "--json"]);
@@ -134,7 +134,7 @@ async fn a_restarted_router_is_rejoined_without_restarting_daemons_or_plants() {
     router.proc.wait_exit(5.0).expect("the router dies");
     tokio::time::sleep(Duration::from_millis(500)).await;
     let endpoint = router.endpoint.clone();
-    router = Router::start_on(&endpoint, &[]);
+    router = Router::deployed_on(&endpoint);
     plant.wait_exit(30.0).expect("the plant finishes");
     let log = plant.log_text();
     let summary = plant_summary(&log);

@@ -32,10 +32,10 @@ struct Args {
 async fn main() {
     let args = Args::parse();
     let ns = unique_ns("failover-bench");
-    let router = Router::start(&[]);
+    let router = Router::deployed();
     let mut daemons = Vec::new();
     for _ in 0..3 {
-        daemons.push(Daemon::behind(&ns, &router.endpoint, &[]).await);
+        daemons.push(Daemon::in_mesh(&ns, &router.endpoint).await);
     }
     let duration = 3.0 + (args.kills as f64 + 1.0) * args.period_s;
     let mut cmd = Command::new(bin("sac-plant"));
@@ -69,7 +69,7 @@ async fn main() {
         victim.proc.signal("KILL");
         eprintln!("kill {}: SIGKILL {host}", k + 1);
         drop(victim);
-        daemons.push(Daemon::behind(&ns, &router.endpoint, &[]).await);
+        daemons.push(Daemon::in_mesh(&ns, &router.endpoint).await);
     }
     let status = plant.wait_exit(duration + 30.0);
     let log = plant.log_text();

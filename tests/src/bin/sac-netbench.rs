@@ -5,42 +5,19 @@
 //! measures, in one run and between the same two processes:
 //! 1. a bare Zenoh ping-pong of the state's and the action's payload sizes;
 //! 2. the state → action round trip of a cp-1khz session (lockstep);
-//! 3. capacity: cp-1khz sessions stepped at 100 Hz by plants in this process,
-//!    ramped until more than 0.1% of actions arrive later than 10 ms.
+//! 3. capacity: cp-1khz sessions stepped at 100 Hz by plants in this process
+//!    ([`sac_e2e::load`]), ramped until more than 0.1% of actions arrive later
+//!    than 10 ms. `sac-loadbench` does the same through a router, for one
+//!    daemon or a mesh, and soaks.
 
-use std::collections::HashMap;
 use std::process::Command;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use sac_client::{Client, ConnectConfig, Event, SessionRequest};
+use sac_client::{Client, ConnectConfig, SessionRequest};
+use sac_e2e::load::{self, pct, states};
 use sac_e2e::{Proc, bin, free_port, unique_ns};
 use sac_proto::codec::{self, Format};
 use sac_proto::{ActionMsg, ActionStatus, StateMsg};
-
-fn pct(v: &mut [f64], p: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() {
-        0.0
-    } else {
-        v[((p / 100.0) * (v.len() - 1) as f64).round() as usize]
-    }
-}
-
-/// A cp-1khz trajectory sampled every `every` seconds, for realistic states.
-fn states(every: f64, n: usize) -> Vec<Vec<f64>> {
-    let c = sac_cases::case("cp-1khz").unwrap();
-    let trace = sac_cases::run_in_process(&c.setup()).unwrap();
-    let stride = (every / 0.001).round() as usize;
-    trace
-        .steps
-        .iter()
-        .step_by(stride.max(1))
-        .take(n)
-        .map(|s| s.x.clone())
-        .collect()
-}
 
 async fn ping_pong(z: &zenoh::Session, ns: &str, payload: Vec<u8>, warm: usize, n: usize) -> Vec<f64> {
     let sub = z.declare_subscriber(format!("{ns}/bench/pong")).await.unwrap();
@@ -151,118 +128,7 @@ async fn latency(client: &Client, ns: &str, n: usize) {
     );
 }
 
-/// CPU seconds (user + system) a process has used, from /proc.
-fn cpu_s(pid: u32) -> f64 {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
-    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-    (ticks(11) + ticks(12)) / 100.0
-}
-
-struct Level {
-    sessions: usize,
-    sacd_cpu: f64,
-    own_cpu: f64,
-    sent: u64,
-    received: u64,
-    late: u64,
-    p50_ms: f64,
-    p99_ms: f64,
-}
-
-async fn capacity_level(client: &Client, n: usize, seconds: f64, xs: Arc<Vec<Vec<f64>>>, sacd: u32) -> Level {
-    let sent = Arc::new(AtomicU64::new(0));
-    let received = Arc::new(AtomicU64::new(0));
-    let late = Arc::new(AtomicU64::new(0));
-    let lat = Arc::new(std::sync::Mutex::new(Vec::<f64>::new()));
-    let mut sessions = Vec::with_capacity(n);
-    for _ in 0..n {
-        let req = SessionRequest::new("cart-pendulum-reduced")
-            .preset("paper-1khz")
-            .set("sac.sample_time", 0.01)
-            .set("server.adapt_t_calc", false)
-            .lease_ms(30_000);
-        sessions.push(client.create(req).await.expect("session"));
-    }
-    let start = tokio::time::Instant::now() + Duration::from_millis(200);
-    let cpu0 = (cpu_s(sacd), cpu_s(std::process::id()));
-    let mut tasks = vec![];
-    for (i, mut s) in sessions.into_iter().enumerate() {
-        let (sent, received, late, lat, xs) = (sent.clone(), received.clone(), late.clone(), lat.clone(), xs.clone());
-        tasks.push(tokio::spawn(async move {
-            // Spread the plants over the 10 ms period, as independent plants would be.
-            let offset = Duration::from_micros((i as u64 * 9973) % 10_000);
-            let mut tick = tokio::time::interval_at(start + offset, Duration::from_millis(10));
-            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-            let end = start + Duration::from_secs_f64(seconds);
-            let mut pending: HashMap<u64, Instant> = HashMap::new();
-            let mut k = 0u64;
-            let mut mine = vec![];
-            loop {
-                tokio::select! {
-                    at = tick.tick() => {
-                        if at >= end { break; }
-                        k += 1;
-                        let x = &xs[(k as usize + i) % xs.len()];
-                        if s.publish(k, k as f64 * 0.01, x, 0).await.is_ok() {
-                            sent.fetch_add(1, Ordering::Relaxed);
-                            pending.insert(k, Instant::now());
-                        }
-                    }
-                    ev = s.next_event() => match ev {
-                        Ok(Event::Action(a)) => if let Some(t) = pending.remove(&a.seq) {
-                            let ms = t.elapsed().as_secs_f64() * 1e3;
-                            received.fetch_add(1, Ordering::Relaxed);
-                            if ms > 10.0 { late.fetch_add(1, Ordering::Relaxed); }
-                            mine.push(ms);
-                        },
-                        Ok(_) => {}
-                        Err(_) => break,
-                    },
-                }
-            }
-            // Let in-flight answers land, then count what never came as late.
-            let grace = tokio::time::Instant::now() + Duration::from_millis(100);
-            while !pending.is_empty() {
-                match tokio::time::timeout_at(grace, s.next_event()).await {
-                    Ok(Ok(Event::Action(a))) => {
-                        if let Some(t) = pending.remove(&a.seq) {
-                            received.fetch_add(1, Ordering::Relaxed);
-                            late.fetch_add((t.elapsed().as_secs_f64() > 0.01) as u64, Ordering::Relaxed);
-                        }
-                    }
-                    Ok(Ok(_)) => {}
-                    _ => break,
-                }
-            }
-            late.fetch_add(pending.len() as u64, Ordering::Relaxed);
-            lat.lock().unwrap().extend(mine);
-            let _ = s.close().await;
-        }));
-    }
-    for t in tasks {
-        let _ = t.await;
-    }
-    let busy = seconds + 0.3;
-    let (sacd_cpu, own_cpu) = (
-        (cpu_s(sacd) - cpu0.0) / busy,
-        (cpu_s(std::process::id()) - cpu0.1) / busy,
-    );
-    let mut v = lat.lock().unwrap().clone();
-    Level {
-        sessions: n,
-        sacd_cpu,
-        own_cpu,
-        sent: sent.load(Ordering::Relaxed),
-        received: received.load(Ordering::Relaxed),
-        late: late.load(Ordering::Relaxed),
-        p50_ms: pct(&mut v, 50.0),
-        p99_ms: pct(&mut v, 99.0),
-    }
-}
-
 async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32) {
-    let xs = Arc::new(states(0.01, 1000));
     println!("\ncapacity: cp-1khz sessions stepped at 100 Hz by plants in this process, {seconds} s per level");
     println!(
         "{:>8} {:>10} {:>10} {:>10} {:>8} {:>9} {:>9} {:>10} {:>11} {:>12}",
@@ -279,21 +145,22 @@ async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32) {
     );
     let mut best = 0;
     for &n in levels {
-        let l = capacity_level(client, n, seconds, xs.clone(), sacd).await;
-        let late_pct = 100.0 * l.late as f64 / l.sent.max(1) as f64;
-        let rate = l.sent as f64 / seconds;
+        let r = load::run(client, n, seconds, seconds, &[sacd], |_| {}).await;
+        let l = &r.total;
+        let late_pct = r.late_pct();
+        let rate = l.sent as f64 / r.total.t;
         println!(
             "{:>8} {:>10.0} {:>10} {:>10} {:>8.3} {:>9.2} {:>9.2} {:>9.0}% {:>10.0}% {:>12.1}",
-            l.sessions,
+            r.sessions,
             rate,
             l.sent,
             l.received,
             late_pct,
-            l.p50_ms,
-            l.p99_ms,
-            100.0 * l.sacd_cpu,
+            r.p50_ms,
+            r.p99_ms,
+            100.0 * l.daemons_cpu,
             100.0 * l.own_cpu,
-            l.sacd_cpu / rate.max(1.0) * 1e6
+            l.daemons_cpu / rate.max(1.0) * 1e6
         );
         if late_pct < 0.1 {
             best = n;

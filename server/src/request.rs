@@ -1,0 +1,132 @@
+//! What clients send, validated without Zenoh: a create request up to a built
+//! controller, and a state before it is queued. The daemon's handlers call
+//! these; so do the fuzz targets (`fuzz/`), which is why they are public and
+//! free of I/O.
+
+use sac_core::DynController;
+use sac_models::{ModelEntry, Preset};
+use sac_proto::codec::{self, Format};
+use sac_proto::{CreateRequest, ErrorCode, ErrorReply, PROTOCOL_VERSION, Param, StateMsg, Value, keys};
+
+use crate::ServerConfig;
+use crate::convert;
+
+/// Server-side session options; they travel as `server.*` overrides.
+#[derive(Clone, Copy, Debug)]
+pub struct Options {
+    /// Keep t_calc above the measured state-to-action latency.
+    pub adapt: bool,
+}
+
+/// Splits `server.*` options from the model's overrides.
+pub fn split_overrides(params: &[Param], mut opts: Options) -> Result<(Vec<Param>, Options), ErrorReply> {
+    let mut rest = Vec::new();
+    for p in params {
+        match p.key.as_str() {
+            "server.adapt_t_calc" => match p.value {
+                Value::Bool(b) => opts.adapt = b,
+                _ => {
+                    return Err(
+                        ErrorReply::new(ErrorCode::InvalidParams, "server.adapt_t_calc takes a bool")
+                            .with_field(&p.key),
+                    );
+                }
+            },
+            k if k.starts_with("server.") => {
+                return Err(
+                    ErrorReply::new(ErrorCode::InvalidParams, format!("unknown server option {k:?}")).with_field(k),
+                );
+            }
+            _ => rest.push(p.clone()),
+        }
+    }
+    Ok((rest, opts))
+}
+
+/// Decodes a create request and checks its protocol version.
+pub fn decode_create(bytes: &[u8], f: Format) -> Result<CreateRequest, ErrorReply> {
+    let req: CreateRequest = codec::decode(bytes, f).map_err(|e| ErrorReply::new(e.error_code(), e.to_string()))?;
+    if req.version != PROTOCOL_VERSION {
+        return Err(ErrorReply::new(
+            ErrorCode::UnsupportedVersion,
+            format!(
+                "protocol version {} is not supported (this server speaks {PROTOCOL_VERSION})",
+                req.version
+            ),
+        ));
+    }
+    Ok(req)
+}
+
+/// A create request resolved against the registry, with its controller built.
+#[allow(missing_debug_implementations)] // the controller is a type-erased trait object
+pub struct Prepared {
+    /// The model.
+    pub entry: &'static ModelEntry,
+    /// The resolved parameters.
+    pub preset: Preset,
+    /// The controller, ready to step.
+    pub controller: Box<dyn DynController>,
+    /// Server-side options.
+    pub opts: Options,
+    /// The lease, clamped to the server's limits.
+    pub lease_ms: u32,
+}
+
+/// Validates the whole request (client id, options, model, preset,
+/// overrides) and builds the controller, or says what is wrong.
+pub fn prepare_create(req: &CreateRequest, cfg: &ServerConfig) -> Result<Prepared, ErrorReply> {
+    if let Some(c) = &req.client {
+        keys::validate_id(c)
+            .map_err(|e| ErrorReply::new(ErrorCode::Malformed, format!("client id: {e}")).with_field("client"))?;
+    }
+    let (overrides, opts) = split_overrides(
+        &req.overrides,
+        Options {
+            adapt: cfg.timing.adapt_t_calc,
+        },
+    )?;
+    let (entry, preset) = sac_models::resolve(&req.model, req.preset.as_deref(), &convert::overrides_in(&overrides))
+        .map_err(|e| convert::preset_error(&e))?;
+    let controller = entry.controller(&preset).map_err(|e| convert::preset_error(&e))?;
+    let limits = &cfg.limits;
+    let lease_ms = req
+        .lease_ms
+        .unwrap_or(limits.default_lease_ms)
+        .clamp(limits.min_lease_ms, limits.max_lease_ms);
+    Ok(Prepared {
+        entry,
+        preset,
+        controller,
+        opts,
+        lease_ms,
+    })
+}
+
+/// Checks a state against its session's model: dimension, location, finite
+/// time and components. (Order and rate are the session's own business.)
+pub fn check_state(msg: &StateMsg, nx: usize, locations: usize, model: &str) -> Result<(), ErrorReply> {
+    let reject = |code, text: String| ErrorReply::new(code, text).with_seq(msg.seq);
+    if msg.x.len() != nx {
+        return Err(reject(
+            ErrorCode::DimensionMismatch,
+            format!("state has {} entries, model {model} needs {nx}", msg.x.len()),
+        ));
+    }
+    if msg.q as usize >= locations {
+        return Err(reject(
+            ErrorCode::DimensionMismatch,
+            format!("location {} does not exist", msg.q),
+        ));
+    }
+    if !msg.t.is_finite() {
+        return Err(reject(ErrorCode::NonFinite, "state time is not finite".into()));
+    }
+    if let Some(i) = msg.x.iter().position(|v| !v.is_finite()) {
+        return Err(reject(
+            ErrorCode::NonFinite,
+            format!("state component {i} is not finite"),
+        ));
+    }
+    Ok(())
+}

@@ -1,0 +1,251 @@
+//! `sac-loadbench`: how many sessions one daemon and a mesh of daemons
+//! sustain through a router, and whether memory stays flat under a long soak.
+//! A benchmark that reports (tables, CSV, an SVG plot), never a test.
+//!
+//! It starts `sac-router` and `--daemons N` copies of `sacd` behind it, all on
+//! loopback, and plants in this process ([`sac_e2e::load`]: cp-1khz sessions
+//! stepped at 100 Hz, placed by the SDK on the least-loaded daemon).
+//!
+//! - Ramp: levels of sessions, `--seconds` each, until more than 0.1% of
+//!   actions are late (answer their state more than 10 ms after it was sent,
+//!   or never); the last level under is what the mesh sustains.
+//! - Soak (`--soak SECONDS`): one run at `--sessions N` (or `--fraction` of the
+//!   ramp's result), sampled every `--window` seconds: late actions, CPU and
+//!   every daemon's RSS, printed as it goes, written to `soak.csv` and
+//!   `soak.svg` under `--out`, and summarised (RSS drift after warm-up).
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Parser;
+use sac_client::{Client, ConnectConfig, Mode};
+use sac_e2e::load::{self, Run, Window};
+use sac_e2e::{Daemon, Router, unique_ns};
+
+/// Sessions sustained by sacd behind a router (one daemon or a mesh), and a
+/// memory soak.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Args {
+    /// Daemons behind the router (1 = one daemon; 3 = the mesh of deploy/README.md).
+    #[arg(long, default_value_t = 1)]
+    daemons: usize,
+    /// Session counts to ramp through, comma separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [250, 500, 750, 1000, 1250, 1500, 1750, 2000, 2500])]
+    levels: Vec<usize>,
+    /// Seconds per ramp level.
+    #[arg(long, default_value_t = 5.0)]
+    seconds: f64,
+    /// Soak for this many seconds after the ramp (0: no soak).
+    #[arg(long, default_value_t = 0.0)]
+    soak: f64,
+    /// Sessions in the soak (default: --fraction of what the ramp sustained).
+    #[arg(long)]
+    sessions: Option<usize>,
+    /// Fraction of the ramp's result to soak at.
+    #[arg(long, default_value_t = 0.8)]
+    fraction: f64,
+    /// Soak sampling window, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    window: f64,
+    /// Seconds of soak counted as warm-up in the RSS drift.
+    #[arg(long, default_value_t = 60.0)]
+    warmup: f64,
+    /// sacd configuration of every daemon (default: deploy/mesh/sacd.json5,
+    /// the mesh tests' own; its endpoints are replaced by the router's).
+    #[arg(long)]
+    sacd_config: Option<PathBuf>,
+    /// Where soak.csv and soak.svg go.
+    #[arg(long, default_value = "out/loadbench")]
+    out: PathBuf,
+}
+
+fn mib(kib: u64) -> f64 {
+    kib as f64 / 1024.0
+}
+
+fn print_level(r: &Run) {
+    let l = &r.total;
+    let rate = l.sent as f64 / l.t;
+    let placement: Vec<String> = r.placement.iter().map(|(_, n)| n.to_string()).collect();
+    println!(
+        "{:>8} {:>14} {:>9.0} {:>9} {:>8.3} {:>8.2} {:>8.2} {:>9.0}% {:>9.0}% {:>10.1}",
+        r.sessions,
+        placement.join("/"),
+        rate,
+        l.sent,
+        r.late_pct(),
+        r.p50_ms,
+        r.p99_ms,
+        100.0 * l.daemons_cpu,
+        100.0 * l.own_cpu,
+        mib(l.rss_kib.iter().sum())
+    );
+}
+
+fn print_window(w: &Window) {
+    let rss: Vec<String> = w.rss_kib.iter().map(|&k| format!("{:.1}", mib(k))).collect();
+    println!(
+        "{:>7.0} {:>9} {:>8.3} {:>9.0}% {:>9.0}%  {}",
+        w.t,
+        w.sent,
+        100.0 * w.late as f64 / w.sent.max(1) as f64,
+        100.0 * w.daemons_cpu,
+        100.0 * w.own_cpu,
+        rss.join(" ")
+    );
+    let _ = std::io::stdout().flush();
+}
+
+fn soak_files(out: &std::path::Path, run: &Run) -> Result<(), String> {
+    std::fs::create_dir_all(out).map_err(|e| e.to_string())?;
+    let mut csv = String::from("t_s,sent,received,late,daemons_cpu,own_cpu");
+    for i in 0..run.total.rss_kib.len() {
+        csv += &format!(",rss_kib_{i}");
+    }
+    csv.push('\n');
+    for w in &run.windows {
+        csv += &format!(
+            "{:.1},{},{},{},{:.3},{:.3}",
+            w.t, w.sent, w.received, w.late, w.daemons_cpu, w.own_cpu
+        );
+        for k in &w.rss_kib {
+            csv += &format!(",{k}");
+        }
+        csv.push('\n');
+    }
+    std::fs::write(out.join("soak.csv"), csv).map_err(|e| e.to_string())?;
+    let rss: Vec<sac_cases::plot::Series> = (0..run.total.rss_kib.len())
+        .map(|i| {
+            (
+                format!("sacd {i} RSS [MiB]"),
+                run.windows.iter().map(|w| (w.t, mib(w.rss_kib[i]))).collect(),
+            )
+        })
+        .collect();
+    let late = vec![(
+        "late [% of states]".to_string(),
+        run.windows
+            .iter()
+            .map(|w| (w.t, 100.0 * w.late as f64 / w.sent.max(1) as f64))
+            .collect(),
+    )];
+    let cpu = vec![(
+        "daemons CPU [cores]".to_string(),
+        run.windows.iter().map(|w| (w.t, w.daemons_cpu)).collect(),
+    )];
+    sac_cases::plot::panels(
+        &out.join("soak.svg"),
+        &format!("soak: {} sessions", run.sessions),
+        &[("RSS".into(), rss), ("late".into(), late), ("CPU".into(), cpu)],
+    )
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() {
+    let args = Args::parse();
+    let ns = unique_ns("loadbench");
+    let router = Router::deployed();
+    let mut daemons = Vec::new();
+    let config = args
+        .sacd_config
+        .clone()
+        .unwrap_or_else(|| sac_e2e::deploy_file("mesh/sacd.json5"));
+    let config = config.display().to_string();
+    for _ in 0..args.daemons.max(1) {
+        daemons.push(Daemon::behind(&ns, &router.endpoint, &["--config", &config]).await);
+    }
+    let pids: Vec<u32> = daemons.iter().map(|d| d.proc.pid()).collect();
+    let client = Client::connect(ConnectConfig {
+        endpoints: vec![router.endpoint.clone()],
+        mode: Mode::Client,
+        namespace: ns.clone(),
+        ..ConnectConfig::default()
+    })
+    .await
+    .expect("connect through the router");
+    println!(
+        "sac-loadbench: {} sacd ({config}) behind sac-router (pid {}) on loopback; plants in this process (pid {})",
+        daemons.len(),
+        router.proc.pid(),
+        std::process::id()
+    );
+    println!(
+        "\nramp: cp-1khz sessions at 100 Hz, {} s per level; late = answered > 10 ms after the state, or never",
+        args.seconds
+    );
+    println!(
+        "{:>8} {:>14} {:>9} {:>9} {:>8} {:>8} {:>8} {:>10} {:>10} {:>10}",
+        "sessions", "per daemon", "states/s", "sent", "late %", "p50 ms", "p99 ms", "sacd cpu", "plant cpu", "RSS MiB"
+    );
+    let mut best = 0;
+    let mut first_late = None;
+    if args.sessions.is_none() || args.soak <= 0.0 {
+        for &n in &args.levels {
+            let r = load::run(&client, n, args.seconds, args.seconds, &pids, |_| {}).await;
+            print_level(&r);
+            if r.late_pct() < 0.1 {
+                best = n;
+            } else {
+                first_late = Some((n, r.late_pct()));
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(500)).await;
+        }
+        match first_late {
+            Some((n, p)) => println!(
+                "late actions exceed 0.1% at {n} sessions ({p:.3}%); sustained: {best} sessions on {} daemon(s)",
+                daemons.len()
+            ),
+            None => println!(
+                "never above 0.1% up to {best} sessions on {} daemon(s) (raise --levels)",
+                daemons.len()
+            ),
+        }
+    }
+    if args.soak > 0.0 {
+        let n = args
+            .sessions
+            .unwrap_or(((best as f64) * args.fraction).round() as usize)
+            .max(1);
+        println!(
+            "\nsoak: {n} sessions for {} s, a line every {} s (RSS of each daemon in MiB)",
+            args.soak, args.window
+        );
+        println!(
+            "{:>7} {:>9} {:>8} {:>10} {:>10}  rss",
+            "t s", "sent", "late %", "sacd cpu", "plant cpu"
+        );
+        let run = load::run(&client, n, args.soak, args.window, &pids, print_window).await;
+        let warm: Vec<&Window> = run.windows.iter().filter(|w| w.t >= args.warmup).collect();
+        println!(
+            "soak total: {} states, late {:.4}%, round trip p50 {:.2} ms p99 {:.2} ms",
+            run.total.sent,
+            run.late_pct(),
+            run.p50_ms,
+            run.p99_ms
+        );
+        for i in 0..pids.len() {
+            let v: Vec<u64> = warm.iter().map(|w| w.rss_kib[i]).collect();
+            if let (Some(&first), Some(&last)) = (v.first(), v.last()) {
+                let (lo, hi) = (*v.iter().min().unwrap(), *v.iter().max().unwrap());
+                println!(
+                    "sacd {i}: RSS after {:.0} s warm-up {:.1} MiB, at the end {:.1} MiB ({:+.2}%), range {:.1}..{:.1} MiB ({:.2}% of the first)",
+                    args.warmup,
+                    mib(first),
+                    mib(last),
+                    100.0 * (last as f64 - first as f64) / first as f64,
+                    mib(lo),
+                    mib(hi),
+                    100.0 * (hi - lo) as f64 / first as f64
+                );
+            }
+        }
+        match soak_files(&args.out, &run) {
+            Ok(()) => println!("wrote {}/soak.csv and soak.svg", args.out.display()),
+            Err(e) => eprintln!("cannot write the soak files: {e}"),
+        }
+    }
+    let _ = client.close().await;
+}
