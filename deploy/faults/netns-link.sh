@@ -17,7 +17,8 @@
 #
 # Environment: SAC_BIN (default target/release), SAC_OUT (default
 # out/faults), SAC_DELAY (netem delay, default 20ms), SAC_LOSS (default 2%),
-# SAC_CUT_S (seconds the link is down, default 2).
+# SAC_CUT_S (seconds the link is down, default 2), SAC_FAULTS=0 (the same run
+# without any fault: the baseline to compare P1 with).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
@@ -26,6 +27,7 @@ out="${SAC_OUT:-$root/out/faults}"
 delay="${SAC_DELAY:-20ms}"
 loss="${SAC_LOSS:-2%}"
 cut_s="${SAC_CUT_S:-2}"
+faults="${SAC_FAULTS:-1}"
 [ "$(id -u)" = 0 ] || { echo "netns-link.sh needs root (ip netns, tc)" >&2; exit 2; }
 mkdir -p "$out"
 
@@ -78,14 +80,22 @@ pids+=($p2)
 sleep 2
 t0=$(date +%s.%N)
 at() { sleep "$(echo "$1 - ($(date +%s.%N) - $t0)" | bc -l | sed 's/^-.*/0/')"; }
-at 5;  echo "[$(date +%T)] netem on host 2: delay $delay, loss $loss"
-in_h2 tc qdisc add dev "$vb" root netem delay "$delay" loss "$loss"
-at 9;  echo "[$(date +%T)] netem off"
-in_h2 tc qdisc del dev "$vb" root
-at 12; echo "[$(date +%T)] link cut for $cut_s s"
-in_h2 ip link set "$vb" down
-at "$(echo "12 + $cut_s" | bc -l)"; echo "[$(date +%T)] link restored"
-in_h2 ip link set "$vb" up
+if [ "$faults" = 1 ]; then
+  at 5
+  if in_h2 tc qdisc add dev "$vb" root netem delay "$delay" loss "$loss" 2>/dev/null; then
+    echo "[$(date +%T)] netem on host 2: delay $delay, loss $loss"
+    at 9; echo "[$(date +%T)] netem off"
+    in_h2 tc qdisc del dev "$vb" root
+  else
+    echo "[$(date +%T)] tc netem is not available in this kernel (no sch_netem): no degraded phase"
+  fi
+  at 12; echo "[$(date +%T)] link cut for $cut_s s"
+  in_h2 ip link set "$vb" down
+  at "$(echo "12 + $cut_s" | bc -l)"; echo "[$(date +%T)] link restored"
+  in_h2 ip link set "$vb" up
+else
+  echo "no faults (baseline run)"
+fi
 
 set +e
 wait "$p1"; c1=$?
