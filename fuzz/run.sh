@@ -3,7 +3,8 @@
 # and prints executions and crashes per target. Needs a nightly toolchain and
 # cargo-fuzz (`cargo install cargo-fuzz`). The corpus lives in fuzz/corpus/
 # (kept in git; seeds are made from the protocol's own examples first);
-# crashes land in fuzz/artifacts/<target>/.
+# crashes land in fuzz/artifacts/<target>/. Built with -O (release, no debug
+# assertions: one build of zenoh under coverage takes ~6 min on 2 cores).
 set -euo pipefail
 cd "$(dirname "$0")"
 secs="${FUZZ_SECONDS:-120}"
@@ -22,7 +23,7 @@ status=0
 for t in "${targets[@]}"; do
   log="$(mktemp)"
   set +e
-  cargo +nightly fuzz run "$t" "corpus/$t" -- -max_total_time="$secs" -max_len=4096 -print_final_stats=1 >"$log" 2>&1
+  cargo +nightly fuzz run -O "$t" "corpus/$t" -- -max_total_time="$secs" -max_len=4096 -print_final_stats=1 >"$log" 2>&1
   code=$?
   set -e
   execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo "?")
