@@ -1,8 +1,8 @@
 //! ActionMsg, the hot-path message the SDK decodes: bincode and JSON.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
-use sac_proto::codec::{Format, decode, encode};
 use sac_proto::ActionMsg;
+use sac_proto::codec::{Format, decode, encode};
 
 fuzz_target!(|data: &[u8]| {
     for f in [Format::Bincode, Format::Json] {

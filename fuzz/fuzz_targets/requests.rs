@@ -6,7 +6,13 @@ use libfuzzer_sys::fuzz_target;
 use sac_proto::codec::{Format, decode, encode, format_for_encoding};
 use sac_proto::{ControlRequest, CreateRequest};
 
-const ENCODINGS: [&str; 5] = ["", "application/json", "application/x-sac-bincode;v1", "text/plain", "zenoh/bytes"];
+const ENCODINGS: [&str; 5] = [
+    "",
+    "application/json",
+    "application/x-sac-bincode;v1",
+    "text/plain",
+    "zenoh/bytes",
+];
 
 fuzz_target!(|data: &[u8]| {
     let Some((&sel, body)) = data.split_first() else { return };
@@ -17,7 +23,10 @@ fuzz_target!(|data: &[u8]| {
     };
     for f in formats {
         if let Ok(r) = decode::<CreateRequest>(body, f) {
-            assert_eq!(decode::<CreateRequest>(&encode(&r, f), f).ok().map(|x| x.model), Some(r.model));
+            assert_eq!(
+                decode::<CreateRequest>(&encode(&r, f), f).ok().map(|x| x.model),
+                Some(r.model)
+            );
         }
         if let Ok(r) = decode::<ControlRequest>(body, f) {
             assert!(decode::<ControlRequest>(&encode(&r, f), f).is_ok());
