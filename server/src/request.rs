@@ -130,3 +130,66 @@ pub fn check_state(msg: &StateMsg, nx: usize, locations: usize, model: &str) -> 
     }
     Ok(())
 }
+
+/// How far one input got in [`exercise`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Reach {
+    /// The create request decoded and had the right version.
+    pub decoded: bool,
+    /// It was valid and built a controller.
+    pub prepared: bool,
+    /// States that passed [`check_state`] and were stepped.
+    pub stepped: usize,
+}
+
+/// The daemon's request handling on arbitrary bytes, without the network:
+/// a create request (JSON, up to the first NUL byte) validated and resolved
+/// into a controller exactly as sacd does, then up to four states made from
+/// the rest — each `[q: u8][n: u8][t: f64 LE][n × f64 LE]`, with `n` taken
+/// modulo `nx + 2` so wrong dimensions occur too — checked like sacd checks
+/// them and, if accepted, stepped. Panics if a step returns a non-finite
+/// control. (The states' wire decoding has its own fuzz target.)
+///
+/// The body of the `daemon_request` fuzz target, and replayed over its kept
+/// corpus by this crate's tests (so CI runs it without nightly).
+pub fn exercise(data: &[u8]) -> Reach {
+    let mut reach = Reach::default();
+    let split = data.iter().position(|&b| b == 0).unwrap_or(data.len());
+    let (head, rest) = data.split_at(split);
+    let Ok(req) = decode_create(head, Format::Json) else {
+        return reach;
+    };
+    reach.decoded = true;
+    let Ok(mut p) = prepare_create(&req, &ServerConfig::default()) else {
+        return reach;
+    };
+    reach.prepared = true;
+    let (nx, locations) = (p.controller.state_dim(), p.controller.locations());
+    let mut out = sac_core::DynOutcome::default();
+    let mut bytes = rest.get(1..).unwrap_or(&[]);
+    let mut f64_at = |b: &mut &[u8]| -> Option<f64> {
+        let (v, tail) = b.split_first_chunk::<8>()?;
+        *b = tail;
+        Some(f64::from_le_bytes(*v))
+    };
+    for seq in 1..=4u64 {
+        let [q, n, tail @ ..] = bytes else { break };
+        let (q, n) = (u16::from(*q), usize::from(*n) % (nx + 2));
+        bytes = tail;
+        let Some(t) = f64_at(&mut bytes) else { break };
+        let x: Option<Vec<f64>> = (0..n).map(|_| f64_at(&mut bytes)).collect();
+        let Some(x) = x else { break };
+        let msg = StateMsg { seq, t, x, q };
+        if check_state(&msg, nx, locations, p.entry.info.name).is_err() {
+            continue;
+        }
+        reach.stepped += 1;
+        if p.controller.step(msg.t, &msg.x, msg.q, &mut out).is_ok() && out.has_applied {
+            assert!(
+                out.applied.u.iter().all(|u| u.is_finite()),
+                "a non-finite control from {req:?} {msg:?}"
+            );
+        }
+    }
+    reach
+}
