@@ -167,7 +167,7 @@ pub fn exercise(data: &[u8]) -> Reach {
     let (nx, locations) = (p.controller.state_dim(), p.controller.locations());
     let mut out = sac_core::DynOutcome::default();
     let mut bytes = rest.get(1..).unwrap_or(&[]);
-    let mut f64_at = |b: &mut &[u8]| -> Option<f64> {
+    let f64_at = |b: &mut &[u8]| -> Option<f64> {
         let (v, tail) = b.split_first_chunk::<8>()?;
         *b = tail;
         Some(f64::from_le_bytes(*v))
