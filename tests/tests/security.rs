@@ -180,21 +180,44 @@ async fn roles_limit_plants_and_operators_to_their_rights() {
     // (it sees sacd's), but its own put on an action key is dropped.
     let watcher = pki.session("plant", &ep).await.unwrap();
     let seen = watcher.declare_subscriber(keys::action("sac", &id)).await.unwrap();
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    let decode = |s: zenoh::sample::Sample| -> ActionMsg {
+        sac_proto::decode(&s.payload().to_bytes(), Format::Bincode)
+            .unwrap_or_else(|e| panic!("a forged action reached a subscriber: {e}"))
+    };
+    // Step until the watcher's subscription has reached the router.
+    let mut seq = 2;
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        session
+            .step(seq, 0.001 * seq as f64, &[3.0, 0.0], 0, Duration::from_secs(5))
+            .await
+            .expect("the owner keeps driving");
+        seq += 1;
+        if let Ok(Some(s)) = seen.try_recv() {
+            decode(s);
+            break;
+        }
+        assert!(std::time::Instant::now() < deadline, "the watcher never saw an action");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    while let Ok(Some(s)) = seen.try_recv() {
+        decode(s);
+    }
     impostor.put(keys::action("sac", &id), vec![1u8, 2, 3]).await.unwrap();
     let a = session
-        .step(2, 0.001, &[3.0, 0.0], 0, Duration::from_secs(5))
+        .step(seq, 0.001 * seq as f64, &[3.0, 0.0], 0, Duration::from_secs(5))
         .await
         .expect("the owner keeps driving");
-    assert_eq!(a.seq, 2);
+    assert_eq!(a.seq, seq);
+    let first = tokio::time::timeout(Duration::from_secs(5), seen.recv_async())
+        .await
+        .expect("the watcher gets sacd's action")
+        .unwrap();
+    assert_eq!(decode(first).seq, seq, "the next action the watcher sees is sacd's");
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let mut got = Vec::new();
     while let Ok(Some(s)) = seen.try_recv() {
-        let a: ActionMsg = sac_proto::decode(&s.payload().to_bytes(), Format::Bincode)
-            .unwrap_or_else(|e| panic!("a forged action reached a subscriber: {e}"));
-        got.push(a.seq);
+        decode(s);
     }
-    assert_eq!(got, [2], "the watcher sees sacd's action and nothing else");
 
     // The owner closes its session (a plant may control).
     session.close().await.expect("the owner may close");
