@@ -251,6 +251,11 @@ pub fn apexes(trace: &Trace, after: f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// The highest apex after `after` s (0 if none).
+fn highest_apex(trace: &Trace, after: f64) -> f64 {
+    apexes(trace, after).iter().map(|a| a.1).fold(0.0, f64::max)
+}
+
 fn pushes_into_the_floor(trace: &Trace) -> usize {
     trace
         .steps
@@ -261,7 +266,7 @@ fn pushes_into_the_floor(trace: &Trace) -> usize {
 
 fn judge_ball_up(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let last = trace.last();
-    let high = apexes(trace, 5.0).iter().map(|a| a.1).fold(0.0, f64::max);
+    let high = highest_apex(trace, 5.0);
     let pushes = pushes_into_the_floor(trace);
     vec![
         (
@@ -281,7 +286,7 @@ fn judge_ball_up(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
 
 fn judge_ball_up_smooth(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let last = trace.last();
-    let high = apexes(trace, 5.0).iter().map(|a| a.1).fold(0.0, f64::max);
+    let high = highest_apex(trace, 5.0);
     vec![
         (
             (last.x[0] - 1.0).abs() < 0.05,
@@ -296,7 +301,7 @@ fn judge_ball_up_smooth(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
 
 fn judge_ball_down(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let last = trace.last();
-    let tail = apexes(trace, 8.0).iter().map(|a| a.1).fold(0.0, f64::max);
+    let tail = highest_apex(trace, 8.0);
     vec![
         (
             (last.x[0] - 1.0).abs() < 0.05,
@@ -311,7 +316,7 @@ fn judge_ball_down(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
 
 fn judge_ball_down_smooth(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     let last = trace.last();
-    let tail = apexes(trace, 8.0).iter().map(|a| a.1).fold(0.0, f64::max);
+    let tail = highest_apex(trace, 8.0);
     vec![
         (
             (last.x[0] - 1.0).abs() < 0.05,

@@ -2,31 +2,15 @@
 //! and against finite differences through a reset.
 
 use sac_core::variation::needle;
-use sac_core::{
-    AdjointKind, Alpha, ApplyWindow, Bounds, Cost, LineSearch, Matrix, Problem, Sac, SacConfig, Saturation, TimeSearch,
-    Vector,
-};
+use sac_core::{AdjointKind, Bounds, Cost, Matrix, Problem, Sac, SacConfig, Vector};
 use sac_models::bouncing::{BouncingBall, BouncingMass};
+
+mod common;
 
 fn config(horizon: f64, dt: f64, adjoint: AdjointKind) -> SacConfig {
     SacConfig {
-        horizon,
-        dt,
-        sample_time: 0.01,
-        t_calc: 0.0,
-        alpha: Alpha::Relative(-10.0),
-        time_search: TimeSearch::Off,
-        line_search: LineSearch {
-            dt_init: 0.1,
-            omega: 0.5,
-            k_max: 6,
-            dj_min: 0.0,
-            dj_min_frac: 0.0,
-        },
-        saturation: Saturation::Elementwise,
-        apply: ApplyWindow::Sample,
         adjoint,
-        max_events: 64,
+        ..common::config(horizon, dt)
     }
 }
 

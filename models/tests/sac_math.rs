@@ -4,34 +4,14 @@
 //! acceptance rule, determinism, and typed errors for bad input.
 
 use sac_core::{
-    Alpha, ApplyWindow, Bounds, ConfigError, Cost, LineSearch, Matrix, Model, Problem, Sac, SacConfig, SacError,
-    Saturation, StepStatus, TimeSearch, Vector,
+    Alpha, Bounds, ConfigError, Cost, Matrix, Model, Problem, Sac, SacError, Saturation, StepStatus, TimeSearch, Vector,
 };
 use sac_models::cart_pendulum::{CartPendulum, CartPendulumReduced};
 use sac_models::diff_drive::{DiffDrive, circle};
 use sac_models::two_link::{Actuation, TwoLink, TwoLinkParams};
 
-fn config(horizon: f64, dt: f64) -> SacConfig {
-    SacConfig {
-        horizon,
-        dt,
-        sample_time: 0.01,
-        t_calc: 0.0,
-        alpha: Alpha::Relative(-10.0),
-        time_search: TimeSearch::Off,
-        line_search: LineSearch {
-            dt_init: 0.1,
-            omega: 0.5,
-            k_max: 6,
-            dj_min: 0.0,
-            dj_min_frac: 0.0,
-        },
-        saturation: Saturation::Elementwise,
-        apply: ApplyWindow::Sample,
-        adjoint: sac_core::AdjointKind::Hybrid,
-        max_events: 64,
-    }
-}
+mod common;
+use common::config;
 
 fn pendubot() -> TwoLink {
     TwoLink::new(

@@ -244,11 +244,40 @@ impl Router {
         let mut cmd = Command::new(bin("sac-router"));
         cmd.args(["--listen", endpoint]).args(extra);
         cmd.env("RUST_LOG", "warn");
-        Router {
-            proc: Proc::spawn("sac-router", cmd),
-            endpoint: endpoint.to_string(),
-        }
+        Self::launch("sac-router", cmd, endpoint)
     }
+
+    /// Spawns `cmd` (a router listening on `endpoint`, a loopback TCP or TLS
+    /// locator) and waits until it accepts connections: a client-mode session
+    /// opened before that fails at once.
+    pub fn launch(name: &str, cmd: Command, endpoint: &str) -> Router {
+        let mut router = Router {
+            proc: Proc::spawn(name, cmd),
+            endpoint: endpoint.to_string(),
+        };
+        let port = endpoint.rsplit(':').next().unwrap_or_default();
+        let addr = format!("127.0.0.1:{port}");
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while std::net::TcpStream::connect(&addr).is_err() {
+            if let Ok(Some(s)) = router.proc.child.try_wait() {
+                panic!("{name} exited with {s}:\n{}", router.proc.log_text());
+            }
+            assert!(Instant::now() < deadline, "{name} did not listen on {endpoint}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        router
+    }
+}
+
+/// The JSON summary `sac-plant --json` prints last (after any log lines) in
+/// `log`, its whole output.
+pub fn plant_summary(log: &str) -> serde_json::Value {
+    let start = if log.starts_with('[') {
+        0
+    } else {
+        log.find("\n[").unwrap_or_else(|| panic!("no JSON summary in:\n{log}")) + 1
+    };
+    serde_json::from_str(&log[start..]).unwrap_or_else(|e| panic!("{e}:\n{log}"))
 }
 
 /// `deploy/<rel>`: the deployment files the tests start processes with.

@@ -14,6 +14,9 @@ use sac_client::{Client, Event, SessionRequest};
 /// The period of every plant, and the bound that makes an action late.
 pub const PERIOD: Duration = Duration::from_millis(10);
 
+/// A level is sustained while fewer than this percentage of its actions are late.
+pub const LATE_LIMIT_PCT: f64 = 0.1;
+
 /// The `p`-th percentile of `v` (sorted in place), 0 if empty.
 pub fn pct(v: &mut [f64], p: f64) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -272,4 +275,39 @@ pub async fn run(
         windows,
         placement,
     }
+}
+
+/// Where a ramp ended.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Ramp {
+    /// The largest level sustained (0 if none).
+    pub sustained: usize,
+    /// The first level over [`LATE_LIMIT_PCT`], with its late percentage
+    /// (`None`: every level was sustained).
+    pub first_late: Option<(usize, f64)>,
+}
+
+/// Runs `levels` in turn, `seconds` each, until one has more than
+/// [`LATE_LIMIT_PCT`] late; `on_level` sees every run as it ends.
+pub async fn ramp(
+    client: &Client,
+    levels: &[usize],
+    seconds: f64,
+    daemons: &[u32],
+    mut on_level: impl FnMut(&Run),
+) -> Ramp {
+    let mut out = Ramp::default();
+    for &n in levels {
+        let r = run(client, n, seconds, seconds, daemons, |_| {}).await;
+        on_level(&r);
+        if r.late_pct() < LATE_LIMIT_PCT {
+            out.sustained = n;
+        } else {
+            out.first_late = Some((n, r.late_pct()));
+            break;
+        }
+        // Let the closed sessions' traffic drain before the next level.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    out
 }

@@ -134,21 +134,7 @@ impl Pki {
             "RUST_LOG",
             std::env::var("ROUTER_LOG").unwrap_or_else(|_| "warn".into()),
         );
-        let mut router = Router {
-            proc: Proc::spawn("sac-router-tls", cmd),
-            endpoint,
-        };
-        // Wait for the listener (a client-mode open fails at once otherwise).
-        let addr = format!("127.0.0.1:{}", router.endpoint.rsplit(':').next().unwrap_or_default());
-        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
-        while std::net::TcpStream::connect(&addr).is_err() {
-            if let Ok(Some(s)) = router.proc.child.try_wait() {
-                panic!("sac-router exited with {s}:\n{}", router.proc.log_text());
-            }
-            assert!(std::time::Instant::now() < deadline, "sac-router did not listen");
-            std::thread::sleep(std::time::Duration::from_millis(50));
-        }
-        router
+        Router::launch("sac-router-tls", cmd, &endpoint)
     }
 
     /// Starts `sacd` behind `router` with `deploy/secure/zenoh-sacd.json5`

@@ -9,7 +9,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use sac_client::{Client, ConnectConfig, SessionRequest};
-use sac_e2e::{Daemon, Proc, Router, bin, unique_ns};
+use sac_e2e::{Daemon, Proc, Router, bin, plant_summary, unique_ns};
 
 /// The failover test runs a real-time 1 kHz plant: keep the other mesh test
 /// off the two cores while it does.
@@ -167,14 +167,4 @@ async fn a_restarted_router_is_rejoined_without_restarting_daemons_or_plants() {
         "router restart: failovers {}, gap {} s",
         summary[0]["failovers"], summary[0]["max_gap_s"]
     );
-}
-
-/// The JSON summary `sac-plant --json` prints last (after any log lines).
-fn plant_summary(log: &str) -> serde_json::Value {
-    let start = if log.starts_with('[') {
-        0
-    } else {
-        log.find("\n[").unwrap_or_else(|| panic!("no JSON summary in:\n{log}")) + 1
-    };
-    serde_json::from_str(&log[start..]).unwrap_or_else(|e| panic!("{e}:\n{log}"))
 }

@@ -73,10 +73,7 @@ async fn main() {
     }
     let status = plant.wait_exit(duration + 30.0);
     let log = plant.log_text();
-    let summary: serde_json::Value = log
-        .find('[')
-        .and_then(|i| serde_json::from_str(&log[i..]).ok())
-        .unwrap_or_else(|| panic!("the plant printed no summary:\n{log}"));
+    let summary = sac_e2e::plant_summary(&log);
     let s = &summary[0];
     let mut gaps: Vec<f64> = s["failovers"]
         .as_array()

@@ -16,7 +16,6 @@
 
 use std::io::Write;
 use std::path::PathBuf;
-use std::time::Duration;
 
 use clap::Parser;
 use sac_client::{Client, ConnectConfig, Mode};
@@ -180,20 +179,10 @@ async fn main() {
         "sessions", "per daemon", "states/s", "sent", "late %", "p50 ms", "p99 ms", "sacd cpu", "plant cpu", "RSS MiB"
     );
     let mut best = 0;
-    let mut first_late = None;
     if args.sessions.is_none() || args.soak <= 0.0 {
-        for &n in &args.levels {
-            let r = load::run(&client, n, args.seconds, args.seconds, &pids, |_| {}).await;
-            print_level(&r);
-            if r.late_pct() < 0.1 {
-                best = n;
-            } else {
-                first_late = Some((n, r.late_pct()));
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(500)).await;
-        }
-        match first_late {
+        let ramp = load::ramp(&client, &args.levels, args.seconds, &pids, print_level).await;
+        best = ramp.sustained;
+        match ramp.first_late {
             Some((n, p)) => println!(
                 "late actions exceed 0.1% at {n} sessions ({p:.3}%); sustained: {best} sessions on {} daemon(s)",
                 daemons.len()

@@ -143,32 +143,25 @@ async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32) {
         "plants cpu",
         "sacd us/state"
     );
-    let mut best = 0;
-    for &n in levels {
-        let r = load::run(client, n, seconds, seconds, &[sacd], |_| {}).await;
+    let ramp = load::ramp(client, levels, seconds, &[sacd], |r| {
         let l = &r.total;
-        let late_pct = r.late_pct();
-        let rate = l.sent as f64 / r.total.t;
+        let rate = l.sent as f64 / l.t;
         println!(
             "{:>8} {:>10.0} {:>10} {:>10} {:>8.3} {:>9.2} {:>9.2} {:>9.0}% {:>10.0}% {:>12.1}",
             r.sessions,
             rate,
             l.sent,
             l.received,
-            late_pct,
+            r.late_pct(),
             r.p50_ms,
             r.p99_ms,
             100.0 * l.daemons_cpu,
             100.0 * l.own_cpu,
             l.daemons_cpu / rate.max(1.0) * 1e6
         );
-        if late_pct < 0.1 {
-            best = n;
-        } else {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(500)).await;
-    }
+    })
+    .await;
+    let best = ramp.sustained;
     println!("sustained with < 0.1% of actions later than 10 ms: {best} sessions (target >= 1000)");
 }
 
