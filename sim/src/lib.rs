@@ -297,12 +297,13 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
             }
         }
         Mode::RealTime => {
-            let epoch = tokio::time::Instant::now();
+            let epoch = Instant::now();
+            let mut ticks = Ticker::start(epoch, Duration::from_secs_f64(ts), n);
             let mut sent: VecDeque<(u64, Instant, Vec<f64>, u16)> = VecDeque::new();
+            ticks.next().await;
             for k in 0..n {
                 let t = k as f64 * ts;
                 let tick = epoch + Duration::from_secs_f64(t);
-                tokio::time::sleep_until(tick).await;
                 x.copy_from_slice(plant.state());
                 let q = plant.location();
                 session.publish(k + 1, t, &x, q).await?;
@@ -311,12 +312,11 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
                     sent.pop_front();
                 }
                 // Take actions as they come until the next sample is due.
-                let next = epoch + Duration::from_secs_f64((k + 1) as f64 * ts);
                 loop {
                     tokio::select! {
                         ev = session.next_event() => match ev? {
                             Event::Action(a) => {
-                                let now = t + (tokio::time::Instant::now() - tick).as_secs_f64().min(ts);
+                                let now = t + tick.elapsed().as_secs_f64().min(ts);
                                 schedule.insert(&a, now);
                                 if let Some((_, at, xs, qs)) = sent.iter().find(|(s, ..)| *s == a.seq) {
                                     let rtt = at.elapsed();
@@ -331,10 +331,9 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
                                 let gone = session.server().to_string();
                                 let to = fail_over(&mut session, spec, &gone).await?;
                                 failovers.push((t, to));
-                                break;
                             }
                         },
-                        _ = tokio::time::sleep_until(next) => break,
+                        _ = ticks.next() => break,
                     }
                 }
                 let end = plant.advance((k + 1) as f64 * ts, &Applied(&schedule))?;
@@ -390,6 +389,47 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
 }
 
 /// Moves the session off `gone` if the spec allows, else reports it gone.
+/// Sample instants on the wall clock, `epoch + k·period` for k = 0..=n, from a
+/// thread of their own. tokio's timer rounds every deadline up to a whole
+/// millisecond, which at 1 kHz is a whole sample of jitter: states went out up
+/// to a sample late and their actions missed the start of their window. The
+/// OS sleep wakes within tens of microseconds.
+struct Ticker {
+    rx: tokio::sync::mpsc::Receiver<u64>,
+}
+
+impl Ticker {
+    fn start(epoch: Instant, period: Duration, n: u64) -> Self {
+        // A small buffer: a plant loop that falls behind catches up at once
+        // (as with missed deadlines) instead of drifting without bound.
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        std::thread::Builder::new()
+            .name("sac-plant-ticker".into())
+            .spawn(move || {
+                for k in 0..=n {
+                    let at = epoch + period.mul_f64(k as f64);
+                    let now = Instant::now();
+                    if at > now {
+                        std::thread::sleep(at - now);
+                    }
+                    if tx.blocking_send(k).is_err() {
+                        break; // the plant stopped
+                    }
+                }
+            })
+            .expect("spawn the ticker thread");
+        Self { rx }
+    }
+
+    /// Waits for the next instant (cancel-safe: usable in `select!`). Once the
+    /// last one is taken it never resolves.
+    async fn next(&mut self) {
+        if self.rx.recv().await.is_none() {
+            std::future::pending::<()>().await;
+        }
+    }
+}
+
 async fn fail_over(session: &mut sac_client::Session, spec: &PlantSpec, gone: &str) -> Result<String, SimError> {
     let Some(within) = spec.failover else {
         return Err(ClientError::ServerGone {
