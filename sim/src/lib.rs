@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 use sac_cases::{Case, StepRecord, Trace, Verdict};
 use sac_client::proto::{ActionMsg, ActionStatus, Percentiles};
 use sac_client::{ActionSchedule, Client, ClientError, Event, SessionRequest};
-use sac_core::{ControlSource, StepStatus};
+use sac_core::{ControlSource, DynPlant, StepStatus};
 use sac_models::{Metric, Value};
 
 /// How the plant's clock relates to the wall clock.
@@ -278,8 +278,7 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
                     }
                     Err(ClientError::Rejected(_)) => {
                         errors += 1;
-                        plant.advance((k + 1) as f64 * ts, &Applied(&schedule))?;
-                        trace.record_plant(&*plant);
+                        advance_sample(&mut *plant, &mut trace, &mut schedule, k, ts)?;
                         continue;
                     }
                     Err(e) => return Err(e.into()),
@@ -288,12 +287,7 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
                 rtts.push(rtt.as_secs_f64() * 1e6);
                 schedule.insert(&a, t);
                 trace.steps.push(record(&a, &x, q, rtt));
-                let end = plant.advance((k + 1) as f64 * ts, &Applied(&schedule))?;
-                trace.events += end.events;
-                trace.zeno |= end.zeno;
-                trace.grazing |= end.grazing;
-                trace.record_plant(&*plant);
-                schedule.prune_before(t);
+                advance_sample(&mut *plant, &mut trace, &mut schedule, k, ts)?;
             }
         }
         Mode::RealTime => {
@@ -301,7 +295,8 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
             let mut ticks = Ticker::start(epoch, Duration::from_secs_f64(ts), n);
             let mut sent: VecDeque<(u64, Instant, Vec<f64>, u16)> = VecDeque::new();
             ticks.next().await;
-            for k in 0..n {
+            let mut k = 0;
+            while k < n {
                 let t = k as f64 * ts;
                 let tick = epoch + Duration::from_secs_f64(t);
                 x.copy_from_slice(plant.state());
@@ -312,6 +307,7 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
                     sent.pop_front();
                 }
                 // Take actions as they come until the next sample is due.
+                let mut gone = None;
                 loop {
                     tokio::select! {
                         ev = session.next_event() => match ev? {
@@ -326,22 +322,37 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
                             }
                             Event::Error(_) => errors += 1,
                             Event::ServerGone => {
-                                // The plant keeps moving under the schedule it
-                                // has while the session moves.
-                                let gone = session.server().to_string();
-                                let to = fail_over(&mut session, spec, &gone).await?;
-                                failovers.push((t, to));
+                                gone = Some(session.server().to_string());
+                                break;
                             }
                         },
                         _ = ticks.next() => break,
                     }
                 }
-                let end = plant.advance((k + 1) as f64 * ts, &Applied(&schedule))?;
-                trace.events += end.events;
-                trace.zeno |= end.zeno;
-                trace.grazing |= end.grazing;
-                trace.record_plant(&*plant);
-                schedule.prune_before(t);
+                let Some(gone) = gone else {
+                    advance_sample(&mut *plant, &mut trace, &mut schedule, k, ts)?;
+                    k += 1;
+                    continue;
+                };
+                // The plant keeps moving on the wall clock, under the schedule
+                // it has, while the session moves; the state of the sample in
+                // which the new server answered goes out at once.
+                let mut moving = std::pin::pin!(fail_over(&mut session, spec, &gone));
+                let moved = loop {
+                    tokio::select! {
+                        to = &mut moving => break Some(to?),
+                        _ = ticks.next() => {
+                            advance_sample(&mut *plant, &mut trace, &mut schedule, k, ts)?;
+                            k += 1;
+                            if k == n {
+                                break None;
+                            }
+                        }
+                    }
+                };
+                if let Some(to) = moved {
+                    failovers.push((t, to));
+                }
             }
         }
     }
@@ -389,6 +400,24 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
 }
 
 /// Moves the session off `gone` if the spec allows, else reports it gone.
+/// Moves the plant through sample `k` to `(k + 1)·ts` under `schedule`,
+/// records it, and forgets the windows that ended before the sample began.
+fn advance_sample(
+    plant: &mut dyn DynPlant,
+    trace: &mut Trace,
+    schedule: &mut ActionSchedule,
+    k: u64,
+    ts: f64,
+) -> Result<(), SimError> {
+    let end = plant.advance((k + 1) as f64 * ts, &Applied(schedule))?;
+    trace.events += end.events;
+    trace.zeno |= end.zeno;
+    trace.grazing |= end.grazing;
+    trace.record_plant(plant);
+    schedule.prune_before(k as f64 * ts);
+    Ok(())
+}
+
 /// Sample instants on the wall clock, `epoch + k·period` for k = 0..=n, from a
 /// thread of their own. tokio's timer rounds every deadline up to a whole
 /// millisecond, which at 1 kHz is a whole sample of jitter: states went out up
