@@ -146,12 +146,14 @@ async fn a_restarted_router_is_rejoined_without_restarting_daemons_or_plants() {
     plant.wait_exit(30.0).expect("the plant finishes");
     let log = plant.log_text();
     let summary = plant_summary(&log);
-    // The criterion is the pendulum's: inverted to the end. The case's cost
-    // bound (a swing-up with every action on time) is not, because the mesh
-    // was cut for half a second with no controller reachable at all.
+    // With no controller reachable for the outage (~0.7 s here) the plant
+    // runs on zero control; the pendulum, held a few mrad off upright, leaves
+    // the 0.05 band after ~1.5 s of that (θ grows as cosh(2.2 t)). Staying up is what we see (printed
+    // below) but the outage's length is the machine's, so the test asks for
+    // the case's criterion, inverted at the end, not for the cost bound.
     assert!(
-        stays_inverted(&summary[0]),
-        "the pendulum must stay up through the router restart:\n{log}"
+        inverted_since(&summary[0]).is_some(),
+        "the pendulum must be up at the end after the router restart:\n{log}"
     );
     // The same daemon processes answer through the new router.
     assert!(a.proc.child.try_wait().unwrap().is_none() && b.proc.child.try_wait().unwrap().is_none());
@@ -169,16 +171,27 @@ async fn a_restarted_router_is_rejoined_without_restarting_daemons_or_plants() {
     want.sort();
     assert_eq!(seen, want, "both daemons rejoined");
     eprintln!(
-        "router restart: failovers {}, gap {} s",
-        summary[0]["failovers"], summary[0]["max_gap_s"]
+        "router restart: failovers {}, gap {} s, inverted from {:?} s",
+        summary[0]["failovers"],
+        summary[0]["max_gap_s"],
+        inverted_since(&summary[0])
     );
 }
 
-/// The cart-pendulum's own success check, "inverted from t to the end", passed.
-fn stays_inverted(summary: &serde_json::Value) -> bool {
-    summary["checks"].as_array().is_some_and(|checks| {
-        checks
-            .iter()
-            .any(|c| c.as_str().is_some_and(|c| c.starts_with("[ok] inverted")))
+/// When the cart-pendulum's own check "inverted from t to the end" says its
+/// pendulum came up (plant time, s); `None` if it did not end inverted.
+fn inverted_since(summary: &serde_json::Value) -> Option<f64> {
+    summary["checks"].as_array()?.iter().find_map(|c| {
+        let rest = c.as_str()?.strip_prefix("[ok] inverted")?;
+        let t = rest.split("from t = ").nth(1)?.split(' ').next()?;
+        t.parse().ok()
     })
+}
+
+/// Inverted before the fault (the plant time of its first failover, else 3 s,
+/// after the ~2 s swing-up) and to the end: up through the fault, not fallen
+/// and swung up again.
+fn stays_inverted(summary: &serde_json::Value) -> bool {
+    let fault_t = summary["failovers"][0]["t"].as_f64().unwrap_or(3.0);
+    inverted_since(summary).is_some_and(|t| t < fault_t)
 }
