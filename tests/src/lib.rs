@@ -296,6 +296,17 @@ impl Router {
         let cfg = deploy_file("zenohd.json5").display().to_string();
         Self::start_on(endpoint, &["-c", &cfg])
     }
+
+    /// An SDK configuration reaching namespace `ns` through this router (as a
+    /// Zenoh client, so opening fails when the router is unreachable).
+    pub fn client_config(&self, ns: &str) -> sac_client::ConnectConfig {
+        sac_client::ConnectConfig {
+            mode: sac_client::Mode::Client,
+            endpoints: vec![self.endpoint.clone()],
+            namespace: ns.to_string(),
+            ..sac_client::ConnectConfig::default()
+        }
+    }
 }
 
 impl Daemon {

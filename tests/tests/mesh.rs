@@ -8,21 +8,12 @@
 use std::process::Command;
 use std::time::Duration;
 
-use sac_client::{Client, ConnectConfig, SessionRequest};
+use sac_client::{Client, SessionRequest};
 use sac_e2e::{Daemon, Proc, Router, bin, plant_summary, unique_ns};
 
 /// The failover test runs a real-time 1 kHz plant: keep the other mesh test
 /// off the two cores while it does.
 static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-fn connect_config(router: &str, ns: &str) -> ConnectConfig {
-    ConnectConfig {
-        mode: sac_client::Mode::Client,
-        endpoints: vec![router.to_string()],
-        namespace: ns.to_string(),
-        ..ConnectConfig::default()
-    }
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn one_listing_shows_every_daemon_and_requests_reach_their_host() {
@@ -33,7 +24,7 @@ async fn one_listing_shows_every_daemon_and_requests_reach_their_host() {
     for _ in 0..3 {
         daemons.push(Daemon::in_mesh(&ns, &router.endpoint).await);
     }
-    let client = Client::connect(connect_config(&router.endpoint, &ns)).await.unwrap();
+    let client = Client::connect(router.client_config(&ns)).await.unwrap();
     let servers = client.wait_for_server(Duration::from_secs(10)).await.unwrap();
     assert!(!servers.server.is_empty());
     let mut sessions = Vec::new();
@@ -89,7 +80,7 @@ async fn a_plant_fails_over_through_a_daemon_kill_and_its_pendulum_stays_up() {
         .args(["--case", "cp-1khz", "--run", "realtime", "--no-files", "--json"]);
     let mut plant = Proc::spawn("plant", cmd);
     // Find the host once the pendulum is up (cp-1khz inverts by ~2 s), then kill it.
-    let client = Client::connect(connect_config(&router.endpoint, &ns)).await.unwrap();
+    let client = Client::connect(router.client_config(&ns)).await.unwrap();
     tokio::time::sleep(Duration::from_secs(4)).await;
     let lists = client.sessions().await.unwrap();
     let host = lists
@@ -157,7 +148,7 @@ async fn a_restarted_router_is_rejoined_without_restarting_daemons_or_plants() {
     );
     // The same daemon processes answer through the new router.
     assert!(a.proc.child.try_wait().unwrap().is_none() && b.proc.child.try_wait().unwrap().is_none());
-    let client = Client::connect(connect_config(&router.endpoint, &ns)).await.unwrap();
+    let client = Client::connect(router.client_config(&ns)).await.unwrap();
     let mut seen = Vec::new();
     for _ in 0..50 {
         seen = client.servers().await.unwrap().into_iter().map(|s| s.server).collect();

@@ -13,7 +13,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use clap::Parser;
-use sac_client::{Client, ConnectConfig, Mode};
+use sac_client::Client;
 use sac_e2e::{Daemon, Proc, Router, bin, unique_ns};
 
 /// Failover gaps of a real-time plant through repeated daemon kills.
@@ -44,14 +44,7 @@ async fn main() {
         .args(["--duration", &duration.to_string()]);
     cmd.env("RUST_LOG", "error");
     let mut plant = Proc::spawn("plant", cmd);
-    let client = Client::connect(ConnectConfig {
-        mode: Mode::Client,
-        endpoints: vec![router.endpoint.clone()],
-        namespace: ns.clone(),
-        ..ConnectConfig::default()
-    })
-    .await
-    .expect("connect");
+    let client = Client::connect(router.client_config(&ns)).await.expect("connect");
     eprintln!(
         "router, 3 daemons and a real-time cp-1khz plant ({duration:.0} s) are up; {} kills",
         args.kills

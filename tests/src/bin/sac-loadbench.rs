@@ -18,7 +18,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use clap::Parser;
-use sac_client::{Client, ConnectConfig, Mode};
+use sac_client::Client;
 use sac_e2e::load::{self, Run, Window};
 use sac_e2e::{Daemon, Router, unique_ns};
 
@@ -156,14 +156,9 @@ async fn main() {
         daemons.push(Daemon::behind(&ns, &router.endpoint, &["--config", &config]).await);
     }
     let pids: Vec<u32> = daemons.iter().map(|d| d.proc.pid()).collect();
-    let client = Client::connect(ConnectConfig {
-        endpoints: vec![router.endpoint.clone()],
-        mode: Mode::Client,
-        namespace: ns.clone(),
-        ..ConnectConfig::default()
-    })
-    .await
-    .expect("connect through the router");
+    let client = Client::connect(router.client_config(&ns))
+        .await
+        .expect("connect through the router");
     println!(
         "sac-loadbench: {} sacd ({config}) behind sac-router (pid {}) on loopback; plants in this process (pid {})",
         daemons.len(),
