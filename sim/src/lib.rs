@@ -399,7 +399,6 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
     })
 }
 
-/// Moves the session off `gone` if the spec allows, else reports it gone.
 /// Moves the plant through sample `k` to `(k + 1)·ts` under `schedule`,
 /// records it, and forgets the windows that ended before the sample began.
 fn advance_sample(
@@ -459,6 +458,7 @@ impl Ticker {
     }
 }
 
+/// Moves the session off `gone` if the spec allows, else reports it gone.
 async fn fail_over(session: &mut sac_client::Session, spec: &PlantSpec, gone: &str) -> Result<String, SimError> {
     let Some(within) = spec.failover else {
         return Err(ClientError::ServerGone {
