@@ -616,7 +616,7 @@ pub fn cases() -> Vec<Case> {
         },
         Case {
             id: "slip",
-            title: "V-C 3D SLIP up four logistic steps, 100 Hz (1.75 m, no time search)",
+            title: "V-C 3D SLIP up four logistic steps, 100 Hz (1.75 m, velocity weight 250, clearance penalty)",
             model: "slip",
             preset: "stairs",
             overrides: vec![],

@@ -5,6 +5,7 @@
 use std::collections::BTreeSet;
 
 use sac_cases::{case, run_in_process, sweep};
+use sac_models::Value;
 
 fn assert_passes(id: &str) {
     let c = case(id).unwrap();
@@ -109,11 +110,10 @@ fn walker_walks_ten_seconds_at_the_goal_speed() {
 }
 
 #[test]
-fn slip_climbs_all_four_steps_without_falling_tripping_or_zeno() {
-    // Everything the issue asks of the slip case except the speed, which lags
-    // the 0.7 m/s goal by about 25% (see the README's paper-case table): that
-    // check is asserted to be the only failing one, so a change that fixes or
-    // breaks anything else shows up here.
+fn slip_climbs_all_four_steps_at_the_goal_speed_without_falling_tripping_or_zeno() {
+    // Every check of the issue: within 20% of 0.7 m/s each way, all four
+    // steps, the body above the terrain, the toe out of the risers in flight,
+    // no grazing or Zeno.
     let c = case("slip").unwrap();
     let trace = run_in_process(&c.setup()).unwrap();
     assert!(
@@ -123,18 +123,24 @@ fn slip_climbs_all_four_steps_without_falling_tripping_or_zeno() {
         trace.grazing
     );
     let v = c.judge(&trace);
-    let failing: Vec<_> = v.checks.iter().filter(|l| l.contains("[FAIL]")).collect();
-    assert!(
-        failing.iter().all(|l| l.contains("mean velocity")),
-        "slip fails more than its speed:\n{}",
-        v.checks.join("\n")
-    );
+    assert!(v.pass, "slip:\n{}", v.checks.join("\n"));
     let g = case::slip_gait(&trace, &case::paper_slip());
-    assert!(
-        g.mean_v.0 > 0.45 && g.mean_v.1 > 0.45,
-        "slower than before: {:?}",
-        g.mean_v
-    );
+    assert!(g.mean_v.0 >= 0.56 && g.mean_v.1 >= 0.56, "{:?}", g.mean_v);
+}
+
+#[test]
+fn slip_with_the_paper_cost_is_safe_but_slow() {
+    // The departures of the default preset, measured: the paper's Q without
+    // the clearance penalty climbs safely but about 25% slow (the reason for
+    // the velocity weight), and the faster weight without the penalty is the
+    // one that trips in the random trials (the reason for the penalty).
+    let mut c = case("slip").unwrap();
+    c.overrides.push(("cost.q".into(), Value::List(vec![0.0, 70.0, 0.0, 70.0, 50.0, 0.0, 0.0, 0.0])));
+    c.overrides.push(("cost.penalty".into(), Value::Text("none".into())));
+    let trace = run_in_process(&c.setup()).unwrap();
+    let g = case::slip_gait(&trace, &case::paper_slip());
+    assert!(!g.fell && g.final_terrain > 1.99, "{g:?}");
+    assert!(g.mean_v.0 < 0.56 && g.mean_v.1 < 0.56, "{:?}", g.mean_v);
 }
 
 #[test]
@@ -154,4 +160,14 @@ fn slip_random_trials_climb_and_none_hangs() {
     for r in &results {
         assert!(r.wall_s < 30.0, "trial {} took {} s", r.i, r.wall_s);
     }
+}
+
+#[test]
+fn slip_random_trials_trip_without_the_clearance_penalty() {
+    // The default's velocity weight alone puts bodies into steps (17 of 25
+    // climb here): the penalty is what makes the faster gait safe.
+    let none = [("cost.penalty".to_string(), Value::Text("none".into()))];
+    let (results, _) = sweep::slip_trials(case::SLIP_TRIALS, &none, 2, false).unwrap();
+    let ok = results.iter().filter(|r| r.pass).count();
+    assert!(ok < 24, "{ok}/25 climb without the penalty");
 }

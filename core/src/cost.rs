@@ -5,7 +5,9 @@
 //! with angle components of e wrapped to [-π, π], a reference x_d(t) that may vary
 //! in time, and a state-dependent Q(x) = Q₀ + Σ barrier terms, the paper's way of
 //! keeping the cart inside [-2, 2] m with the weight (x_c/2)⁸ (Sec. III-A1).
-//! R is the control metric of l₂ (eq. 6); it does not enter J₁.
+//! R is the control metric of l₂ (eq. 6); it does not enter J₁. A model may add
+//! one [`Penalty`] p(x) to l₁ where a constraint couples several components
+//! (not in the paper; the SLIP's terrain clearance).
 
 use std::fmt;
 use std::sync::Arc;
@@ -41,6 +43,19 @@ pub enum Reference<const N: usize> {
 
 /// x_d(t, x) and D_x x_d(t, x).
 pub type StateReference<const N: usize> = Arc<dyn Fn(f64, &Vector<N>) -> (Vector<N>, Matrix<N, N>) + Send + Sync>;
+
+/// An extra running cost p(x) ≥ 0 with its gradient D_x p, added to l₁. The
+/// barriers of Q(x) weigh one state component each; a penalty can weigh a
+/// function of several, such as the SLIP body's clearance over the terrain
+/// under it (z − z_G(x)).
+#[derive(Clone)]
+pub struct Penalty<const N: usize>(pub Arc<dyn Fn(&Vector<N>) -> (f64, Vector<N>) + Send + Sync>);
+
+impl<const N: usize> fmt::Debug for Penalty<N> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("Penalty(..)")
+    }
+}
 
 impl<const N: usize> fmt::Debug for Reference<N> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -139,6 +154,8 @@ pub struct Cost<const N: usize, const M: usize> {
     pub r: Matrix<M, M>,
     /// The reference x_d(t).
     pub reference: Reference<N>,
+    /// An extra running cost beyond the paper's quadratic form, if any.
+    pub penalty: Option<Penalty<N>>,
     /// Which error components wrap to [-π, π] (normally the model's angles).
     pub angles: [bool; N],
     /// Q's diagonal when Q is diagonal, set by [`Cost::prepare`]: the quadratic
@@ -157,6 +174,7 @@ impl<const N: usize, const M: usize> Cost<N, M> {
             p1,
             r,
             reference: Reference::Constant(goal),
+            penalty: None,
             angles,
             q_diag: None,
         }
@@ -211,6 +229,9 @@ impl<const N: usize, const M: usize> Cost<N, M> {
                 l += 0.5 * d[i] * e[i] * e[i];
             }
         }
+        if let Some(p) = &self.penalty {
+            l += (p.0)(x).0;
+        }
         l
     }
 
@@ -232,6 +253,9 @@ impl<const N: usize, const M: usize> Cost<N, M> {
             let s = (x[b.of_state] - b.center) / b.scale;
             let dw = b.power as f64 * s.powi(b.power as i32 - 1) / b.scale;
             g[b.of_state] += 0.5 * dw * e[b.index] * e[b.index];
+        }
+        if let Some(p) = &self.penalty {
+            g += (p.0)(x).1;
         }
         g
     }
@@ -304,6 +328,31 @@ mod tests {
             let gtf = fd_grad(|y| c.terminal(0.0, y), &x);
             assert!((gt - gtf).norm() < 1e-5 * (1.0 + gt.norm()));
         }
+    }
+
+    #[test]
+    fn a_penalty_adds_its_value_and_gradient_to_the_running_cost() {
+        let mut c = Cost::<2, 1>::new(
+            Matrix::<2, 2>::identity(),
+            Matrix::<2, 2>::zeros(),
+            Matrix::<1, 1>::new(1.0),
+            Vector::<2>::zeros(),
+            [false; 2],
+        );
+        let x = Vector::<2>::new(0.3, -0.8);
+        let (l0, g0) = (c.running(0.0, &x), c.running_gradient(0.0, &x));
+        // p = (x₀ x₁)², a function of two components no barrier can express.
+        c.penalty = Some(Penalty(Arc::new(|x: &Vector<2>| {
+            let s = x[0] * x[1];
+            (s * s, Vector::<2>::new(2.0 * s * x[1], 2.0 * s * x[0]))
+        })));
+        assert!((c.running(0.0, &x) - l0 - 0.0576).abs() < 1e-15);
+        let g = c.running_gradient(0.0, &x);
+        assert!((g - g0 - Vector::<2>::new(2.0 * -0.24 * -0.8, 2.0 * -0.24 * 0.3)).norm() < 1e-15);
+        let gf = fd_grad(|y| c.running(0.0, y), &x);
+        assert!((g - gf).norm() < 1e-6, "{g} vs {gf}");
+        // The terminal cost is the paper's P₁ form only.
+        assert_eq!(c.terminal(0.0, &x), 0.0);
     }
 
     #[test]

@@ -62,7 +62,7 @@ pub mod terminal;
 pub mod variation;
 
 pub use config::{AdjointKind, Alpha, ApplyWindow, Bounds, LineSearch, SacConfig, Saturation, TimeSearch};
-pub use cost::{Barrier, Cost, Reference};
+pub use cost::{Barrier, Cost, Penalty, Reference};
 pub use erased::{DynAction, DynController, DynOutcome, DynPlant, DynScheduled, ScheduleOf};
 pub use error::{ConfigError, SacError};
 pub use model::{Location, Matrix, Model, Vector, wrap_angle};

@@ -15,6 +15,14 @@ pub(crate) trait RegistryModel<const N: usize, const M: usize>: Model<N, M> + Cl
     /// The model with the preset's physical parameters (each checked).
     fn from_preset(p: &Preset) -> Result<Self, PresetError>;
 
+    /// A named extra running cost with its parameters, if the model defines one.
+    fn penalty(&self, name: &str, _params: &[f64]) -> Result<sac_core::Penalty<N>, PresetError> {
+        Err(PresetError::BadValue {
+            key: "cost.penalty".into(),
+            reason: format!("this model has no penalty {name:?}"),
+        })
+    }
+
     /// A named reference path with its parameters, if the model defines one.
     fn path(&self, name: &str, _params: &[f64]) -> Result<Reference<N>, PresetError> {
         Err(PresetError::BadValue {
@@ -117,6 +125,13 @@ fn cost<P: RegistryModel<N, M>, const N: usize, const M: usize>(
         p1: square::<N>("cost.p1", &p.p1)?,
         r: square::<M>("cost.r", r)?,
         reference,
+        penalty: match &p.penalty {
+            Some(spec) => {
+                check_finite("cost.penalty_params", &spec.params)?;
+                Some(model.penalty(&spec.name, &spec.params)?)
+            }
+            None => None,
+        },
         angles: model.angles(),
         q_diag: None,
     })
@@ -184,6 +199,7 @@ pub(crate) fn plant<P: RegistryModel<N, M>, const N: usize, const M: usize>(
     let r = if metric.r.is_empty() { &p.r } else { &metric.r };
     let mut m = cost(&model, p, q, r)?;
     m.barriers.clear();
+    m.penalty = None;
     let x0 = vector::<N>("x0", &p.x0)?;
     check_finite("x0", &p.x0)?;
     if !(p.plant_dt.is_finite() && p.plant_dt > 0.0) {

@@ -123,6 +123,7 @@ pub(crate) fn preset_circle() -> Preset {
         p1: vec![5.0, 5.0, 0.5],
         r: vec![0.1, 0.1],
         barriers: vec![],
+        penalty: None,
         reference: ReferenceSpec::Path("circle".into(), vec![1.0, 0.5, 0.0, 0.0]),
         goal: vec![0.0; 3],
         bounds_min: vec![-1.0, -2.0],

@@ -38,7 +38,7 @@ use std::sync::OnceLock;
 use sac_core::{DynController, DynPlant, Model};
 
 pub use build::Metric;
-pub use preset::{FIELDS, Preset, PresetError, ReferenceSpec, TerminalSpec, Value};
+pub use preset::{FIELDS, PenaltySpec, Preset, PresetError, ReferenceSpec, TerminalSpec, Value};
 
 /// One state component.
 #[derive(Clone, Debug, PartialEq)]

@@ -121,6 +121,16 @@ pub enum ReferenceSpec {
     Path(String, Vec<f64>),
 }
 
+/// An extra running cost the model defines by name (e.g. the SLIP's
+/// "terrain-clearance"), with its numeric parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PenaltySpec {
+    /// The model's name for it.
+    pub name: String,
+    /// Its parameters, in the model's order.
+    pub params: Vec<f64>,
+}
+
 /// A linear terminal controller, dimension-free.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TerminalSpec {
@@ -151,6 +161,8 @@ pub struct Preset {
     pub r: Vec<f64>,
     /// State-dependent barrier terms of Q.
     pub barriers: Vec<Barrier>,
+    /// An extra running cost beyond eq. 12's quadratic form, if any.
+    pub penalty: Option<PenaltySpec>,
     /// The reference.
     pub reference: ReferenceSpec,
     /// The constant goal (and the terminal controller's set point).
@@ -215,6 +227,11 @@ pub const FIELDS: &[(&str, &str)] = &[
         "cost.barriers",
         "state-dependent Q terms, 5 numbers each: index, of_state, center, scale, power",
     ),
+    (
+        "cost.penalty",
+        "\"none\" or a model's extra running cost by name (e.g. slip's \"terrain-clearance\")",
+    ),
+    ("cost.penalty_params", "numeric parameters of cost.penalty"),
     (
         "reference",
         "\"constant\" (the goal), \"samples\", or a model path name",
@@ -350,6 +367,10 @@ impl Preset {
             .iter()
             .flat_map(|b| [b.index as f64, b.of_state as f64, b.center, b.scale, b.power as f64])
             .collect();
+        let (penalty, pparams) = match &self.penalty {
+            Some(p) => (p.name.clone(), p.params.clone()),
+            None => ("none".to_string(), vec![]),
+        };
         let (te, tg, tin, tout) = match &self.terminal {
             Some(t) => (true, t.gain.clone(), t.enter.clone(), t.exit.clone()),
             None => (false, vec![], vec![], vec![]),
@@ -381,6 +402,8 @@ impl Preset {
             ("cost.p1", Value::List(self.p1.clone())),
             ("cost.r", Value::List(self.r.clone())),
             ("cost.barriers", Value::List(barriers)),
+            ("cost.penalty", Value::Text(penalty)),
+            ("cost.penalty_params", Value::List(pparams)),
             ("reference", Value::Text(reference)),
             ("reference.samples", Value::List(samples)),
             ("reference.params", Value::List(rparams)),
@@ -498,6 +521,26 @@ impl Preset {
                 }
                 self.barriers = out;
             }
+            "cost.penalty" => {
+                self.penalty = match text(key, value)? {
+                    "none" => None,
+                    name => Some(PenaltySpec {
+                        name: name.to_string(),
+                        params: self.penalty.take().map(|p| p.params).unwrap_or_default(),
+                    }),
+                }
+            }
+            "cost.penalty_params" => match &mut self.penalty {
+                Some(p) => p.params = list(key, value)?,
+                None => {
+                    if !list(key, value)?.is_empty() {
+                        return Err(PresetError::BadValue {
+                            key: key.into(),
+                            reason: "set cost.penalty first: \"none\" takes no parameters".into(),
+                        });
+                    }
+                }
+            },
             "reference" => {
                 self.reference = match text(key, value)? {
                     "constant" => ReferenceSpec::Constant,

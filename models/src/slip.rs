@@ -19,10 +19,10 @@
 
 use std::sync::Arc;
 
-use sac_core::{Alpha, LineSearch, Location, Matrix, Model, Reference, SacConfig, TimeSearch, Vector};
+use sac_core::{Alpha, LineSearch, Location, Matrix, Model, Penalty, Reference, SacConfig, TimeSearch, Vector};
 
 use crate::build::{RegistryModel, positive};
-use crate::preset::{Preset, PresetError, ReferenceSpec, base_config};
+use crate::preset::{PenaltySpec, Preset, PresetError, ReferenceSpec, base_config};
 
 /// Stance (the paper's q₁): the toe is pinned, the spring pushes the body.
 pub const STANCE: Location = 0;
@@ -383,6 +383,30 @@ impl RegistryModel<8, 3> for Slip {
         })
     }
 
+    fn penalty(&self, name: &str, params: &[f64]) -> Result<Penalty<8>, PresetError> {
+        if name != "terrain-clearance" {
+            return Err(PresetError::BadValue {
+                key: "cost.penalty".into(),
+                reason: format!("the slip's penalty is \"terrain-clearance\", got {name:?}"),
+            });
+        }
+        let &[depth, weight] = params else {
+            return Err(PresetError::Dimension {
+                key: "cost.penalty_params".into(),
+                expected: "2 (clearance depth [m], weight)".into(),
+                got: params.len(),
+            });
+        };
+        if !(depth > 0.0 && weight >= 0.0 && depth.is_finite() && weight.is_finite()) {
+            return Err(PresetError::BadValue {
+                key: "cost.penalty_params".into(),
+                reason: format!("need depth > 0 and weight >= 0, got {depth} and {weight}"),
+            });
+        }
+        let terrain = self.terrain;
+        Ok(Penalty(Arc::new(move |x: &Vector<8>| clearance_penalty(&terrain, depth, weight, x))))
+    }
+
     fn path(&self, name: &str, params: &[f64]) -> Result<Reference<8>, PresetError> {
         let &[vx, vy, height] = params else {
             return Err(PresetError::Dimension {
@@ -422,6 +446,24 @@ impl RegistryModel<8, 3> for Slip {
             }),
         }
     }
+}
+
+/// p = w · max(0, d − (z − z_G(x)))³: the body's clearance over the terrain
+/// under it, priced once it is below d. The model has no body–terrain contact,
+/// so without it a prediction that drops the body past a tread costs only its
+/// height error, and pulling the toe back to skip a touchdown on an edge looks
+/// cheap (what tripped the faster gaits). Cubic, so l₁ stays C².
+fn clearance_penalty(terrain: &Stairs, depth: f64, weight: f64, x: &Vector<8>) -> (f64, Vector<8>) {
+    let mut g = Vector::<8>::zeros();
+    let (zg, slope) = terrain.height(x[0]);
+    let s = depth - (x[4] - zg);
+    if s <= 0.0 {
+        return (0.0, g);
+    }
+    let d = 3.0 * weight * s * s;
+    g[4] = -d;
+    g[0] = d * slope;
+    (weight * s * s * s, g)
 }
 
 fn slip_params(steps: f64) -> Vec<(String, f64)> {
@@ -473,6 +515,7 @@ pub(crate) fn paper_preset() -> Preset {
         p1: vec![0.0; 8],
         r: vec![1.0, 1.0, 1.0],
         barriers: vec![],
+        penalty: None,
         reference: ReferenceSpec::Path("held-height".into(), vec![0.7, 0.7, 1.4]),
         goal: vec![0.0, 0.7, 0.0, 0.7, 1.4, 0.0, 0.0, 0.0],
         bounds_min: vec![-5.0, -5.0, -30.0],
@@ -484,16 +527,28 @@ pub(crate) fn paper_preset() -> Preset {
     }
 }
 
-/// The default: the paper's weights, horizon, γ and rate with the authors'
-/// height of 1.75 m over the terrain under the toe (1.4 m hops too low to clear
-/// a 0.5 m step here) and the time search off (the authors' t^1.6 term uses the
+/// The default: the paper's horizon, γ and rate with the authors' height of
+/// 1.75 m over the terrain under the toe (1.4 m hops too low to clear a 0.5 m
+/// step here) and the time search off (the authors' t^1.6 term uses the
 /// absolute time, which turns the search off after about a second; on, it
-/// tracks speed better but trips on the step edges far more often).
+/// tracks speed better but trips on the step edges far more often). Two
+/// departures from the printed cost, both measured: the velocity weights are
+/// 250 rather than 70 (at 1.75 m the height error dominates the paper's Q and
+/// the gait settles at 0.55 m/s in flight for a 0.7 goal; 250 gives 0.65) and
+/// a terrain-clearance penalty 10⁴·max(0, 0.5 − (z − z_G))³ (without it the
+/// faster gait falls in 4 of 25 random trials: see [`clearance_penalty`]).
 pub(crate) fn stairs_preset() -> Preset {
     let mut p = paper_preset();
     p.name = "stairs".into();
-    p.description = "Sec. V-C's weights with the authors' 1.75 m height and no time search: climbs reliably".into();
+    p.description =
+        "Sec. V-C with the authors' 1.75 m height, no time search, velocity weight 250 and a terrain-clearance penalty"
+            .into();
     p.sac.time_search = TimeSearch::Off;
+    p.q = vec![0.0, 250.0, 0.0, 250.0, 50.0, 0.0, 0.0, 0.0];
+    p.penalty = Some(PenaltySpec {
+        name: "terrain-clearance".into(),
+        params: vec![0.5, 1e4],
+    });
     p.reference = ReferenceSpec::Path("held-height".into(), vec![0.7, 0.7, 1.75]);
     p.goal[4] = 1.75;
     p
@@ -512,5 +567,50 @@ impl Slip {
     /// The SLIP a preset describes (its `params.*`, each checked).
     pub fn of_preset(p: &Preset) -> Result<Self, PresetError> {
         Self::from_preset(p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stairs() -> Slip {
+        Slip::of_preset(&stairs_preset()).unwrap()
+    }
+
+    #[test]
+    fn the_clearance_penalty_has_its_gradient_and_is_zero_above_the_depth() {
+        let slip = stairs();
+        let p = slip.penalty("terrain-clearance", &[0.5, 1e4]).unwrap();
+        // On a riser (x = 0.7 is the first edge) and on a tread, under the depth.
+        for (bx, bz) in [(0.69, 0.6), (0.72, 0.7), (1.0, 0.8), (-0.3, 0.1)] {
+            let x = Vector::<8>::from_column_slice(&[bx, 0.5, 0.2, 0.5, bz, -1.0, bx - 0.1, 0.1]);
+            let (v, g) = (p.0)(&x);
+            assert!(v > 0.0, "clearance {} under 0.5 is priced", bz - slip.terrain.height(bx).0);
+            for i in 0..8 {
+                let h = 1e-6;
+                let (mut a, mut b) = (x, x);
+                a[i] += h;
+                b[i] -= h;
+                let fd = ((p.0)(&a).0 - (p.0)(&b).0) / (2.0 * h);
+                assert!((fd - g[i]).abs() <= 1e-5 * (1.0 + fd.abs()), "d/dx{i}: {fd} vs {}", g[i]);
+            }
+        }
+        let high = Vector::<8>::from_column_slice(&[1.0, 0.5, 0.0, 0.5, 1.01, 0.0, 1.0, 0.0]);
+        assert_eq!((p.0)(&high), (0.0, Vector::<8>::zeros()));
+    }
+
+    #[test]
+    fn bad_penalties_are_refused_with_the_field() {
+        let slip = stairs();
+        let key = |r: Result<Penalty<8>, PresetError>| match r.err().expect("must be refused") {
+            PresetError::BadValue { key, .. } | PresetError::Dimension { key, .. } => key,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(key(slip.penalty("clearance", &[0.5, 1.0])), "cost.penalty");
+        assert_eq!(key(slip.penalty("terrain-clearance", &[0.5])), "cost.penalty_params");
+        assert_eq!(key(slip.penalty("terrain-clearance", &[0.0, 1.0])), "cost.penalty_params");
+        assert_eq!(key(slip.penalty("terrain-clearance", &[0.5, -1.0])), "cost.penalty_params");
+        assert_eq!(key(slip.penalty("terrain-clearance", &[f64::NAN, 1.0])), "cost.penalty_params");
     }
 }

@@ -397,6 +397,7 @@ pub(crate) fn paper_preset() -> Preset {
         p1: vec![0.0; 7],
         r: vec![1.0, 1.0],
         barriers: vec![],
+        penalty: None,
         reference: ReferenceSpec::Constant,
         goal: vec![0.0, 1.1, 0.0, 0.0, 0.0, 0.0, 0.0],
         bounds_min: vec![-10.0, -10.0],
