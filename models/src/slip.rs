@@ -66,6 +66,23 @@ impl Stairs {
         (z, dz)
     }
 
+    /// An upper bound on z_G(x) without an exponential: each step counts whole
+    /// from 4/s before its edge (the logistic is 0.018 there) and as 0.02 of
+    /// its rise within the last 37/s before that. For cheap early-outs.
+    #[inline]
+    pub fn height_bound(&self, x: f64) -> f64 {
+        let mut z = 0.0;
+        for i in 1..=self.steps {
+            let a = self.sharpness * (x - i as f64 * self.run);
+            if a > -4.0 {
+                z += self.rise;
+            } else if a > -37.0 {
+                z += 0.02 * self.rise;
+            }
+        }
+        z
+    }
+
     /// The terrain's second derivative z_G''(x).
     #[inline]
     pub fn curvature(&self, x: f64) -> f64 {
@@ -455,6 +472,10 @@ impl RegistryModel<8, 3> for Slip {
 /// cheap (what tripped the faster gaits). Cubic, so l₁ stays C².
 fn clearance_penalty(terrain: &Stairs, depth: f64, weight: f64, x: &Vector<8>) -> (f64, Vector<8>) {
     let mut g = Vector::<8>::zeros();
+    // Most of the time the body is well clear: skip the exponentials.
+    if x[4] - terrain.height_bound(x[0]) >= depth {
+        return (0.0, g);
+    }
     let (zg, slope) = terrain.height(x[0]);
     let s = depth - (x[4] - zg);
     if s <= 0.0 {
@@ -598,6 +619,11 @@ mod tests {
         }
         let high = Vector::<8>::from_column_slice(&[1.0, 0.5, 0.0, 0.5, 1.01, 0.0, 1.0, 0.0]);
         assert_eq!((p.0)(&high), (0.0, Vector::<8>::zeros()));
+        // The early-out's bound is one.
+        for k in 0..4000 {
+            let x = -0.5 + k as f64 * 0.001;
+            assert!(slip.terrain.height_bound(x) >= slip.terrain.height(x).0, "x = {x}");
+        }
     }
 
     #[test]
