@@ -133,6 +133,7 @@ where
     // Times of the last ZENO_BURST events, oldest first (a ring).
     let mut burst = [f64::NEG_INFINITY; ZENO_BURST];
     let mut just_reset = false;
+    let mut carried = Carried::default();
     for i in 0..last {
         let b = plan[i + 1];
         let u = node.u;
@@ -141,7 +142,7 @@ where
             let (x1, c1) = rk4(model, cost, &node, &u, hstep, opts.control_cost);
             if P::HYBRID
                 && !end.zeno
-                && let Some((k, ts)) = first_crossing(model, cost, &node, &u, &x1, hstep, just_reset, opts)
+                && let Some((k, ts)) = first_crossing(model, &node, &u, &x1, hstep, just_reset, &mut carried, opts)
             {
                 {
                     // Flow to the crossing, then reset: two nodes at the same time.
@@ -189,6 +190,9 @@ where
             if !x1.iter().all(|v| v.is_finite()) || !c1.is_finite() {
                 return Err(SacError::Diverged { t: b });
             }
+            // The values at x1 were taken at node.t + hstep: carry them only if
+            // that is b to the bit (a time-varying guard would differ otherwise).
+            carried.valid = node.t + hstep == b;
             node = make_node(model, b, node.q, x1, c1, control_of(i + 1), opts.jacobians);
             if c1 > opts.budget {
                 end.over_budget = true;
@@ -276,6 +280,32 @@ where
     (x1, c)
 }
 
+/// The state of one RK4 step alone: the event search needs no cost, and its
+/// states are bit for bit those of [`rk4`].
+#[inline(always)]
+fn rk4_state<P, const N: usize, const M: usize>(model: &P, n: &Node<N, M>, u: &Vector<M>, hs: f64) -> Vector<N>
+where
+    P: Model<N, M>,
+{
+    let (t, q, x) = (n.t, n.q, n.x);
+    let half = 0.5 * hs;
+    let k1 = n.f(u);
+    let k2 = model.dynamics(t + half, q, &(x + k1 * half), u);
+    let k3 = model.dynamics(t + half, q, &(x + k2 * half), u);
+    let k4 = model.dynamics(t + hs, q, &(x + k3 * hs), u);
+    x + (k1 + (k2 + k3) * 2.0 + k4) * (hs / 6.0)
+}
+
+/// Guard values carried from one step's end to the next step's start (the
+/// same state at the same time, so the same values): most steps cross
+/// nothing, and evaluating every guard twice per step showed in profiles.
+/// Only the first few guards of a location are carried.
+#[derive(Default)]
+struct Carried {
+    values: [f64; 4],
+    valid: bool,
+}
+
 /// A burst of this many events within [`ZENO_WINDOW`] seconds is Zeno chatter.
 pub const ZENO_BURST: usize = 8;
 /// See [`ZENO_BURST`].
@@ -295,12 +325,12 @@ pub const ZENO_WINDOW: f64 = 1e-6;
 #[allow(clippy::too_many_arguments)]
 fn first_crossing<P, const N: usize, const M: usize>(
     model: &P,
-    cost: &Cost<N, M>,
     n: &Node<N, M>,
     u: &Vector<M>,
     x1: &Vector<N>,
     hs: f64,
     just_reset: bool,
+    carried: &mut Carried,
     opts: Options,
 ) -> Option<(usize, f64)>
 where
@@ -308,13 +338,18 @@ where
 {
     let t1 = n.t + hs;
     let mut best: Option<(usize, f64)> = None;
+    let have = carried.valid;
+    carried.valid = false;
     for k in 0..model.guard_count(n.q) {
-        let p0 = model.guard(n.t, n.q, k, &n.x);
-        let p1 = model.guard(t1, n.q, k, x1);
-        let phi = |s: f64| {
-            let (xs, _) = rk4(model, cost, n, u, s, false);
-            model.guard(n.t + s, n.q, k, &xs)
+        let p0 = match carried.values.get(k) {
+            Some(&v) if have => v,
+            _ => model.guard(n.t, n.q, k, &n.x),
         };
+        let p1 = model.guard(t1, n.q, k, x1);
+        if let Some(slot) = carried.values.get_mut(k) {
+            *slot = p1;
+        }
+        let phi = |s: f64| model.guard(n.t + s, n.q, k, &rk4_state(model, n, u, s));
         // The bracket's positive end: the step's start, or right after a reset
         // that left the state on the guard, a point the flow has lifted off it.
         let (mut a, mut pa) = (0.0, p0);
