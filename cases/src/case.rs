@@ -46,17 +46,22 @@ pub struct Case {
 }
 
 impl Case {
-    /// The simulation this case runs.
+    /// The simulation this case runs (its own presets always resolve; only
+    /// extra overrides can fail, see [`Case::try_setup`]).
     pub fn setup(&self) -> Setup {
-        let (entry, preset) =
-            sac_models::resolve(self.model, Some(self.preset), &self.overrides).expect("paper presets resolve");
-        Setup {
+        self.try_setup().expect("paper presets resolve")
+    }
+
+    /// The simulation this case runs, or why its overrides do not apply.
+    pub fn try_setup(&self) -> Result<Setup, sac_models::PresetError> {
+        let (entry, preset) = sac_models::resolve(self.model, Some(self.preset), &self.overrides)?;
+        Ok(Setup {
             entry,
             plant: preset.clone(),
             preset,
             metric: self.metric.clone(),
             duration: self.duration,
-        }
+        })
     }
 
     /// Judges a run of this case.

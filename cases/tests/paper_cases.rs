@@ -135,7 +135,10 @@ fn slip_with_the_paper_cost_is_safe_but_slow() {
     // the velocity weight), and the faster weight without the penalty is the
     // one that trips in the random trials (the reason for the penalty).
     let mut c = case("slip").unwrap();
-    c.overrides.push(("cost.q".into(), Value::List(vec![0.0, 70.0, 0.0, 70.0, 50.0, 0.0, 0.0, 0.0])));
+    c.overrides.push((
+        "cost.q".into(),
+        Value::List(vec![0.0, 70.0, 0.0, 70.0, 50.0, 0.0, 0.0, 0.0]),
+    ));
     c.overrides.push(("cost.penalty".into(), Value::Text("none".into())));
     let trace = run_in_process(&c.setup()).unwrap();
     let g = case::slip_gait(&trace, &case::paper_slip());

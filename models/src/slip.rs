@@ -421,7 +421,9 @@ impl RegistryModel<8, 3> for Slip {
             });
         }
         let terrain = self.terrain;
-        Ok(Penalty(Arc::new(move |x: &Vector<8>| clearance_penalty(&terrain, depth, weight, x))))
+        Ok(Penalty(Arc::new(move |x: &Vector<8>| {
+            clearance_penalty(&terrain, depth, weight, x)
+        })))
     }
 
     fn path(&self, name: &str, params: &[f64]) -> Result<Reference<8>, PresetError> {
@@ -607,14 +609,22 @@ mod tests {
         for (bx, bz) in [(0.69, 0.6), (0.72, 0.7), (1.0, 0.8), (-0.3, 0.1)] {
             let x = Vector::<8>::from_column_slice(&[bx, 0.5, 0.2, 0.5, bz, -1.0, bx - 0.1, 0.1]);
             let (v, g) = (p.0)(&x);
-            assert!(v > 0.0, "clearance {} under 0.5 is priced", bz - slip.terrain.height(bx).0);
+            assert!(
+                v > 0.0,
+                "clearance {} under 0.5 is priced",
+                bz - slip.terrain.height(bx).0
+            );
             for i in 0..8 {
                 let h = 1e-6;
                 let (mut a, mut b) = (x, x);
                 a[i] += h;
                 b[i] -= h;
                 let fd = ((p.0)(&a).0 - (p.0)(&b).0) / (2.0 * h);
-                assert!((fd - g[i]).abs() <= 1e-5 * (1.0 + fd.abs()), "d/dx{i}: {fd} vs {}", g[i]);
+                assert!(
+                    (fd - g[i]).abs() <= 1e-5 * (1.0 + fd.abs()),
+                    "d/dx{i}: {fd} vs {}",
+                    g[i]
+                );
             }
         }
         let high = Vector::<8>::from_column_slice(&[1.0, 0.5, 0.0, 0.5, 1.01, 0.0, 1.0, 0.0]);
@@ -635,8 +645,17 @@ mod tests {
         };
         assert_eq!(key(slip.penalty("clearance", &[0.5, 1.0])), "cost.penalty");
         assert_eq!(key(slip.penalty("terrain-clearance", &[0.5])), "cost.penalty_params");
-        assert_eq!(key(slip.penalty("terrain-clearance", &[0.0, 1.0])), "cost.penalty_params");
-        assert_eq!(key(slip.penalty("terrain-clearance", &[0.5, -1.0])), "cost.penalty_params");
-        assert_eq!(key(slip.penalty("terrain-clearance", &[f64::NAN, 1.0])), "cost.penalty_params");
+        assert_eq!(
+            key(slip.penalty("terrain-clearance", &[0.0, 1.0])),
+            "cost.penalty_params"
+        );
+        assert_eq!(
+            key(slip.penalty("terrain-clearance", &[0.5, -1.0])),
+            "cost.penalty_params"
+        );
+        assert_eq!(
+            key(slip.penalty("terrain-clearance", &[f64::NAN, 1.0])),
+            "cost.penalty_params"
+        );
     }
 }

@@ -11,7 +11,9 @@ fn build(model: &str, over: &[(&str, Value)]) -> Result<(), PresetError> {
 
 fn field(e: PresetError) -> String {
     match e {
-        PresetError::BadValue { key, .. } | PresetError::Dimension { key, .. } | PresetError::WrongType { key, .. } => key,
+        PresetError::BadValue { key, .. } | PresetError::Dimension { key, .. } | PresetError::WrongType { key, .. } => {
+            key
+        }
         other => panic!("{other:?}"),
     }
 }
@@ -37,9 +39,20 @@ fn wrong_penalties_are_refused_with_the_field() {
     assert_eq!(field(e), "cost.penalty");
     let e = build("slip", &[("cost.penalty_params", Value::List(vec![0.5]))]).unwrap_err();
     assert_eq!(field(e), "cost.penalty_params");
-    let e = build("slip", &[("cost.penalty_params", Value::List(vec![0.5, f64::INFINITY]))]).unwrap_err();
+    let e = build(
+        "slip",
+        &[("cost.penalty_params", Value::List(vec![0.5, f64::INFINITY]))],
+    )
+    .unwrap_err();
     assert_eq!(field(e), "cost.penalty_params");
-    let e = build("slip", &[("cost.penalty", text("none")), ("cost.penalty_params", Value::List(vec![1.0]))]).unwrap_err();
+    let e = build(
+        "slip",
+        &[
+            ("cost.penalty", text("none")),
+            ("cost.penalty_params", Value::List(vec![1.0])),
+        ],
+    )
+    .unwrap_err();
     assert_eq!(field(e), "cost.penalty_params");
     let e = build("slip", &[("cost.penalty", Value::Num(1.0))]).unwrap_err();
     assert_eq!(field(e), "cost.penalty");

@@ -197,7 +197,10 @@ async fn invalid_parameters_are_refused_with_the_field() {
         (p("bounds.min", Value::List(vec![1.0])), None),
         (p("server.warp", Value::Bool(true)), Some("server.warp")),
         // The cart-pendulum defines no extra running cost.
-        (p("cost.penalty", Value::Text("terrain-clearance".into())), Some("cost.penalty")),
+        (
+            p("cost.penalty", Value::Text("terrain-clearance".into())),
+            Some("cost.penalty"),
+        ),
     ] {
         let key = over[0].key.clone();
         let e = s

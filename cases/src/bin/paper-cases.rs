@@ -125,6 +125,24 @@ fn main() -> ExitCode {
         args.cases.clone()
     };
     wanted.dedup();
+    // Refuse overrides that do not apply before running anything (the sweeps
+    // would otherwise fail inside their worker threads).
+    for id in &wanted {
+        let probe = match id.as_str() {
+            "cp-740" => Some(case::ic_case(0, 0)),
+            "slip-random" => Some(case::slip_trial(0)),
+            "mass-1d" => None,
+            other => case(other),
+        };
+        if let Some(mut c) = probe {
+            c.overrides.extend(overrides.iter().cloned());
+            let built = c.try_setup().and_then(|s| s.entry.controller(&s.preset).map(|_| ()));
+            if let Err(e) = built {
+                eprintln!("{id}: {e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
     let mut rows = Vec::new();
     for id in &wanted {
         let row = if id == "cp-740" {
@@ -142,7 +160,13 @@ fn main() -> ExitCode {
             if !args.json {
                 eprintln!("running {id} ({:.0} s simulated)...", c.duration);
             }
-            let setup = c.setup();
+            let setup = match c.try_setup() {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("{id}: {e}");
+                    return ExitCode::from(2);
+                }
+            };
             let trace = match sac_cases::run_in_process(&setup) {
                 Ok(t) => t,
                 Err(e) => {
