@@ -49,7 +49,10 @@ pub type StateReference<const N: usize> = Arc<dyn Fn(f64, &Vector<N>) -> (Vector
 /// function of several, such as the SLIP body's clearance over the terrain
 /// under it (z − z_G(x)).
 #[derive(Clone)]
-pub struct Penalty<const N: usize>(pub Arc<dyn Fn(&Vector<N>) -> (f64, Vector<N>) + Send + Sync>);
+pub struct Penalty<const N: usize>(pub Arc<PenaltyFn<N>>);
+
+/// p(x) and D_x p(x).
+pub type PenaltyFn<const N: usize> = dyn Fn(&Vector<N>) -> (f64, Vector<N>) + Send + Sync;
 
 impl<const N: usize> fmt::Debug for Penalty<N> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
