@@ -639,7 +639,7 @@ mod tests {
     #[test]
     fn bad_penalties_are_refused_with_the_field() {
         let slip = stairs();
-        let key = |r: Result<Penalty<8>, PresetError>| match r.err().expect("must be refused") {
+        let key = |r: Result<Penalty<8>, PresetError>| match r.expect_err("must be refused") {
             PresetError::BadValue { key, .. } | PresetError::Dimension { key, .. } => key,
             other => panic!("{other:?}"),
         };
