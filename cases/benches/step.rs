@@ -14,18 +14,24 @@ use sac_cases::{case, run_in_process};
 use sac_core::{DynController, DynOutcome, StepStatus};
 use sac_models::Value;
 
-const CASES: [&str; 10] = [
-    "cp-10hz",
-    "cp-1khz",
-    "cp-740",
-    "pendubot",
-    "acrobot",
-    "diff-drive",
-    "ball-up",
-    "ball-down",
-    "slip",
-    "walker",
+/// (label, case, overrides): every case as it runs, plus the hybrid ones with
+/// the authors' line search (200 ms, four halvings) for comparison.
+const CASES: [(&str, &str, &[(&str, f64)]); 12] = [
+    ("cp-10hz", "cp-10hz", &[]),
+    ("cp-1khz", "cp-1khz", &[]),
+    ("cp-740", "cp-740", &[]),
+    ("pendubot", "pendubot", &[]),
+    ("acrobot", "acrobot", &[]),
+    ("diff-drive", "diff-drive", &[]),
+    ("ball-up", "ball-up", &[]),
+    ("ball-down", "ball-down", &[]),
+    ("slip", "slip", &[]),
+    ("slip-ls5", "slip", AUTHORS_SEARCH),
+    ("walker", "walker", &[]),
+    ("walker-ls5", "walker", AUTHORS_SEARCH),
 ];
+
+const AUTHORS_SEARCH: &[(&str, f64)] = &[("sac.dt_init", 0.2), ("sac.k_max", 4.0)];
 
 struct Replay {
     states: Vec<(f64, Vec<f64>, u16)>,
@@ -33,12 +39,14 @@ struct Replay {
     fresh: Box<dyn Fn() -> Box<dyn DynController>>,
 }
 
-fn replay(id: &str) -> Replay {
-    let c = if id == "cp-740" {
+fn replay(id: &str, extra: &[(&str, f64)]) -> Replay {
+    let mut c = if id == "cp-740" {
         case::ic_case(6, 20)
     } else {
         case(id).unwrap()
     };
+    c.overrides
+        .extend(extra.iter().map(|(k, v)| (k.to_string(), Value::Num(*v))));
     let trace = run_in_process(&c.setup()).unwrap();
     let states: Vec<(f64, Vec<f64>, u16)> = trace
         .steps
@@ -59,10 +67,10 @@ fn replay(id: &str) -> Replay {
 }
 
 fn benches(c: &mut Criterion) {
-    for id in CASES {
-        let mut r = replay(id);
+    for (label, id, extra) in CASES {
+        let mut r = replay(id, extra);
         let mut out = DynOutcome::default();
-        let mut g = c.benchmark_group(id);
+        let mut g = c.benchmark_group(label);
         let mut k = 0;
         g.bench_function("step", |b| {
             b.iter(|| {
@@ -107,9 +115,9 @@ fn main() {
         "\n{:<11} {:>12} {:>12} {:>8}",
         "model", "step us", "rollout us", "ratio"
     );
-    for id in CASES {
-        if let (Some(s), Some(r)) = (mean_ns(id, "step"), mean_ns(id, "rollout")) {
-            println!("{:<11} {:>12.2} {:>12.2} {:>8.2}", id, s * 1e-3, r * 1e-3, s / r);
+    for (label, _, _) in CASES {
+        if let (Some(s), Some(r)) = (mean_ns(label, "step"), mean_ns(label, "rollout")) {
+            println!("{:<11} {:>12.2} {:>12.2} {:>8.2}", label, s * 1e-3, r * 1e-3, s / r);
         }
     }
 }

@@ -645,7 +645,7 @@ pub fn cases() -> Vec<Case> {
             id: "walker",
             title: "V-C compliant bipedal walker (Geyer's double-spring model)",
             model: "walker",
-            preset: "paper",
+            preset: "walk",
             overrides: vec![],
             duration: 10.0,
             metric: Metric::default(),

@@ -107,6 +107,20 @@ fn ball_down_removes_the_bounce_with_the_hybrid_adjoint_and_stalls_with_the_smoo
 #[test]
 fn walker_walks_ten_seconds_at_the_goal_speed() {
     assert_passes("walker");
+    // The authors' own line search (200 ms, four halvings) walks as well.
+    let mut c = case("walker").unwrap();
+    c.preset = "paper";
+    let v = c.judge(&run_in_process(&c.setup()).unwrap());
+    assert!(v.pass, "walker, paper preset:\n{}", v.checks.join("\n"));
+}
+
+#[test]
+fn slip_passes_with_the_authors_line_search_too() {
+    let mut c = case("slip").unwrap();
+    c.overrides.push(("sac.dt_init".into(), Value::Num(0.2)));
+    c.overrides.push(("sac.k_max".into(), Value::Num(4.0)));
+    let v = c.judge(&run_in_process(&c.setup()).unwrap());
+    assert!(v.pass, "slip, 200 ms and four halvings:\n{}", v.checks.join("\n"));
 }
 
 #[test]

@@ -373,7 +373,7 @@ fn build_registry() -> Vec<ModelEntry> {
                     ),
                 ],
             ),
-            presets: || vec![walker::paper_preset()],
+            presets: || vec![walker::walk_preset(), walker::paper_preset()],
             controller: build::controller::<walker::Walker, 7, 2>,
             plant: build::plant::<walker::Walker, 7, 2>,
         },

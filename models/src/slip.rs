@@ -559,14 +559,22 @@ pub(crate) fn paper_preset() -> Preset {
 /// 250 rather than 70 (at 1.75 m the height error dominates the paper's Q and
 /// the gait settles at 0.55 m/s in flight for a 0.7 goal; 250 gives 0.65) and
 /// a terrain-clearance penalty 10⁴·max(0, 0.5 − (z − z_G))³ (without it the
-/// faster gait falls in 4 of 25 random trials: see [`clearance_penalty`]).
+/// faster gait falls in 8 of 25 random trials: see [`clearance_penalty`]).
+/// And a shorter line search, Δt_init = 50 ms with two halvings (50, 25,
+/// 12.5 ms) instead of the authors' 200 ms and four: the same shortest trial,
+/// at most one sample (10 ms) of an action is applied anyway, and 62% of the
+/// authors' searches tried all five durations and found nothing. Measured:
+/// the same climb (0.585/0.590 vs 0.585/0.589 m/s, 25/25 random trials, all
+/// six perturbed starts pass) for 0.8 of the compute.
 pub(crate) fn stairs_preset() -> Preset {
     let mut p = paper_preset();
     p.name = "stairs".into();
     p.description =
-        "Sec. V-C with the authors' 1.75 m height, no time search, velocity weight 250 and a terrain-clearance penalty"
+        "Sec. V-C with the authors' 1.75 m height, no time search, velocity weight 250, a terrain-clearance penalty, a three-trial line search"
             .into();
     p.sac.time_search = TimeSearch::Off;
+    p.sac.line_search.dt_init = 0.05;
+    p.sac.line_search.k_max = 2;
     p.q = vec![0.0, 250.0, 0.0, 250.0, 50.0, 0.0, 0.0, 0.0];
     p.penalty = Some(PenaltySpec {
         name: "terrain-clearance".into(),

@@ -408,3 +408,20 @@ pub(crate) fn paper_preset() -> Preset {
         plant_dt: 0.001,
     }
 }
+
+/// The default: [`paper_preset`] with a shorter line search, Δt_init = 50 ms
+/// and two halvings (50, 25, 12.5 ms) instead of 200 ms and four. The same
+/// shortest trial, so the same actions can be found; only one sample (10 ms)
+/// of an action is applied anyway, and 78% of the authors' searches tried all
+/// five durations and found nothing. Measured here: the same gait (1.090 vs
+/// 1.079 m/s, 49 vs 50 events, lowest body 0.892 vs 0.903 m) for 0.8 of the
+/// compute; at 10 ms prediction steps, 0.5 ms plant steps and T = 0.9 or
+/// 1.1 s both walk alike.
+pub(crate) fn walk_preset() -> Preset {
+    let mut p = paper_preset();
+    p.name = "walk".into();
+    p.description = "the authors' walker with a three-trial line search (50, 25, 12.5 ms)".into();
+    p.sac.line_search.dt_init = 0.05;
+    p.sac.line_search.k_max = 2;
+    p
+}
