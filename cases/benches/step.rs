@@ -16,7 +16,7 @@ use sac_models::Value;
 
 /// (label, case, overrides): every case as it runs, plus the hybrid ones with
 /// the authors' line search (200 ms, four halvings) for comparison.
-const CASES: [(&str, &str, &[(&str, f64)]); 12] = [
+const CASES: [(&str, &str, Overrides); 12] = [
     ("cp-10hz", "cp-10hz", &[]),
     ("cp-1khz", "cp-1khz", &[]),
     ("cp-740", "cp-740", &[]),
@@ -31,7 +31,10 @@ const CASES: [(&str, &str, &[(&str, f64)]); 12] = [
     ("walker-ls5", "walker", AUTHORS_SEARCH),
 ];
 
-const AUTHORS_SEARCH: &[(&str, f64)] = &[("sac.dt_init", 0.2), ("sac.k_max", 4.0)];
+/// Preset fields set on top of a case.
+type Overrides = &'static [(&'static str, f64)];
+
+const AUTHORS_SEARCH: Overrides = &[("sac.dt_init", 0.2), ("sac.k_max", 4.0)];
 
 struct Replay {
     states: Vec<(f64, Vec<f64>, u16)>,
