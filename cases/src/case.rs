@@ -528,6 +528,11 @@ fn metric(q: &[f64], r: &[f64]) -> Metric {
     }
 }
 
+/// Cases run to show that a printed setting does not reproduce here: their
+/// FAIL is reported but does not fail the run. slip-paper: the paper's 1.4 m
+/// height and time search, which fall (README, models/src/slip.rs).
+pub const DOES_NOT_REPRODUCE: &[&str] = &["slip-paper"];
+
 /// The single-run cases, in the order the report lists them.
 pub fn cases() -> Vec<Case> {
     vec![

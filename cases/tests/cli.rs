@@ -37,3 +37,12 @@ fn a_passing_case_exits_0_and_writes_its_table() {
     assert!(dir.join("ball-up.csv").exists() && dir.join("ball-up.svg").exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_printed_setting_known_not_to_reproduce_is_reported_without_failing_the_run() {
+    let out = paper_cases(&["--case", "slip-paper", "--case", "mass-1d", "--no-plots", "--no-csv"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("slip-paper") && text.contains("FAIL"), "{text}");
+    assert!(text.contains("known not to reproduce as printed"), "{text}");
+    assert_eq!(out.status.code(), Some(0), "{text}");
+}
