@@ -75,7 +75,7 @@ pub fn panels_over(path: &Path, title: &str, xlabel: &str, panels: &[(String, Ve
         let (x0, x1, y0, y1) = bounds(&series);
         let mut chart = ChartBuilder::on(&area)
             .margin(6)
-            .x_label_area_size(24)
+            .x_label_area_size(40)
             .y_label_area_size(70)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(|e| e.to_string())?;

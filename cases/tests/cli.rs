@@ -36,6 +36,15 @@ fn a_passing_case_exits_0_and_writes_its_table() {
     assert!(text.contains("1/1 cases pass"), "{text}");
     assert!(dir.join("ball-up.csv").exists() && dir.join("ball-up.svg").exists());
     std::fs::remove_dir_all(&dir).ok();
+    // Plots alone still get their directory.
+    let out = paper_cases(&["--case", "ball-up", "--no-csv", "--out", dir.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(0));
+    assert!(
+        dir.join("ball-up.svg").exists(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

@@ -143,6 +143,12 @@ fn main() -> ExitCode {
             }
         }
     }
+    if (!args.no_plots || !args.no_csv)
+        && let Err(e) = std::fs::create_dir_all(&args.out)
+    {
+        eprintln!("cannot create {}: {e}", args.out.display());
+        return ExitCode::FAILURE;
+    }
     let mut rows = Vec::new();
     for id in &wanted {
         let row = if id == "cp-740" {
