@@ -42,6 +42,8 @@ async fn every_case_passes_over_the_network_with_in_process_actions() {
         "ball-up",
         "ball-down-smooth",
         "walker",
+        // The default SLIP: its clearance penalty is resolved by the daemon.
+        "slip",
         "slip-random/3",
     ];
     for id in cases {
