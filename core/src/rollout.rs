@@ -390,8 +390,8 @@ where
 /// bracket is below `tol`, so the state reached is on (or just past) the guard
 /// and the reset sees a fired guard. Each new point is kept tol/2 inside the
 /// bracket, so once the estimate has converged the next evaluation closes the
-/// bracket instead of creeping toward it from one side (Illinois took 10–13
-/// evaluations per event here; this takes about half).
+/// bracket instead of creeping toward it from one side (evaluations per event,
+/// Illinois → this: slip 9.8 → 7.8, ball 9.5 → 6.9, walker 12.7 → 11.3).
 fn regula_falsi(f: impl Fn(f64) -> f64, mut a: f64, mut fa: f64, mut b: f64, mut fb: f64, tol: f64) -> f64 {
     let margin = 0.5 * tol;
     for _ in 0..200 {
