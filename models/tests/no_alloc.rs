@@ -57,6 +57,7 @@ fn steps_do_not_allocate() {
         ("bouncing-ball", "paper-up"),
         ("bouncing-ball", "paper-down"),
         ("slip", "stairs"),
+        ("walker", "walk"),
         ("walker", "paper"),
     ] {
         let (entry, p) = sac_models::resolve(model, Some(preset), &[]).unwrap();
