@@ -119,6 +119,7 @@ pub fn status_name(s: StepStatus) -> &'static str {
         StepStatus::NoImprovement => "no_improvement",
         StepStatus::NoDescent => "no_descent",
         StepStatus::Terminal => "terminal",
+        StepStatus::Timeout => "timeout",
     }
 }
 

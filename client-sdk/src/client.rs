@@ -310,7 +310,10 @@ impl Client {
 
     pub(crate) async fn control_at(&self, key: &str, owner: &str, req: &ControlRequest) -> Result<ControlReply> {
         let payload = sac_proto::encode(req, Format::Json);
-        self.query_first(key, Some(payload), Some(owner), QueryTarget::BestMatching, self.timeout)
+        let session_key = sac_proto::auth::SessionKey::from_hex(owner)
+            .map_err(|e| ClientError::Config(format!("owner capability: {e}")))?;
+        let tag = session_key.signer(key).tag(&payload);
+        self.query_first(key, Some(payload), Some(&tag), QueryTarget::BestMatching, self.timeout)
             .await?
             .ok_or_else(|| ClientError::timeout(format!("a reply on {key} (unknown session?)")))
     }
@@ -335,7 +338,7 @@ impl Client {
         &self,
         key: &str,
         payload: Option<Vec<u8>>,
-        attachment: Option<&str>,
+        attachment: Option<&[u8]>,
         target: QueryTarget,
         timeout: Duration,
     ) -> Result<zenoh::handlers::FifoChannelHandler<Reply>> {
@@ -349,7 +352,7 @@ impl Client {
             get = get.payload(p).encoding(Encoding::APPLICATION_JSON);
         }
         if let Some(a) = attachment {
-            get = get.attachment(a.as_bytes().to_vec());
+            get = get.attachment(a.to_vec());
         }
         get.await.map_err(|e| ClientError::zenoh(format!("get {key}"), e))
     }
@@ -362,7 +365,7 @@ impl Client {
         &self,
         key: &str,
         payload: Option<Vec<u8>>,
-        attachment: Option<&str>,
+        attachment: Option<&[u8]>,
         target: QueryTarget,
         timeout: Duration,
     ) -> Result<Option<T>> {

@@ -131,6 +131,13 @@ impl ConnectConfig {
         set(&mut c, "mode", &json(self.mode.as_str()))?;
         set(&mut c, "scouting/multicast/enabled", "false")?;
         set(&mut c, "transport/link/tx/lease", &self.lease_ms.to_string())?;
+        // Refuse (rather than reassemble) messages larger than SAC's largest
+        // reply; zenoh's default is 1 GiB.
+        set(
+            &mut c,
+            "transport/link/rx/max_message_size",
+            &sac_proto::ZENOH_RX_LIMIT_CLIENT.to_string(),
+        )?;
         if !file || !self.endpoints.is_empty() {
             set(&mut c, "connect/endpoints", &json(&self.endpoints))?;
         }

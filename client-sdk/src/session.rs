@@ -4,6 +4,7 @@
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use sac_proto::auth::{SessionKey, Signer};
 use sac_proto::{
     ActionMsg, ControlRequest, ErrorCode, ErrorReply, Format, Param, Percentiles, ServerStatus, SessionInfo,
     SessionStatus, StateMsg, keys,
@@ -23,6 +24,11 @@ const CHANNEL_CAPACITY: usize = 1024;
 
 /// How many round-trip latencies [`Session::latency_stats`] summarises.
 pub const LATENCY_WINDOW: usize = 4096;
+
+/// Whether a sample carries `sig`'s tag of its payload.
+fn tagged(sig: &Signer, s: &Sample) -> bool {
+    sig.verify(&s.payload().to_bytes(), s.attachment().map(|a| a.to_bytes()).as_deref())
+}
 
 /// What [`Session::next_event`] received.
 #[derive(Clone, Debug, PartialEq)]
@@ -60,10 +66,14 @@ pub struct Session {
     alive: Subscriber<FifoChannelHandler<Sample>>,
     /// Reused state message, so publishing allocates only the payload.
     scratch: Mutex<StateMsg>,
-    /// The owner capability, attached to every state and control request.
-    owner: zenoh::bytes::ZBytes,
+    /// Tags states; checks the server's actions and errors (the session key
+    /// is the owner's capability, `SessionInfo::owner`).
+    state_sig: Signer,
+    action_sig: Signer,
+    error_sig: Signer,
     gone: bool,
     error_samples: u64,
+    forged: u64,
     latency: LatencyRing,
     /// What created it, with every later update appended: what a failover
     /// re-creates.
@@ -102,9 +112,12 @@ impl Session {
             .declare_keyexpr(k.state.clone())
             .await
             .map_err(|e| ClientError::zenoh(format!("declare key expression {}", k.state), e))?;
+        // Droppable: states are newest-wins anyway, and a blocking put would
+        // stall this plant (and, through its links, others) behind any
+        // subscriber that stopped reading.
         let publisher = z
             .declare_publisher(state_key)
-            .congestion_control(CongestionControl::Block)
+            .congestion_control(CongestionControl::Drop)
             .priority(Priority::RealTime)
             // Not express: an idle link sends at once anyway, and under load
             // zenoh batches states instead of one write per state.
@@ -134,10 +147,14 @@ impl Session {
             x: Vec::with_capacity(info.nx as usize),
             q: 0,
         });
-        let owner = zenoh::bytes::ZBytes::from(info.owner.as_bytes().to_vec());
+        let key = SessionKey::from_hex(&info.owner)
+            .map_err(|e| ClientError::Config(format!("the server's session key: {e}")))?;
         Ok(Session {
             client,
-            owner,
+            state_sig: key.signer(&k.state),
+            action_sig: key.signer(&k.action),
+            error_sig: key.signer(&k.error),
+            forged: 0,
             info,
             publisher,
             state_format,
@@ -191,6 +208,7 @@ impl Session {
                         let old = std::mem::replace(self, fresh);
                         self.latency = old.latency.clone();
                         self.error_samples = old.error_samples;
+                        self.forged = old.forged;
                         self.failovers = old.failovers + 1;
                         tracing::info!(from = %gone, to = %self.info.server, session = %self.info.session, "failed over");
                         // The old server is gone: only the local declarations remain.
@@ -245,10 +263,17 @@ impl Session {
         self.error_samples
     }
 
+    /// Action and error samples dropped because they did not carry the
+    /// server's tag under this session's key: someone else published them
+    /// (or an older server without this session's key, e.g. one restarted).
+    pub fn forged_samples(&self) -> u64 {
+        self.forged
+    }
+
     /// Puts one state: `seq` (strictly increasing), plant time `t`, state `x`
     /// (`nx` entries), location `q` (0 for smooth models).
     ///
-    /// Sent in bincode (`application/x-sac-bincode;v1`), or JSON if the
+    /// Sent in bincode (`application/x-sac-bincode;v2`), or JSON if the
     /// session was created with [`Format::Json`].
     pub async fn publish(&self, seq: u64, t: f64, x: &[f64], q: u16) -> Result<()> {
         let payload = {
@@ -260,10 +285,11 @@ impl Session {
             s.q = q;
             sac_proto::encode(&*s, self.state_format)
         };
+        let tag = self.state_sig.tag(&payload);
         self.publisher
             .put(payload)
             .encoding(self.state_encoding.clone())
-            .attachment(self.owner.clone())
+            .attachment(tag.to_vec())
             .await
             .map_err(|e| ClientError::zenoh(format!("put on {}", self.info.keys.state), e))
     }
@@ -299,9 +325,14 @@ impl Session {
         }
         loop {
             if self.gone {
-                return match self.actions.try_recv() {
-                    Ok(Some(s)) => Ok(Event::Action(self.decode_action(&s)?)),
-                    _ => Ok(Event::ServerGone),
+                return loop {
+                    match self.actions.try_recv() {
+                        Ok(Some(s)) if tagged(&self.action_sig, &s) => {
+                            break Ok(Event::Action(self.decode_action(&s)?));
+                        }
+                        Ok(Some(_)) => self.forged += 1,
+                        _ => break Ok(Event::ServerGone),
+                    }
                 };
             }
             let raw = tokio::select! {
@@ -312,6 +343,8 @@ impl Session {
             }
             .map_err(|_| ClientError::Closed)?;
             match raw {
+                Raw::Action(s) if !tagged(&self.action_sig, &s) => self.dropped(&s),
+                Raw::Error(s) if !tagged(&self.error_sig, &s) => self.dropped(&s),
                 Raw::Action(s) => return Ok(Event::Action(self.decode_action(&s)?)),
                 Raw::Error(s) => {
                     self.error_samples += 1;
@@ -329,6 +362,11 @@ impl Session {
                 Raw::Alive(_) => {}
             }
         }
+    }
+
+    fn dropped(&mut self, s: &Sample) {
+        self.forged += 1;
+        tracing::debug!(session = %self.info.session, key = %s.key_expr(), "dropped a sample without the server's tag");
     }
 
     fn decode_action(&self, s: &Sample) -> Result<ActionMsg> {
@@ -552,6 +590,7 @@ mod wire_tests {
     use sac_proto::{ActionStatus, ErrorCode, SessionKeys};
 
     const SERVER: &str = "srv-test";
+    const KEY: &str = "0123456789abcdef0123456789abcdef0123456789abcdef0123456789abcdef";
     const SESSION: &str = "s-test";
 
     struct Rig {
@@ -606,7 +645,7 @@ mod wire_tests {
             lease_ms: 1000,
             action_format: Format::Bincode,
             keys: SessionKeys::new(&ns, SESSION),
-            owner: "0123456789abcdef0123456789abcdef".into(),
+            owner: KEY.into(),
         };
         let session = Session::open(client.clone(), info, state_format, SessionRequest::new("m"))
             .await
@@ -650,20 +689,29 @@ mod wire_tests {
     }
 
     impl Rig {
-        async fn put_action(&self, a: &ActionMsg, f: Format) {
+        /// Puts as the server would: tagged under the session key.
+        async fn put_tagged(&self, key: String, payload: Vec<u8>, enc: &str) {
+            let tag = SessionKey::from_hex(KEY).unwrap().signer(&key).tag(&payload);
             self.net
-                .put(keys::action(&self.ns, SESSION), sac_proto::encode(a, f))
-                .encoding(f.encoding())
+                .put(key, payload)
+                .encoding(enc.to_string())
+                .attachment(tag.to_vec())
                 .await
                 .unwrap();
         }
 
+        async fn put_action(&self, a: &ActionMsg, f: Format) {
+            self.put_tagged(keys::action(&self.ns, SESSION), sac_proto::encode(a, f), f.encoding())
+                .await;
+        }
+
         async fn put_error(&self, e: &ErrorReply) {
-            self.net
-                .put(keys::error(&self.ns, SESSION), sac_proto::encode(e, Format::Json))
-                .encoding(Encoding::APPLICATION_JSON)
-                .await
-                .unwrap();
+            self.put_tagged(
+                keys::error(&self.ns, SESSION),
+                sac_proto::encode(e, Format::Json),
+                sac_proto::JSON_ENCODING,
+            )
+            .await;
         }
     }
 
@@ -777,17 +825,34 @@ mod wire_tests {
 
         // A malformed action is a decode error, not a hang.
         let (rig, mut s) = bounded(setup(Format::Bincode)).await;
+        // Untagged samples (a forger's) are dropped and counted, never decoded.
         rig.net
-            .put(keys::action(&rig.ns, SESSION), vec![1u8, 2, 3])
+            .put(keys::action(&rig.ns, SESSION), sac_proto::encode(&action(99), Format::Bincode))
             .encoding(sac_proto::BINCODE_ENCODING)
             .await
             .unwrap();
-        assert!(matches!(bounded(s.next_event()).await, Err(ClientError::Decode(_))));
         rig.net
-            .put(keys::action(&rig.ns, SESSION), vec![1u8, 2, 3])
-            .encoding("application/x-sac-bincode;v2")
+            .put(
+                keys::error(&rig.ns, SESSION),
+                sac_proto::encode(&ErrorReply::new(ErrorCode::UnknownSession, "forged"), Format::Json),
+            )
+            .encoding(sac_proto::JSON_ENCODING)
+            .attachment(vec![0u8; 16])
             .await
             .unwrap();
+        // Nothing authentic arrives: the wait times out, both were dropped.
+        assert!(
+            tokio::time::timeout(Duration::from_millis(700), s.next_event())
+                .await
+                .is_err()
+        );
+        assert_eq!(s.forged_samples(), 2);
+        assert!(!s.is_server_gone(), "a forged unknown_session must not end the session");
+        rig.put_tagged(keys::action(&rig.ns, SESSION), vec![1u8, 2, 3], sac_proto::BINCODE_ENCODING)
+            .await;
+        assert!(matches!(bounded(s.next_event()).await, Err(ClientError::Decode(_))));
+        rig.put_tagged(keys::action(&rig.ns, SESSION), vec![1u8, 2, 3], "application/x-sac-bincode;v1")
+            .await;
         assert!(matches!(
             bounded(s.next_event()).await,
             Err(ClientError::Decode(sac_proto::DecodeError::UnsupportedVersion(_)))

@@ -12,17 +12,20 @@
 
 use crate::config::AdjointKind;
 use crate::cost::Cost;
+use crate::deadline::{ADJOINT_CHECK, Deadline, Halt};
 use crate::error::SacError;
 use crate::model::{Matrix, Model, Vector};
 use crate::rollout::{NO_EVENT, Node};
 
-/// Fills `rho` on every node of `nodes`, backward from the terminal condition.
+/// Fills `rho` on every node of `nodes`, backward from the terminal condition,
+/// asking `deadline` every [`ADJOINT_CHECK`] nodes.
 pub(crate) fn integrate<P, const N: usize, const M: usize>(
     model: &P,
     cost: &Cost<N, M>,
     kind: AdjointKind,
     nodes: &mut [Node<N, M>],
-) -> Result<(), SacError>
+    deadline: &dyn Deadline,
+) -> Result<(), Halt>
 where
     P: Model<N, M>,
 {
@@ -30,6 +33,9 @@ where
     let tf = nodes[last].t;
     nodes[last].rho = cost.terminal_gradient(tf, &nodes[last].x);
     for i in (0..last).rev() {
+        if (last - i) % ADJOINT_CHECK == 0 && deadline.passed() {
+            return Err(Halt::Deadline);
+        }
         let (a, b) = (nodes[i], nodes[i + 1]);
         if a.event != NO_EVENT {
             nodes[i].rho = match kind {
@@ -68,7 +74,7 @@ where
     if nodes[0].rho.iter().all(|v| v.is_finite()) {
         Ok(())
     } else {
-        Err(SacError::Diverged { t: nodes[0].t })
+        Err(SacError::Diverged { t: nodes[0].t }.into())
     }
 }
 

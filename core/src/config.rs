@@ -6,6 +6,7 @@
 
 use crate::error::ConfigError;
 use crate::model::{Matrix, Vector};
+use crate::work::{self, Work};
 
 /// How α_d, the desired mode insertion gradient, is chosen each step.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -127,13 +128,25 @@ pub struct SacConfig {
 }
 
 impl SacConfig {
-    /// Nodes a prediction can need on its uniform grid, plus one.
-    pub(crate) fn grid_nodes(&self) -> usize {
-        (self.horizon / self.dt).ceil() as usize + 1
+    /// The buffer sizes and the bound on one step's work of this configuration
+    /// (without the model's sizes, so `memory_bytes` is 0: see
+    /// [`crate::Sac::work`]). Meaningful once [`SacConfig::validate`] passed.
+    pub fn work(&self) -> Work {
+        let nodes = work::layout(self).nodes;
+        Work {
+            nodes,
+            rollouts_per_step: work::rollouts_per_step(self, nodes),
+            memory_bytes: 0,
+        }
     }
 
     /// Checks every field; `Ok` means a controller built with it cannot fail for
-    /// a parameter reason.
+    /// a parameter reason, its buffers are within the caps of this module and
+    /// one step's work within [`MAX_STEP_WORK`].
+    ///
+    /// Every size is computed in `f64` and compared with its cap before it is
+    /// cast, so extreme values (1e300, 1e-300, subnormals) are refused rather
+    /// than wrapped.
     pub fn validate(&self) -> Result<(), ConfigError> {
         finite_positive("horizon", self.horizon)?;
         finite_positive("dt", self.dt)?;
@@ -160,11 +173,24 @@ impl SacConfig {
                 expected: "t_calc < horizon",
             });
         }
-        if self.grid_nodes() > MAX_GRID_NODES {
+        // NaN-proof: the ratio of two finite positives is positive or +inf.
+        if !(work::grid_nodes_f64(self) <= MAX_GRID_NODES as f64) {
             return Err(ConfigError::OutOfRange {
                 field: "dt",
                 value: self.dt,
-                expected: "horizon / dt <= 100000 prediction steps",
+                expected: "horizon / dt <= 99999 prediction steps (100000 nodes)",
+            });
+        }
+        if !resolves(self.horizon, self.dt.min(self.sample_time)) {
+            return Err(ConfigError::OutOfRange {
+                field: if self.dt <= self.sample_time {
+                    "dt"
+                } else {
+                    "sample_time"
+                },
+                value: self.dt.min(self.sample_time),
+                expected: "dt and sample_time >= 2.2e-13 * (1 + horizon) s \
+                           (finer steps are below the resolution of f64 times)",
             });
         }
         match self.alpha {
@@ -176,6 +202,7 @@ impl SacConfig {
         }
         let ls = &self.line_search;
         finite_positive("dt_init", ls.dt_init)?;
+
         finite("omega", ls.omega)?;
         if !(ls.omega > 0.0 && ls.omega < 1.0) {
             return Err(ConfigError::OutOfRange {
@@ -207,19 +234,80 @@ impl SacConfig {
                 expected: "dj_min_frac <= 0",
             });
         }
-        if self.max_events == 0 || self.max_events > 10_000 {
+        if self.max_events == 0 || self.max_events > MAX_EVENTS {
             return Err(ConfigError::OutOfRange {
                 field: "max_events",
                 value: self.max_events as f64,
                 expected: "1 <= max_events <= 10000",
             });
         }
+        // Checked last: it needs every other size in range.
+        if !(work::schedule_f64(self) <= MAX_SCHEDULE as f64) {
+            return Err(ConfigError::OutOfRange {
+                field: "sample_time",
+                value: self.sample_time,
+                expected: "(horizon + dt_init + t_calc + sample_time) / sample_time <= 4092 samples",
+            });
+        }
+        let w = self.work();
+        if !(w.nodes as f64 * w.rollouts_per_step <= MAX_STEP_WORK as f64) {
+            return Err(ConfigError::OutOfRange {
+                field: "k_max",
+                value: f64::from(ls.k_max),
+                expected: "prediction nodes * (k_max + 5) <= 4000000 node evaluations per step \
+                           (lower k_max, horizon / dt or max_events)",
+            });
+        }
         Ok(())
     }
 }
 
-/// Upper bound on prediction steps, so a typo in `dt` cannot ask for gigabytes.
+/// Most nodes on a prediction's uniform grid (⌈T/dt⌉ + 1), so a typo in `dt`
+/// cannot ask for gigabytes.
 pub const MAX_GRID_NODES: usize = 100_000;
+
+/// Most schedule entries a controller keeps alive:
+/// ⌈(T + Δt_init + t_calc + t_s) / t_s⌉ + 4 ≤ this, i.e. at most 4092 samples
+/// per horizon. Beyond it the schedule would drop entries that still apply.
+pub const MAX_SCHEDULE: usize = 4096;
+
+/// Most barrier terms in a cost (each is evaluated at every RK4 stage, so
+/// they multiply the cost of a node).
+pub const MAX_BARRIERS: usize = 64;
+
+/// Most samples of a sampled reference (`Reference::Samples`), which the
+/// controller keeps on its heap.
+pub const MAX_REFERENCE_SAMPLES: usize = 100_000;
+
+/// Most events (guard crossings) a prediction may contain (`max_events`).
+pub const MAX_EVENTS: usize = 10_000;
+
+/// Most nodes one prediction can have under the caps above: the grid, two
+/// breaks per schedule entry plus 12, and two nodes per event plus 4.
+pub const MAX_PREDICTION_NODES: usize = MAX_GRID_NODES + 2 * MAX_SCHEDULE + 12 + 2 * MAX_EVENTS + 4;
+
+/// Most node evaluations one step may cost: [`Work::nodes`] ×
+/// [`Work::rollouts_per_step`] (about k_max + 5 predictions) must not exceed
+/// it. Four million nodes are 0.3 to 2 s of one core for the registry's models
+/// (0.07 to 0.5 µs a node): a sanity bound that keeps a step finite; a
+/// server's admission control, from a measured time per node, is the real limit.
+pub const MAX_STEP_WORK: usize = 4_000_000;
+
+/// A step refuses a plant time t₀ when the floating-point spacing there is no
+/// longer small against its time steps:
+/// ε·(1 + |t₀| + T) > `TIME_RESOLUTION` · min(dt, t_s) gives
+/// [`crate::SacError::TimeResolution`]. The controller's time tolerance is
+/// 4ε·(1 + |t|) (a few units in the last place), so it then stays below 0.4 %
+/// of the smallest step. With 1e-3, UNIX time (t ≈ 1.8e9 s, ε·t ≈ 4e-7 s) works
+/// down to 0.4 ms steps; t ≈ 1e15 s never does. At t₀ = 0 the same rule asks
+/// min(dt, t_s) ≥ 2.2e-13·(1 + T) s, which [`SacConfig::validate`] checks.
+pub const TIME_RESOLUTION: f64 = 1e-3;
+
+/// Whether times up to `t_max` in magnitude resolve steps of `step` seconds
+/// (see [`TIME_RESOLUTION`]).
+pub(crate) fn resolves(t_max: f64, step: f64) -> bool {
+    f64::EPSILON * (1.0 + t_max) <= TIME_RESOLUTION * step
+}
 
 /// Box bounds u_min ≤ u ≤ u_max on the control.
 #[derive(Clone, Copy, Debug, PartialEq)]

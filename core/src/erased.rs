@@ -5,12 +5,14 @@
 //! dimensions once and then forward to the typed code; [`DynOutcome`] is reused
 //! across steps so the erased step does not allocate either.
 
+use crate::deadline::{Deadline, NoDeadline};
 use crate::error::{ConfigError, SacError};
 use crate::model::{Location, Model, Vector};
 use crate::plant::{ControlSource, Plant};
 use crate::rollout::RolloutEnd;
 use crate::sac::{Action, Sac, StepStatus};
 use crate::schedule::Scheduled;
+use crate::work::Work;
 
 /// An action with a run-time-sized control.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -99,7 +101,22 @@ pub trait DynController: Send {
     /// Changes t_calc between steps without rebuilding (0 ≤ t_calc < T).
     fn set_t_calc(&mut self, t_calc: f64) -> Result<(), ConfigError>;
     /// One step of Algorithm 1; `out` is overwritten.
-    fn step(&mut self, t0: f64, x0: &[f64], q0: Location, out: &mut DynOutcome) -> Result<(), SacError>;
+    fn step(&mut self, t0: f64, x0: &[f64], q0: Location, out: &mut DynOutcome) -> Result<(), SacError> {
+        self.step_until(t0, x0, q0, out, &NoDeadline)
+    }
+    /// One step that gives up once `deadline` has passed ([`Sac::step_until`]):
+    /// then `out.status` is [`StepStatus::Timeout`] and the schedule is unchanged.
+    fn step_until(
+        &mut self,
+        t0: f64,
+        x0: &[f64],
+        q0: Location,
+        out: &mut DynOutcome,
+        deadline: &dyn Deadline,
+    ) -> Result<(), SacError>;
+    /// What the controller costs: prediction capacity, a bound on one step's
+    /// work in prediction-equivalents, and its heap ([`Work`]).
+    fn work(&self) -> Work;
     /// The bare nominal prediction, returning J₁,init.
     fn predict(&mut self, t0: f64, x0: &[f64], q0: Location) -> Result<f64, SacError>;
     /// The scheduled control at `t` (zero where nothing is scheduled).
@@ -142,9 +159,16 @@ where
     fn set_t_calc(&mut self, t_calc: f64) -> Result<(), ConfigError> {
         Sac::set_t_calc(self, t_calc)
     }
-    fn step(&mut self, t0: f64, x0: &[f64], q0: Location, out: &mut DynOutcome) -> Result<(), SacError> {
+    fn step_until(
+        &mut self,
+        t0: f64,
+        x0: &[f64],
+        q0: Location,
+        out: &mut DynOutcome,
+        deadline: &dyn Deadline,
+    ) -> Result<(), SacError> {
         let x = to_vector::<N>(x0)?;
-        let o = self.step_at(t0, &x, q0)?;
+        let o = Sac::step_until(self, t0, &x, q0, deadline)?;
         out.status = o.status;
         out.has_applied = o.applied.is_some();
         if let Some(a) = &o.applied {
@@ -161,6 +185,9 @@ where
         out.iterations = o.iterations;
         out.prediction = o.prediction;
         Ok(())
+    }
+    fn work(&self) -> Work {
+        Sac::work(self)
     }
     fn predict(&mut self, t0: f64, x0: &[f64], q0: Location) -> Result<f64, SacError> {
         let x = to_vector::<N>(x0)?;

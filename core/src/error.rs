@@ -119,6 +119,22 @@ pub enum SacError {
     /// A location the model does not have.
     #[error("location {0} does not exist in this model")]
     UnknownLocation(Location),
+    /// The plant time is so large that its floating-point spacing is no longer
+    /// small against the controller's time steps (see
+    /// [`crate::config::TIME_RESOLUTION`]): node times, windows and tolerances
+    /// would round by a visible fraction of a step.
+    #[error(
+        "state time t = {t} s is too large for time steps of {dt} s: the spacing of f64 near t \
+         (about {spacing:e} s) must stay below 1e-3 of a step; send times from a recent epoch \
+         (e.g. seconds since the session started)",
+        spacing = f64::EPSILON * t.abs()
+    )]
+    TimeResolution {
+        /// The refused time.
+        t: f64,
+        /// The smallest time step it was checked against: min(dt, sample_time).
+        dt: f64,
+    },
     /// The prediction or its adjoint went non-finite: the model blew up from this state.
     #[error("prediction diverged near t = {t}")]
     Diverged {

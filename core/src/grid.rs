@@ -13,7 +13,9 @@ const SNAP: f64 = 0.25;
 pub(crate) fn fill_plan(out: &mut Vec<f64>, t0: f64, h: f64, start: f64, end: f64, breaks: &[f64]) {
     out.clear();
     out.push(start);
-    let tiny = 1e-12 * (1.0 + end.abs().max(start.abs()));
+    // A few units in the last place of the plan's times (not a fixed fraction
+    // of |t|, which at UNIX times would exceed a step).
+    let tiny = crate::sac::time_tol(end.abs().max(start.abs()));
     let snap = SNAP * h;
     let mut bi = breaks.partition_point(|&b| b <= start + tiny);
     let mut k = ((start - t0) / h).floor() as i64 + 1;

@@ -28,8 +28,14 @@
 //! serde or wall-clock time. Time is the plant's and is always an argument.
 //! After construction a step allocates nothing: every buffer lives in the
 //! controller's workspace, sized from T/dt, the schedule capacity and the event
-//! budget. Sizes are static (const generics); [`erased`] is the only place that
-//! handles run-time sizes, for the model registry.
+//! budget, every one computed in `f64` and checked against a cap of [`config`]
+//! before it becomes a size. Sizes are static (const generics); [`erased`] is
+//! the only place that handles run-time sizes, for the model registry.
+//!
+//! A step is bounded: [`SacConfig::validate`] caps its work
+//! ([`config::MAX_STEP_WORK`]), [`Sac::step_until`] stops at a caller's
+//! [`Deadline`] (the crate reads no clock), and a plant time too large for its
+//! time steps is refused ([`SacError::TimeResolution`]).
 //!
 //! ## Layout
 //!
@@ -37,6 +43,8 @@
 //! - [`cost`]: the tracking cost, its reference and barrier weights.
 //! - [`config`]: SAC's parameters and their validation.
 //! - [`sac`]: the controller and one step of Algorithm 1.
+//! - [`deadline`]: how a caller interrupts a step ([`Sac::step_until`]).
+//! - [`work`]: buffer sizes and a bound on one step's work ([`Work`]).
 //! - [`rollout`], [`adjoint`], [`saturation`], [`schedule`]: its parts.
 //! - [`terminal`], [`lqr`]: the linear-feedback catch near the goal.
 //! - [`plant`]: simulating the controlled system itself.
@@ -48,6 +56,7 @@
 pub mod adjoint;
 pub mod config;
 pub mod cost;
+pub mod deadline;
 pub mod erased;
 pub mod error;
 mod grid;
@@ -60,9 +69,11 @@ pub mod saturation;
 pub mod schedule;
 pub mod terminal;
 pub mod variation;
+pub mod work;
 
 pub use config::{AdjointKind, Alpha, ApplyWindow, Bounds, LineSearch, SacConfig, Saturation, TimeSearch};
 pub use cost::{Barrier, Cost, Penalty, Reference};
+pub use deadline::{Deadline, NoDeadline};
 pub use erased::{DynAction, DynController, DynOutcome, DynPlant, DynScheduled, ScheduleOf};
 pub use error::{ConfigError, SacError};
 pub use model::{Location, Matrix, Model, Vector, wrap_angle};
@@ -71,3 +82,4 @@ pub use rollout::{Node, RolloutEnd};
 pub use sac::{Action, Problem, Sac, StepOutcome, StepStatus};
 pub use schedule::{Schedule, Scheduled};
 pub use terminal::TerminalController;
+pub use work::Work;

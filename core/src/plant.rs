@@ -6,6 +6,7 @@
 //! with the paper's weights is J_pend of eq. 19.
 
 use crate::cost::Cost;
+use crate::deadline::NoDeadline;
 use crate::error::SacError;
 use crate::grid::{fill_plan, sort_breaks};
 use crate::model::{Location, Model, Vector};
@@ -141,7 +142,9 @@ impl<P: Model<N, M>, const N: usize, const M: usize> Plant<P, N, M> {
             ctl,
             opts,
             &mut self.nodes,
-        )?;
+            &NoDeadline,
+        );
+        let end = crate::deadline::unbounded(end)?;
         let last = self.nodes[self.nodes.len() - 1];
         self.t = t_end;
         self.x = last.x;

@@ -7,6 +7,7 @@
 //! (eq. 8) needs no extra model call.
 
 use crate::cost::Cost;
+use crate::deadline::{Deadline, Halt, ROLLOUT_CHECK};
 use crate::error::SacError;
 use crate::model::{Location, Matrix, Model, Vector};
 
@@ -98,6 +99,9 @@ pub(crate) struct Options {
 
 /// Runs `model` over the nodes of `plan` from `start`, applying `control(t_mid)`
 /// on each planned step, and appends the nodes to `out` (which is cleared).
+/// Every [`ROLLOUT_CHECK`] planned steps it asks `deadline`, and stops with
+/// [`Halt::Deadline`] once it has passed (`out` then holds a partial prediction).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn rollout<P, const N: usize, const M: usize>(
     model: &P,
     cost: &Cost<N, M>,
@@ -106,7 +110,8 @@ pub(crate) fn rollout<P, const N: usize, const M: usize>(
     control: impl Fn(f64) -> Vector<M>,
     opts: Options,
     out: &mut Vec<Node<N, M>>,
-) -> Result<RolloutEnd, SacError>
+    deadline: &dyn Deadline,
+) -> Result<RolloutEnd, Halt>
 where
     P: Model<N, M>,
 {
@@ -135,6 +140,10 @@ where
     let mut just_reset = false;
     let mut carried = Carried::default();
     for i in 0..last {
+        if i % ROLLOUT_CHECK == ROLLOUT_CHECK - 1 && deadline.passed() {
+            out.push(node);
+            return Err(Halt::Deadline);
+        }
         let b = plan[i + 1];
         let u = node.u;
         loop {
@@ -188,7 +197,7 @@ where
             }
             just_reset = false;
             if !x1.iter().all(|v| v.is_finite()) || !c1.is_finite() {
-                return Err(SacError::Diverged { t: b });
+                return Err(SacError::Diverged { t: b }.into());
             }
             // The values at x1 were taken at node.t + hstep: carry them only if
             // that is b to the bit (a time-varying guard would differ otherwise).
@@ -521,7 +530,18 @@ mod tests {
             cost: 0.0,
         };
         let mut out = Vec::new();
-        let end = rollout(model, &cost, &plan, start, |_| Vector::<1>::zeros(), opts, &mut out).unwrap();
+        let none = crate::deadline::NoDeadline;
+        let end = rollout(
+            model,
+            &cost,
+            &plan,
+            start,
+            |_| Vector::<1>::zeros(),
+            opts,
+            &mut out,
+            &none,
+        )
+        .unwrap();
         (end, out)
     }
 

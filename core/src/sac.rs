@@ -3,6 +3,7 @@
 use crate::adjoint;
 use crate::config::{ApplyWindow, Bounds, SacConfig, TimeSearch};
 use crate::cost::{Cost, Reference};
+use crate::deadline::{Deadline, Halt, NoDeadline, SCAN_CHECK, unbounded};
 use crate::error::{ConfigError, SacError};
 use crate::grid::{fill_plan, sort_breaks};
 use crate::model::{Location, Matrix, Model, Vector};
@@ -10,6 +11,7 @@ use crate::rollout::{self, NO_EVENT, Node, Options, RolloutEnd, Start};
 use crate::saturation::saturate;
 use crate::schedule::Schedule;
 use crate::terminal::TerminalController;
+use crate::work::{self, Work};
 
 /// What the controller controls: the model, the cost, the bounds and an optional
 /// terminal controller.
@@ -41,6 +43,13 @@ impl<P, const N: usize, const M: usize> Problem<P, N, M> {
         if c.r.cholesky().is_none() {
             return Err(ConfigError::RNotPositiveDefinite);
         }
+        if c.barriers.len() > crate::config::MAX_BARRIERS {
+            return Err(ConfigError::OutOfRange {
+                field: "barriers",
+                value: c.barriers.len() as f64,
+                expected: "at most 64 barrier terms (each is evaluated at every RK4 stage)",
+            });
+        }
         for (i, b) in c.barriers.iter().enumerate() {
             if b.index >= N || b.of_state >= N {
                 return Err(ConfigError::BadBarrier {
@@ -68,6 +77,13 @@ impl<P, const N: usize, const M: usize> Problem<P, N, M> {
                 }
             }
             Reference::Samples(s) => {
+                if s.len() > crate::config::MAX_REFERENCE_SAMPLES {
+                    return Err(ConfigError::OutOfRange {
+                        field: "reference.samples",
+                        value: s.len() as f64,
+                        expected: "at most 100000 reference samples",
+                    });
+                }
                 let ok = !s.is_empty()
                     && s.windows(2).all(|w| w[1].0 > w[0].0)
                     && s.iter().all(|(t, x)| t.is_finite() && x.iter().all(|v| v.is_finite()));
@@ -143,10 +159,16 @@ pub enum StepStatus {
     NoDescent,
     /// The terminal controller is engaged and produced the action.
     Terminal,
+    /// The step's deadline passed before it finished ([`Sac::step_until`]):
+    /// nothing was committed and the schedule is unchanged, so a plant keeps
+    /// applying what it already has. `j_init` is NaN if the nominal prediction
+    /// itself was interrupted.
+    Timeout,
 }
 
 impl StepStatus {
-    /// Whether this step put a new action in the schedule.
+    /// Whether this step put a new action in the schedule (never for
+    /// [`StepStatus::Timeout`]).
     pub fn applied(self) -> bool {
         matches!(self, StepStatus::Applied | StepStatus::Terminal)
     }
@@ -203,30 +225,36 @@ struct Workspace<const N: usize, const M: usize> {
 }
 
 impl<const N: usize, const M: usize> Workspace<N, M> {
-    fn new(config: &SacConfig, schedule_cap: usize) -> Self {
-        let breaks = 2 * schedule_cap + 8;
-        let plan = config.grid_nodes() + breaks + 4;
-        let nodes = plan + 2 * config.max_events + 4;
+    /// Buffers for a validated configuration (sizes from [`work::layout`],
+    /// within the caps of [`crate::config`]).
+    fn new(config: &SacConfig, layout: &work::Layout) -> Self {
         let wait = match config.time_search {
-            TimeSearch::On { beta, .. } => (0..config.grid_nodes() + 2)
-                .map(|k| (k as f64 * config.dt).powf(beta))
-                .collect(),
+            TimeSearch::On { beta, .. } => (0..layout.wait).map(|k| (k as f64 * config.dt).powf(beta)).collect(),
             TimeSearch::Off => Vec::new(),
         };
         Workspace {
             wait,
-            nominal: Vec::with_capacity(nodes),
-            trial: Vec::with_capacity(nodes),
-            plan: Vec::with_capacity(plan),
-            breaks: Vec::with_capacity(breaks),
+            nominal: Vec::with_capacity(layout.nodes),
+            trial: Vec::with_capacity(layout.nodes),
+            plan: Vec::with_capacity(layout.plan),
+            breaks: Vec::with_capacity(layout.breaks),
         }
+    }
+
+    fn heap_bytes(&self) -> usize {
+        let node = size_of::<Node<N, M>>();
+        let f = size_of::<f64>();
+        (self.nominal.capacity() + self.trial.capacity()) * node
+            + (self.wait.capacity() + self.plan.capacity() + self.breaks.capacity()) * f
     }
 }
 
-/// Schedule entries a configuration can keep alive at once.
-fn schedule_capacity(c: &SacConfig) -> usize {
-    let span = c.horizon + c.line_search.dt_init + c.t_calc + c.sample_time;
-    ((span / c.sample_time).ceil() as usize + 4).clamp(4, 4096)
+/// The relative tolerance on times: a few units in the last place of t, so it
+/// stays far below any time step wherever [`Sac::step`] accepts t (see
+/// [`crate::config::TIME_RESOLUTION`]).
+#[inline]
+pub(crate) fn time_tol(t: f64) -> f64 {
+    4.0 * f64::EPSILON * (1.0 + t.abs())
 }
 
 /// A Sequential Action Controller for a model with N states and M controls.
@@ -258,13 +286,13 @@ where
             .cholesky()
             .ok_or(ConfigError::RNotPositiveDefinite)?
             .inverse();
-        let cap = schedule_capacity(&config);
+        let layout = work::layout(&config);
         Ok(Sac {
             problem,
             config,
             r_inv,
-            schedule: Schedule::with_capacity(cap),
-            ws: Workspace::new(&config, cap),
+            schedule: Schedule::with_capacity(layout.schedule),
+            ws: Workspace::new(&config, &layout),
             terminal_engaged: false,
         })
     }
@@ -281,13 +309,13 @@ where
             .cholesky()
             .ok_or(ConfigError::RNotPositiveDefinite)?
             .inverse();
-        let cap = schedule_capacity(&config);
-        let mut schedule = Schedule::with_capacity(cap);
+        let layout = work::layout(&config);
+        let mut schedule = Schedule::with_capacity(layout.schedule);
         for e in self.schedule.entries() {
             schedule.insert(e.start, e.end, e.u);
         }
         self.schedule = schedule;
-        self.ws = Workspace::new(&config, cap);
+        self.ws = Workspace::new(&config, &layout);
         self.problem = problem;
         self.config = config;
         Ok(())
@@ -311,6 +339,26 @@ where
     /// The configuration.
     pub fn config(&self) -> &SacConfig {
         &self.config
+    }
+
+    /// What this controller costs: prediction capacity, a bound on one step's
+    /// work and its heap (see [`Work`]).
+    pub fn work(&self) -> Work {
+        let nodes = self.ws.nominal.capacity();
+        let cost = &self.problem.cost;
+        let reference = match &cost.reference {
+            Reference::Samples(s) => size_of_val::<[(f64, Vector<N>)]>(s) + 16,
+            _ => 0,
+        };
+        Work {
+            nodes,
+            rollouts_per_step: work::rollouts_per_step(&self.config, nodes),
+            memory_bytes: size_of::<Self>()
+                + self.ws.heap_bytes()
+                + self.schedule.heap_bytes()
+                + cost.barriers.capacity() * size_of::<crate::cost::Barrier>()
+                + reference,
+        }
     }
 
     /// The committed actions: what the plant should apply, and u₁ of later steps.
@@ -347,17 +395,64 @@ where
 
     /// One step of Algorithm 1 from the smooth state x₀ at plant time t₀.
     pub fn step(&mut self, t0: f64, x0: &Vector<N>) -> Result<StepOutcome<M>, SacError> {
-        self.step_at(t0, x0, 0)
+        self.step_until(t0, x0, 0, &NoDeadline)
     }
 
     /// One step of Algorithm 1 from state x₀ in location q₀ at plant time t₀.
     pub fn step_at(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<StepOutcome<M>, SacError> {
+        self.step_until(t0, x0, q0, &NoDeadline)
+    }
+
+    /// [`Sac::step_at`] that gives up once `deadline` has passed. The deadline is
+    /// asked every 16 nodes of a rollout or of the adjoint, before each
+    /// line-search trial and every 1024 nodes of the time search; when it has
+    /// passed the step returns `Ok` with [`StepStatus::Timeout`] and the schedule
+    /// exactly as it was (not even pruned). The controller reads no clock:
+    /// the caller decides what "too late" means. With [`NoDeadline`] this is
+    /// `step_at`, bit for bit.
+    pub fn step_until(
+        &mut self,
+        t0: f64,
+        x0: &Vector<N>,
+        q0: Location,
+        deadline: &dyn Deadline,
+    ) -> Result<StepOutcome<M>, SacError> {
         self.check_input(t0, x0, q0)?;
+        let mut out = StepOutcome::empty(StepStatus::NoDescent);
+        match self.step_inner(t0, x0, q0, &mut out, deadline) {
+            Ok(()) => {
+                // Expired entries play no part in a prediction from t₀; they are
+                // dropped only when the step completes (before its insert, if it
+                // commits), so a timeout changes nothing.
+                if !out.status.applied() {
+                    self.schedule.prune_before(t0);
+                }
+                Ok(out)
+            }
+            Err(Halt::Deadline) => {
+                out.status = StepStatus::Timeout;
+                out.applied = None;
+                out.searched = None;
+                Ok(out)
+            }
+            Err(Halt::Failed(e)) => Err(e),
+        }
+    }
+
+    /// The step after its input checks; fills `out` as it goes, so a timeout
+    /// still reports what was computed. Commits only at the end.
+    fn step_inner(
+        &mut self,
+        t0: f64,
+        x0: &Vector<N>,
+        q0: Location,
+        out: &mut StepOutcome<M>,
+        deadline: &dyn Deadline,
+    ) -> Result<(), Halt> {
         self.problem.cost.reference.hold(t0, x0);
         let cfg = self.config;
         let tf = t0 + cfg.horizon;
         let t_act = t0 + cfg.t_calc;
-        self.schedule.prune_before(t0);
 
         if let Some(tc) = &self.problem.terminal {
             let e = self.problem.cost.error(t0, x0);
@@ -366,50 +461,46 @@ where
             if self.terminal_engaged {
                 let u = self.problem.bounds.clamp(&tc.control(&e));
                 let action = Action::from_window(u, t_act, t_act + cfg.sample_time);
+                self.schedule.prune_before(t0);
                 self.schedule.insert(action.start(), action.end(), u);
-                let mut out = StepOutcome::empty(StepStatus::Terminal);
+                *out = StepOutcome::empty(StepStatus::Terminal);
                 out.applied = Some(action);
-                return Ok(out);
+                return Ok(());
             }
         }
 
         // Simulate (x, ρ) from f₁ over [t₀, t_f], compute J₁,init, α_d and u₂*.
-        let (j_init, alpha, prediction) = self.schedule_of_actions(t0, x0, q0)?;
+        let (j_init, prediction) = self.nominal_cost(t0, x0, q0, deadline)?;
+        let alpha = cfg.alpha.value(j_init);
+        (out.j_init, out.j_pred, out.alpha, out.prediction) = (j_init, j_init, alpha, prediction);
+        self.insertion_gradients(alpha, deadline)?;
 
         // The application time τ > t₀ + t_calc, and u₂*(τ).
         let at = match cfg.time_search {
             TimeSearch::Off => self.eval_at_node(self.node_at(t_act)),
-            TimeSearch::On { beta, refine } => self.search_time(t0, t_act, tf, alpha, beta, refine),
+            TimeSearch::On { beta, refine } => self.search_time(t0, t_act, tf, alpha, beta, refine, deadline)?,
         };
 
         // Saturate u₂*(τ).
         let p = &self.problem;
         let u = saturate(cfg.saturation, &at.u2, &at.gamma, &at.u1, alpha, &p.cost.r, &p.bounds);
         let dj_dlambda = at.gamma.dot(&(u - at.u1));
-        let mut out = StepOutcome {
-            status: StepStatus::NoDescent,
-            applied: None,
-            searched: None,
-            j_init,
-            j_pred: j_init,
-            dj_dlambda,
-            alpha,
-            iterations: 0,
-            prediction,
-        };
+        out.dj_dlambda = dj_dlambda;
         // NaN counts as no descent.
         if dj_dlambda.is_nan() || dj_dlambda >= 0.0 {
-            return Ok(out);
+            return Ok(());
         }
 
         // Line search on the duration: λ = ωᵏ Δt_init until J₁,new − J₁,init < ΔJ_min.
         let ls = cfg.line_search;
         let threshold = ls.dj_min + ls.dj_min_frac * j_init;
-        out.status = StepStatus::NoImprovement;
         let mut lambda = ls.dt_init;
         for k in 0..=ls.k_max {
+            if deadline.passed() {
+                return Err(Halt::Deadline);
+            }
             let (s, e) = fit_window(at.t, lambda, t_act, tf);
-            let j_new = self.trial_cost(t0, t_act, tf, s, e, &u, j_init + threshold, false)?;
+            let j_new = self.trial_cost(t0, t_act, tf, s, e, &u, j_init + threshold, false, deadline)?;
             out.iterations = k + 1;
             if j_new - j_init < threshold {
                 out.j_pred = j_new;
@@ -422,17 +513,19 @@ where
                     // The schedule holds exactly the window a client rebuilds from
                     // (u, τ, λ), so remote and local plants switch at the same instants.
                     let action = Action::from_window(u, a, b);
+                    self.schedule.prune_before(t0);
                     self.schedule.insert(action.start(), action.end(), u);
                     out.applied = Some(action);
                     out.status = StepStatus::Applied;
                 } else {
                     out.status = StepStatus::Deferred;
                 }
-                break;
+                return Ok(());
             }
             lambda *= ls.omega;
         }
-        Ok(out)
+        out.status = StepStatus::NoImprovement;
+        Ok(())
     }
 
     /// Algorithm 1 up to Theorem 1, without choosing or committing an action:
@@ -442,25 +535,34 @@ where
     pub fn sensitivity(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<(f64, f64), SacError> {
         self.check_input(t0, x0, q0)?;
         self.schedule.prune_before(t0);
-        let (j, a, _) = self.schedule_of_actions(t0, x0, q0)?;
+        let (j, _) = unbounded(self.nominal_cost(t0, x0, q0, &NoDeadline))?;
+        let a = self.config.alpha.value(j);
+        unbounded(self.insertion_gradients(a, &NoDeadline))?;
         Ok((j, a))
     }
 
-    fn schedule_of_actions(
+    /// The nominal prediction with Jacobians and its J₁,init.
+    fn nominal_cost(
         &mut self,
         t0: f64,
         x0: &Vector<N>,
         q0: Location,
-    ) -> Result<(f64, f64, RolloutEnd), SacError> {
-        let prediction = self.predict_nominal(t0, x0, q0, true)?;
+        deadline: &dyn Deadline,
+    ) -> Result<(f64, RolloutEnd), Halt> {
+        let prediction = self.predict_nominal(t0, x0, q0, true, deadline)?;
         let last = self.ws.nominal[self.ws.nominal.len() - 1];
         let j_init = last.cost + self.problem.cost.terminal(last.t, &last.x);
-        let alpha = self.config.alpha.value(j_init);
+        Ok((j_init, prediction))
+    }
+
+    /// The adjoint on the nominal prediction, then u₂* and dJ₁/dλ⁺ at its nodes.
+    fn insertion_gradients(&mut self, alpha: f64, deadline: &dyn Deadline) -> Result<(), Halt> {
         adjoint::integrate(
             &self.problem.model,
             &self.problem.cost,
             self.config.adjoint,
             &mut self.ws.nominal,
+            deadline,
         )?;
         // u₂* from (x, ρ) by Theorem 1, with the mode insertion gradient of each.
         for n in self.ws.nominal.iter_mut() {
@@ -468,14 +570,14 @@ where
             n.u2 = u2_star(&self.r_inv, &gamma, &n.u, alpha);
             n.mig = gamma.dot(&(n.u2 - n.u));
         }
-        Ok((j_init, alpha, prediction))
+        Ok(())
     }
 
     /// The nominal prediction alone (J₁,init), with no adjoint or search: the
     /// "bare rollout" a step is benchmarked against.
     pub fn predict(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<f64, SacError> {
         self.check_input(t0, x0, q0)?;
-        self.predict_nominal(t0, x0, q0, false)?;
+        unbounded(self.predict_nominal(t0, x0, q0, false, &NoDeadline))?;
         let last = self.ws.nominal[self.ws.nominal.len() - 1];
         Ok(last.cost + self.problem.cost.terminal(last.t, &last.x))
     }
@@ -487,12 +589,27 @@ where
     pub fn cost_with_action(&mut self, s: f64, e: f64, u: &Vector<M>) -> Result<f64, SacError> {
         let t0 = self.ws.nominal[0].t;
         let tf = self.ws.nominal[self.ws.nominal.len() - 1].t;
-        self.trial_cost(t0, t0 + self.config.t_calc, tf, s, e, u, f64::INFINITY, true)
+        unbounded(self.trial_cost(
+            t0,
+            t0 + self.config.t_calc,
+            tf,
+            s,
+            e,
+            u,
+            f64::INFINITY,
+            true,
+            &NoDeadline,
+        ))
     }
 
     fn check_input(&self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<(), SacError> {
         if !t0.is_finite() {
             return Err(SacError::NonFiniteTime);
+        }
+        // Past this the spacing of f64 near t₀ is a visible fraction of a step.
+        let step = self.config.dt.min(self.config.sample_time);
+        if !crate::config::resolves(t0.abs() + self.config.horizon, step) {
+            return Err(SacError::TimeResolution { t: t0, dt: step });
         }
         if let Some(index) = x0.iter().position(|v| !v.is_finite()) {
             return Err(SacError::NonFiniteState { index });
@@ -521,7 +638,8 @@ where
         x0: &Vector<N>,
         q0: Location,
         jacobians: bool,
-    ) -> Result<RolloutEnd, SacError> {
+        deadline: &dyn Deadline,
+    ) -> Result<RolloutEnd, Halt> {
         // A held goal is a function of this sampling instant only.
         self.problem.cost.reference.hold(t0, x0);
         let cfg = self.config;
@@ -551,6 +669,7 @@ where
             |t| schedule.at(t),
             opts,
             &mut ws.nominal,
+            deadline,
         )
     }
 
@@ -569,7 +688,8 @@ where
         u: &Vector<M>,
         budget: f64,
         record: bool,
-    ) -> Result<f64, SacError> {
+        deadline: &dyn Deadline,
+    ) -> Result<f64, Halt> {
         let k0 = self.node_at(s);
         let n0 = self.ws.nominal[k0];
         let (opts, dt) = (
@@ -599,7 +719,16 @@ where
         let schedule = &self.schedule;
         let p = &self.problem;
         let control = |t: f64| if t >= s && t < e { *u } else { schedule.at(t) };
-        let end = rollout::rollout(&p.model, &p.cost, &ws.plan, start, control, opts, &mut ws.trial)?;
+        let end = rollout::rollout(
+            &p.model,
+            &p.cost,
+            &ws.plan,
+            start,
+            control,
+            opts,
+            &mut ws.trial,
+            deadline,
+        )?;
         // Past a Zeno burst the prediction flows through guards unseen, so its
         // cost means nothing: an action that leads there is not an improvement.
         if end.over_budget || end.zeno {
@@ -612,7 +741,7 @@ where
     /// Index of the last nominal node at or before `t` that starts a flow step.
     fn node_at(&self, t: f64) -> usize {
         let n = &self.ws.nominal;
-        let tiny = 1e-12 * (1.0 + t.abs());
+        let tiny = time_tol(t);
         let mut i = n.partition_point(|node| node.t <= t + tiny).saturating_sub(1);
         // The node before a reset belongs to the old location: start after the reset.
         while i + 1 < n.len() && n[i].event != NO_EVENT {
@@ -651,7 +780,17 @@ where
     }
 
     /// Minimizes J_τ (eq. 17) over [t_act, t_f).
-    fn search_time(&self, t0: f64, t_act: f64, tf: f64, alpha: f64, beta: f64, refine: bool) -> AtTime<M> {
+    #[allow(clippy::too_many_arguments)]
+    fn search_time(
+        &self,
+        t0: f64,
+        t_act: f64,
+        tf: f64,
+        alpha: f64,
+        beta: f64,
+        refine: bool,
+        deadline: &dyn Deadline,
+    ) -> Result<AtTime<M>, Halt> {
         let n = &self.ws.nominal;
         let dt = self.config.dt;
         let table = &self.ws.wait;
@@ -668,9 +807,13 @@ where
         let first = self.node_at(t_act);
         let mut best = first;
         let mut best_j = f64::INFINITY;
+        let early = t_act - time_tol(t_act).max(1e-12);
         for i in first..n.len() - 1 {
+            if (i - first) % SCAN_CHECK == SCAN_CHECK - 1 && deadline.passed() {
+                return Err(Halt::Deadline);
+            }
             let node = &n[i];
-            if node.event != NO_EVENT || node.t < t_act - 1e-12 {
+            if node.event != NO_EVENT || node.t < early {
                 continue;
             }
             let j = j_tau(node.t, &node.u2, node.mig);
@@ -681,7 +824,7 @@ where
         }
         let mut at = self.eval_at_node(best);
         if !refine {
-            return at;
+            return Ok(at);
         }
         // Golden-section search on the flow steps either side of the best node.
         let lo_i = if best > first && n[best - 1].event == NO_EVENT {
@@ -696,7 +839,7 @@ where
         };
         let (mut lo, mut hi) = (n[lo_i].t.max(t_act), n[hi_i].t.min(tf));
         if hi - lo <= 0.0 {
-            return at;
+            return Ok(at);
         }
         let eval = |t: f64| {
             let i = (lo_i..hi_i).find(|&i| n[i + 1].t >= t).unwrap_or(lo_i);
@@ -735,7 +878,7 @@ where
         if fbest < best_j {
             at = abest;
         }
-        at
+        Ok(at)
     }
 }
 

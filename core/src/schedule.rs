@@ -33,9 +33,20 @@ impl<const M: usize> Schedule<M> {
     pub fn with_capacity(capacity: usize) -> Self {
         let capacity = capacity.max(2);
         Schedule {
-            entries: Vec::with_capacity(capacity + 1),
+            // An insert that splits an entry adds two before the oldest is dropped.
+            entries: Vec::with_capacity(capacity + 2),
             capacity,
         }
+    }
+
+    /// Most entries kept.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Bytes of the reserved entries.
+    pub(crate) fn heap_bytes(&self) -> usize {
+        self.entries.capacity() * size_of::<Scheduled<M>>()
     }
 
     /// The committed actions, sorted by start.

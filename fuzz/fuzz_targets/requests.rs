@@ -9,7 +9,7 @@ use sac_proto::{ControlRequest, CreateRequest};
 const ENCODINGS: [&str; 5] = [
     "",
     "application/json",
-    "application/x-sac-bincode;v1",
+    "application/x-sac-bincode;v2",
     "text/plain",
     "zenoh/bytes",
 ];

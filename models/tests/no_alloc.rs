@@ -75,7 +75,19 @@ fn steps_do_not_allocate() {
             x.copy_from_slice(plant.state());
             TRACKING.with(|t| t.set(track));
             let before = ALLOCATIONS.load(Ordering::Relaxed);
-            ctl.step(k as f64 * ts, &x, plant.location(), &mut out).unwrap();
+            // Every third step through step_until with a deadline that is asked
+            // but never passes, every fifth one interrupted: neither allocates.
+            let calls = Cell::new(0usize);
+            let deadline = || {
+                calls.set(calls.get() + 1);
+                k % 5 == 4 && calls.get() > 40
+            };
+            if k % 3 == 0 && k % 5 != 4 {
+                ctl.step(k as f64 * ts, &x, plant.location(), &mut out).unwrap();
+            } else {
+                ctl.step_until(k as f64 * ts, &x, plant.location(), &mut out, &deadline)
+                    .unwrap();
+            }
             let after = ALLOCATIONS.load(Ordering::Relaxed);
             TRACKING.with(|t| t.set(false));
             if track {

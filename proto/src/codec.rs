@@ -5,7 +5,7 @@
 //! # Formats
 //!
 //! - [`Format::Bincode`], Zenoh encoding [`BINCODE_ENCODING`]
-//!   (`application/x-sac-bincode;v1`): the hot path ([`StateMsg`](crate::StateMsg),
+//!   (`application/x-sac-bincode;v2`): the hot path ([`StateMsg`](crate::StateMsg),
 //!   [`ActionMsg`](crate::ActionMsg)). The configuration is fixed:
 //!   `bincode::config::standard().with_little_endian().with_fixed_int_encoding().with_limit::<65536>()`,
 //!   i.e. little-endian, fixed-width integers (u16 = 2 bytes, u32 = 4, u64 = 8),
@@ -29,16 +29,25 @@ use crate::server_to_client::ErrorCode;
 /// The largest payload [`decode`] accepts, in bytes.
 pub const MAX_MESSAGE_BYTES: usize = 65536;
 
+/// The Zenoh receive limit (`transport/link/rx/max_message_size`) of a
+/// daemon: a request or state plus Zenoh's framing, so an oversized message
+/// is dropped by Zenoh before it is reassembled, not read whole.
+pub const ZENOH_RX_LIMIT_DAEMON: usize = 2 * MAX_MESSAGE_BYTES;
+
+/// The Zenoh receive limit of clients and routers: the largest reply (the
+/// model registry, about a tenth of this) with room to grow.
+pub const ZENOH_RX_LIMIT_CLIENT: usize = 1 << 20;
+
 /// The Zenoh encoding of SAC bincode payloads: MIME-like type
 /// [`BINCODE_MIME`] with schema [`BINCODE_SCHEMA`].
-pub const BINCODE_ENCODING: &str = "application/x-sac-bincode;v1";
+pub const BINCODE_ENCODING: &str = "application/x-sac-bincode;v2";
 
 /// The type part of [`BINCODE_ENCODING`].
 pub const BINCODE_MIME: &str = "application/x-sac-bincode";
 
 /// The schema part of [`BINCODE_ENCODING`]: the version of the bincode
 /// layouts (`v` + [`PROTOCOL_VERSION`](crate::PROTOCOL_VERSION)).
-pub const BINCODE_SCHEMA: &str = "v1";
+pub const BINCODE_SCHEMA: &str = "v2";
 
 /// The Zenoh encoding of JSON payloads.
 pub const JSON_ENCODING: &str = "application/json";
@@ -119,7 +128,7 @@ fn bincode_config() -> impl bincode::config::Config {
 ///
 /// - `application/json` or `text/json`, with or without a `;schema` suffix:
 ///   [`Format::Json`].
-/// - [`BINCODE_ENCODING`] (`application/x-sac-bincode;v1`): [`Format::Bincode`];
+/// - [`BINCODE_ENCODING`] (`application/x-sac-bincode;v2`): [`Format::Bincode`];
 ///   `application/x-sac-bincode` with any other (or no) schema:
 ///   [`DecodeError::UnsupportedVersion`].
 /// - `zenoh/bytes` (Zenoh's default, what `z_put` and most CLIs send) or

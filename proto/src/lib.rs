@@ -38,7 +38,7 @@
 //! # Encodings
 //!
 //! The hot-path messages travel as bincode ([`BINCODE_ENCODING`],
-//! `application/x-sac-bincode;v1`: little-endian, fixed-width integers, u64
+//! `application/x-sac-bincode;v2`: little-endian, fixed-width integers, u64
 //! lengths, no field names) or, on request, JSON; everything else is JSON
 //! ([`JSON_ENCODING`]). A receiver picks the decoder from the Zenoh encoding
 //! with [`format_for_encoding`], sniffing untyped `zenoh/bytes` payloads.
@@ -48,7 +48,7 @@
 //!
 //! [`PROTOCOL_VERSION`] is carried in [`CreateRequest::version`],
 //! [`SessionInfo::version`], [`SessionStatus::version`] and
-//! [`ServerStatus::version`], and as the `v1` schema of the bincode encoding.
+//! [`ServerStatus::version`], and as the `v2` schema of the bincode encoding.
 //! It is bumped when a hot-path layout changes; a server refuses other
 //! versions with [`ErrorCode::UnsupportedVersion`].
 //!
@@ -100,6 +100,7 @@
 
 #![deny(missing_docs)]
 
+pub mod auth;
 pub mod client_to_server;
 pub mod codec;
 pub mod keys;
@@ -110,13 +111,13 @@ pub mod value;
 mod tests;
 
 /// The protocol version: sent in [`CreateRequest::version`] and every
-/// status/info message, and as the `v1` schema of [`BINCODE_ENCODING`].
-pub const PROTOCOL_VERSION: u16 = 1;
+/// status/info message, and as the `v2` schema of [`BINCODE_ENCODING`].
+pub const PROTOCOL_VERSION: u16 = 2;
 
 pub use client_to_server::{ControlRequest, CreateRequest, StateMsg};
 pub use codec::{
-    BINCODE_ENCODING, BINCODE_MIME, BINCODE_SCHEMA, DecodeError, Format, JSON_ENCODING, MAX_MESSAGE_BYTES, decode,
-    encode, encode_into, format_for_encoding, to_json_string,
+    BINCODE_ENCODING, BINCODE_MIME, BINCODE_SCHEMA, DecodeError, Format, JSON_ENCODING, MAX_MESSAGE_BYTES,
+    ZENOH_RX_LIMIT_CLIENT, ZENOH_RX_LIMIT_DAEMON, decode, encode, encode_into, format_for_encoding, to_json_string,
 };
 pub use keys::KeyError;
 pub use server_to_client::{

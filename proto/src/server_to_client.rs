@@ -147,7 +147,7 @@ pub enum ErrorCode {
     /// A payload could not be decoded (bad JSON/bincode, wrong field types,
     /// unknown fields, trailing bytes, an invalid id).
     Malformed = 1,
-    /// `version` (or the bincode encoding's `v1`) is not one this server speaks.
+    /// `version` (or the bincode encoding's `v2`) is not one this server speaks.
     UnsupportedVersion = 2,
     /// The sample's or query's encoding is not JSON, SAC bincode, or a
     /// sniffable `zenoh/bytes`.
@@ -184,13 +184,18 @@ pub enum ErrorCode {
     /// A server-side failure (a bug, a diverging model); the message says
     /// what.
     Internal = 16,
-    /// The server could not finish the request in time.
+    /// A step ran past the server's step deadline and was interrupted: no
+    /// action answers that state (the plant keeps what it has); `seq` names it.
     Timeout = 17,
+    /// A create or update would cost more than the server's budget: the
+    /// estimated step time or the controller's memory (one session, or all
+    /// together). The message gives the estimate and the limit.
+    OverBudget = 18,
 }
 
 impl ErrorCode {
     /// Every code, in numeric order.
-    pub const ALL: [ErrorCode; 17] = [
+    pub const ALL: [ErrorCode; 18] = [
         ErrorCode::Malformed,
         ErrorCode::UnsupportedVersion,
         ErrorCode::UnsupportedEncoding,
@@ -208,9 +213,10 @@ impl ErrorCode {
         ErrorCode::ShuttingDown,
         ErrorCode::Internal,
         ErrorCode::Timeout,
+        ErrorCode::OverBudget,
     ];
 
-    /// The stable numeric code (1 to 17).
+    /// The stable numeric code (1 to 18).
     pub fn code(self) -> u16 {
         self as u16
     }
@@ -240,6 +246,7 @@ impl ErrorCode {
             ErrorCode::ShuttingDown => "shutting_down",
             ErrorCode::Internal => "internal",
             ErrorCode::Timeout => "timeout",
+            ErrorCode::OverBudget => "over_budget",
         }
     }
 }
@@ -372,17 +379,16 @@ pub struct SessionInfo {
     pub action_format: Format,
     /// The session's keys.
     pub keys: SessionKeys,
-    /// The owner's capability: 32 hex digits known only to the creator. Every
-    /// state put on `keys.state` and every request on `keys.control` must carry
-    /// exactly these bytes as its Zenoh attachment ([`OWNER_ATTACHMENT`]);
-    /// anything else is refused with `not_owner` and counted. Status reads
-    /// need none. Listings and status replies never show it.
+    /// The owner's capability: the 32-byte session key as 64 hex digits,
+    /// known only to the creator (a query reply reaches only the querier) and
+    /// never sent again. Every state put on `keys.state` and every request on
+    /// `keys.control` carries as its Zenoh attachment the tag of
+    /// [`auth`](crate::auth) computed with it; anything else is refused with
+    /// `not_owner` and counted. The server tags its actions and errors the same
+    /// way, so a client drops samples it did not get from the server. Status
+    /// reads need none. Listings and status replies never show it.
     pub owner: String,
 }
-
-/// How a state or control request proves it comes from the session's creator:
-/// the Zenoh attachment holds the UTF-8 bytes of [`SessionInfo::owner`].
-pub const OWNER_ATTACHMENT: &str = "the UTF-8 bytes of SessionInfo.owner";
 
 /// The reply to a successful [`ControlRequest`](crate::ControlRequest). JSON.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -456,6 +462,9 @@ pub struct Counters {
     /// States and control requests refused for a missing or wrong owner
     /// attachment (also counted in `rejected` for states).
     pub not_owner: u64,
+    /// Steps interrupted at the server's step deadline (each answered by a
+    /// `timeout` error instead of an action).
+    pub timeouts: u64,
 }
 
 /// Summary of a distribution of samples. All values are 0 when `count` is 0.

@@ -33,6 +33,8 @@ pub struct ServerConfig {
     pub limits: Limits,
     /// The timing contract.
     pub timing: Timing,
+    /// What one session may cost.
+    pub budget: Budget,
 }
 
 /// The zenoh session's settings.
@@ -67,6 +69,30 @@ pub struct Limits {
     pub max_lease_ms: u32,
     /// Lease when a session asks for none.
     pub default_lease_ms: u32,
+    /// Most sessions one client id may hold (too_many_sessions).
+    pub max_sessions_per_client: usize,
+    /// Most full status replies to a wildcard status query.
+    pub max_status_replies: usize,
+    /// `unknown_session` errors per second for states of sessions not hosted,
+    /// over all ids.
+    pub unknown_session_errors_per_s: f64,
+}
+
+/// The compute and memory budget: what a session may cost.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Budget {
+    /// A step is interrupted after this long (error `timeout`), ms.
+    pub step_deadline_ms: f64,
+    /// Admission: the estimated worst step must fit this, ms (over_budget).
+    pub max_step_estimate_ms: f64,
+    /// Admission: one session's controller memory, MiB (over_budget).
+    pub max_session_memory_mib: f64,
+    /// Admission: all sessions' controller memory, MiB (over_budget).
+    pub max_total_memory_mib: f64,
+    /// States per sample time a session may send (rate_limited), as a
+    /// multiple of 1 / sample_time; capped by limits.max_state_rate_hz.
+    pub state_rate_per_sample: f64,
 }
 
 /// The timing contract.
@@ -144,6 +170,24 @@ impl ServerConfig {
         if !(l.min_lease_ms <= l.default_lease_ms && l.default_lease_ms <= l.max_lease_ms && l.min_lease_ms > 0) {
             bail!("limits: need 0 < min_lease_ms <= default_lease_ms <= max_lease_ms");
         }
+        if l.max_sessions_per_client == 0 {
+            bail!("limits.max_sessions_per_client must be at least 1");
+        }
+        if l.unknown_session_errors_per_s.is_nan() || l.unknown_session_errors_per_s <= 0.0 {
+            bail!("limits.unknown_session_errors_per_s must be positive");
+        }
+        let b = &self.budget;
+        for (name, v) in [
+            ("budget.step_deadline_ms", b.step_deadline_ms),
+            ("budget.max_step_estimate_ms", b.max_step_estimate_ms),
+            ("budget.max_session_memory_mib", b.max_session_memory_mib),
+            ("budget.max_total_memory_mib", b.max_total_memory_mib),
+            ("budget.state_rate_per_sample", b.state_rate_per_sample),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("{name} must be a positive number, got {v}");
+            }
+        }
         if self.timing.network_allowance_ms.is_nan() || self.timing.network_allowance_ms < 0.0 {
             bail!("timing.network_allowance_ms must be >= 0");
         }
@@ -215,6 +259,20 @@ impl ServerConfig {
             &mut c,
             "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
             "20000".into(),
+        )?;
+        // Nothing this daemon receives may exceed the protocol's largest message
+        // (zenoh would otherwise reassemble up to 1 GiB before any check).
+        set(
+            &mut c,
+            "transport/link/rx/max_message_size",
+            sac_proto::ZENOH_RX_LIMIT_DAEMON.to_string(),
+        )?;
+        // Whatever still blocks (declarations, liveliness) gives a stalled peer
+        // one second, not zenoh's five, before its link is closed.
+        set(
+            &mut c,
+            "transport/link/tx/queue/congestion_control/block/wait_before_close",
+            "1000000".into(),
         )?;
         // Reconnect to a restarted router quickly instead of backing off to 4 s.
         set(

@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use sac_proto::codec::{self, Format};
 use sac_proto::{
@@ -16,7 +16,7 @@ use zenoh::key_expr::KeyExpr;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::Query;
 
-use crate::session::{EndReason, Session, Spec, lock};
+use crate::session::{EndReason, Session, Spec, Update, lock};
 use crate::{Shared, convert, request};
 
 /// The registry as JSON, built once.
@@ -24,6 +24,7 @@ pub(crate) fn models_json() -> Vec<u8> {
     codec::encode(&convert::model_list(), Format::Json)
 }
 
+// (A reply's congestion control is the query's: zenoh ignores the replier's.)
 pub(crate) async fn reply_raw(q: &Query, key: &str, payload: &[u8]) {
     if let Err(e) = q
         .reply(key, payload.to_vec())
@@ -76,7 +77,20 @@ fn session_id() -> String {
     use rand::RngCore;
     let mut b = [0u8; 16];
     rand::thread_rng().fill_bytes(&mut b);
-    b.iter().map(|x| format!("{x:02x}")).collect()
+    sac_proto::auth::to_hex(&b)
+}
+
+/// A fresh session key and its hex form (the owner's capability).
+fn session_key() -> (sac_proto::auth::SessionKey, String) {
+    use rand::RngCore;
+    let mut b = [0u8; sac_proto::auth::KEY_LEN];
+    rand::rngs::OsRng.fill_bytes(&mut b);
+    (sac_proto::auth::SessionKey::new(&b), sac_proto::auth::to_hex(&b))
+}
+
+/// The model's measured time per prediction node, ns.
+fn node_ns(shared: &Shared, model: &str) -> f64 {
+    shared.node_ns.get(model).copied().unwrap_or(1_000.0)
 }
 
 /// `{ns}/srv/{id}/sessions`: the list (a payload here is a misdirected create).
@@ -141,6 +155,22 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
             ),
         ));
     }
+    let holder = req.client.as_deref();
+    let held = shared
+        .all_sessions()
+        .iter()
+        .filter(|s| s.owner.as_deref() == holder)
+        .count();
+    if held >= limits.max_sessions_per_client {
+        return Err(ErrorReply::new(
+            ErrorCode::TooManySessions,
+            format!(
+                "client {} already holds {held} sessions, this server's maximum per client \
+                 (limits.max_sessions_per_client)",
+                holder.unwrap_or("(without an id)")
+            ),
+        ));
+    }
     let request::Prepared {
         entry,
         preset,
@@ -148,6 +178,8 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
         opts,
         lease_ms,
     } = request::prepare_create(&req, &shared.cfg)?;
+    let cost = request::Cost::of(&*controller, node_ns(shared, entry.info.name));
+    request::admit(cost, shared.memory_bytes.load(Ordering::Relaxed), &shared.cfg.budget)?;
     let id = session_id();
     let format = req.action_format.unwrap_or(Format::Bincode);
     let z = |e: zenoh::Error| ErrorReply::new(ErrorCode::Internal, format!("zenoh: {e}"));
@@ -183,6 +215,8 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
     let preset_name = preset.name.clone();
     let params = convert::params_out(&preset);
     let (nx, nu) = (controller.state_dim(), controller.control_dim());
+    let rate_hz = request::state_rate_hz(&shared.cfg, preset.sac.sample_time);
+    let (key, owner_token) = session_key();
     let spec = Spec {
         id: id.clone(),
         entry,
@@ -190,14 +224,17 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
         preset,
         controller,
         owner: req.client.clone(),
-        token: session_id(),
+        key,
+        ns: shared.ns.clone(),
         format,
         lease_ms,
-        max_rate_hz: limits.max_state_rate_hz,
+        max_rate_hz: rate_hz,
         adapt: opts.adapt,
         allowance_s: shared.cfg.timing.network_allowance_ms * 1e-3,
+        step_deadline: Duration::from_secs_f64(shared.cfg.budget.step_deadline_ms * 1e-3),
+        step_estimate_s: cost.step_s,
+        memory_bytes: cost.memory_bytes,
     };
-    let owner_token = spec.token.clone();
     let session = Arc::new(Session::new(
         spec,
         shared.started,
@@ -222,6 +259,7 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
         .await
         .map_err(z)?;
     *lock(&session.state_sub) = Some(sub);
+    shared.memory_bytes.fetch_add(cost.memory_bytes, Ordering::Relaxed);
     shared
         .sessions
         .write()
@@ -264,16 +302,38 @@ pub(crate) async fn server_status(shared: &Arc<Shared>, q: Query) {
     reply(&q, &keys::server_status(&shared.ns, &shared.id), &status).await;
 }
 
-/// `{ns}/ses/*/status`: one reply per session whose key the query matches.
+/// `{ns}/ses/*/status`: one reply per session whose key the query matches,
+/// at most `limits.max_status_replies` of them for a wildcard (in session-id
+/// order; the sessions list names them all).
 pub(crate) async fn session_status(shared: &Arc<Shared>, q: Query) {
     let now = Instant::now();
+    let prefix = format!("{}/ses/", shared.ns);
+    // A concrete key: one lookup, whatever the number of sessions.
+    if let Some(id) = q
+        .key_expr()
+        .as_str()
+        .strip_prefix(&prefix)
+        .and_then(|r| r.strip_suffix("/status"))
+        && keys::validate_id(id).is_ok()
+    {
+        if let Some(s) = shared.session(id) {
+            reply(&q, &keys::session_status(&shared.ns, id), &s.status(&shared.id, now)).await;
+        }
+        return;
+    }
+    let mut sent = 0;
     for s in shared.all_sessions() {
         let key = keys::session_status(&shared.ns, &s.id);
         let Ok(ke) = KeyExpr::try_from(key.as_str()) else {
             continue;
         };
         if q.key_expr().intersects(&ke) {
+            if sent == shared.cfg.limits.max_status_replies {
+                tracing::debug!(key = %q.key_expr(), "wildcard status cut at {sent} replies");
+                break;
+            }
             reply(&q, &key, &s.status(&shared.id, now)).await;
+            sent += 1;
         }
     }
 }
@@ -304,11 +364,11 @@ pub(crate) async fn control(shared: &Arc<Shared>, q: Query) {
         );
         return reply_err(&q, &e).await;
     };
-    if !s.is_owner(q.attachment()) {
+    if !s.authentic_control(&bytes, q.attachment()) {
         s.count.not_owner.fetch_add(1, Ordering::Relaxed);
         let e = ErrorReply::new(
             ErrorCode::NotOwner,
-            "a control request must attach the session's owner capability (SessionInfo.owner)",
+            "a control request must attach its tag under the session key (SessionInfo.owner; docs/protocol.md, authentication)",
         );
         return reply_err(&q, &e).await;
     }
@@ -330,7 +390,7 @@ pub(crate) async fn control(shared: &Arc<Shared>, q: Query) {
             )
             .await;
         }
-        ControlRequest::Update { overrides } => match update(&s, &overrides) {
+        ControlRequest::Update { overrides } => match update(shared, &s, &overrides) {
             Ok(params) => {
                 reply(
                     &q,
@@ -348,26 +408,50 @@ pub(crate) async fn control(shared: &Arc<Shared>, q: Query) {
     }
 }
 
-/// Applies overrides to a live session, validated like a create, and swaps the
-/// controller between two steps (keeping its committed schedule).
-fn update(s: &Session, overrides: &[Param]) -> Result<Vec<Param>, ErrorReply> {
-    let adapt = lock(&s.core).adapt;
+/// Applies overrides to a live session, validated and admitted like a create,
+/// and swaps the controller between two steps (keeping its committed
+/// schedule). Never waits for a running step: if the core is busy, the new
+/// controller waits in `Session::update` and the compute thread swaps it in
+/// before its next step.
+fn update(shared: &Shared, s: &Session, overrides: &[Param]) -> Result<Vec<Param>, ErrorReply> {
+    let (mut preset, adapt, old_bytes) = {
+        let v = lock(&s.view);
+        (v.preset.clone(), v.adapt, v.memory_bytes)
+    };
     let (rest, opts) = request::split_overrides(overrides, request::Options { adapt })?;
-    let mut preset = lock(&s.core).preset.clone();
     preset
         .apply(&convert::overrides_in(&rest))
         .map_err(|e| convert::preset_error(&e))?;
-    let mut controller = s.entry.controller(&preset).map_err(|e| convert::preset_error(&e))?;
+    let controller = s.entry.controller(&preset).map_err(|e| convert::preset_error(&e))?;
+    let cost = request::Cost::of(&*controller, node_ns(shared, s.entry.info.name));
+    let others = shared.memory_bytes.load(Ordering::Relaxed).saturating_sub(old_bytes);
+    request::admit(cost, others, &shared.cfg.budget)?;
     let params = convert::params_out(&preset);
-    let mut core = lock(&s.core);
-    controller.import_schedule(&core.controller.export_schedule());
-    let t_calc = preset.sac.t_calc;
-    core.controller = controller;
-    core.t_calc_base = t_calc;
-    core.t_calc = t_calc;
-    core.adapt = opts.adapt;
-    core.preset = preset;
-    drop(core);
+    let sac = preset.sac;
+    let up = Update {
+        controller,
+        horizon: sac.horizon,
+        sample_time: sac.sample_time,
+        t_calc: sac.t_calc,
+        adapt: opts.adapt,
+    };
+    match s.core.try_lock() {
+        Ok(mut core) => core.apply(up),
+        Err(std::sync::TryLockError::Poisoned(p)) => p.into_inner().apply(up),
+        Err(std::sync::TryLockError::WouldBlock) => *lock(&s.update) = Some(up),
+    }
+    s.set_rate(request::state_rate_hz(&shared.cfg, sac.sample_time));
+    shared.memory_bytes.fetch_add(cost.memory_bytes, Ordering::Relaxed);
+    shared.memory_bytes.fetch_sub(old_bytes, Ordering::Relaxed);
+    {
+        let mut v = lock(&s.view);
+        v.preset = preset;
+        v.params = params.clone();
+        v.t_calc = sac.t_calc;
+        v.adapt = opts.adapt;
+        v.step_estimate_s = cost.step_s;
+        v.memory_bytes = cost.memory_bytes;
+    }
     tracing::info!(session = %s.id, changed = overrides.len(), "session updated");
     Ok(params)
 }

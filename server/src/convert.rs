@@ -120,6 +120,9 @@ pub fn status_out(s: StepStatus) -> ActionStatus {
         StepStatus::NoImprovement => ActionStatus::NoImprovement,
         StepStatus::NoDescent => ActionStatus::NoDescent,
         StepStatus::Terminal => ActionStatus::Terminal,
+        // The session answers a timed-out step with the `timeout` error, not
+        // an action; should one be built anyway, it carries no control.
+        StepStatus::Timeout => ActionStatus::NoImprovement,
     }
 }
 

@@ -22,8 +22,21 @@ fn report(shared: &Shared, s: &SessionRef, e: ErrorReply, now: Instant) {
     if s.may_report(e.code, now) {
         // A full channel means the control loop is swamped: drop the report,
         // the counter already has it.
-        let _ = shared.errors.try_send((keys::error(&shared.ns, &s.id), e));
+        let _ = shared.errors.try_send(Report {
+            key: keys::error(&shared.ns, &s.id),
+            error: e,
+            session: Some(s.clone()),
+        });
     }
+}
+
+/// An error sample for the control loop to publish (tagged with the
+/// session's key when there is a session).
+#[derive(Debug)]
+pub(crate) struct Report {
+    pub key: String,
+    pub error: ErrorReply,
+    pub session: Option<SessionRef>,
 }
 
 fn format_of(shared: &Shared, enc: &Encoding, payload: &[u8]) -> Result<Format, ErrorReply> {
@@ -47,6 +60,10 @@ pub(crate) fn on_unknown_state(shared: &Arc<Shared>, sample: Sample) {
         return;
     };
     if shared.session(id).is_none() && shared.may_deny(id) {
+        // One budget over all ids: fresh ids must not each earn a reply.
+        if !lock(&shared.unknown_bucket).take(now) {
+            return;
+        }
         let mut told = lock(&shared.unknown_told);
         if told.len() > 4096 {
             told.clear();
@@ -60,7 +77,11 @@ pub(crate) fn on_unknown_state(shared: &Arc<Shared>, sample: Sample) {
                 ErrorCode::UnknownSession,
                 format!("no session {id} on server {}", shared.id),
             );
-            let _ = shared.errors.try_send((keys::error(&shared.ns, id), e));
+            let _ = shared.errors.try_send(Report {
+                key: keys::error(&shared.ns, id),
+                error: e,
+                session: None,
+            });
         }
     }
 }
@@ -73,23 +94,21 @@ pub(crate) fn on_unknown_state(shared: &Arc<Shared>, sample: Sample) {
 /// every sample, which grows with the number of sessions.
 pub(crate) fn on_state(shared: &Arc<Shared>, s: &SessionRef, sample: Sample) {
     let now = Instant::now();
-    if !s.is_owner(sample.attachment()) {
-        s.count.not_owner.fetch_add(1, Ordering::Relaxed);
+    let max = shared.cfg.limits.max_payload_bytes;
+    let len = sample.payload().len();
+    if len > max {
         s.count.rejected.fetch_add(1, Ordering::Relaxed);
-        let e = ErrorReply::new(
-            ErrorCode::NotOwner,
-            "a state must attach the session's owner capability (SessionInfo.owner)",
-        );
+        let e = ErrorReply::new(ErrorCode::PayloadTooLarge, format!("state of {len} bytes exceeds {max}"));
         report(shared, s, e, now);
         return;
     }
     let payload = sample.payload().to_bytes();
-    let max = shared.cfg.limits.max_payload_bytes;
-    if payload.len() > max {
+    if !s.authentic_state(&payload, sample.attachment()) {
+        s.count.not_owner.fetch_add(1, Ordering::Relaxed);
         s.count.rejected.fetch_add(1, Ordering::Relaxed);
         let e = ErrorReply::new(
-            ErrorCode::PayloadTooLarge,
-            format!("state of {} bytes exceeds {max}", payload.len()),
+            ErrorCode::NotOwner,
+            "a state must attach its tag under the session key (SessionInfo.owner; docs/protocol.md, authentication)",
         );
         report(shared, s, e, now);
         return;

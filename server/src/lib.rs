@@ -31,7 +31,7 @@ pub mod stats;
 
 use std::collections::HashMap;
 use std::future::Future;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
 
@@ -53,13 +53,19 @@ pub(crate) struct Shared {
     pub sessions: RwLock<HashMap<String, SessionRef>>,
     pub queue: crossbeam_channel::Sender<SessionRef>,
     /// Errors raised inside zenoh callbacks, published by the control loop.
-    pub errors: tokio::sync::mpsc::Sender<(String, ErrorReply)>,
+    pub errors: tokio::sync::mpsc::Sender<ingest::Report>,
     pub started: Instant,
     pub draining: AtomicBool,
     pub pool: Arc<PoolStats>,
     pub total_states: AtomicU64,
     /// Unknown session ids recently told so (throttling).
     pub unknown_told: Mutex<HashMap<String, Instant>>,
+    /// The budget of unknown_session errors over all ids.
+    pub unknown_bucket: Mutex<stats::Bucket>,
+    /// Each model's measured time per prediction node, ns (admission).
+    pub node_ns: HashMap<&'static str, f64>,
+    /// The controller memory all sessions hold, bytes.
+    pub memory_bytes: AtomicUsize,
     /// Other servers of the namespace whose liveliness tokens are up.
     pub peers: Mutex<std::collections::HashSet<String>>,
     /// Sessions that ended here, newest last (bounded): in a mesh only their
@@ -71,10 +77,40 @@ pub(crate) struct Shared {
 
 /// What the compute threads add up. Kept apart from [`Shared`] so the threads
 /// do not keep the work queue's sender alive at shutdown.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub(crate) struct PoolStats {
     pub busy_ns: AtomicU64,
     pub actions: AtomicU64,
+    /// Per thread: when its running step started (ns after `epoch`), 0 when
+    /// idle, so the load counts a step that has not finished yet.
+    pub running: Vec<AtomicU64>,
+    pub epoch: Instant,
+    /// Set at shutdown: threads stop after their current step.
+    pub stop: AtomicBool,
+}
+
+impl PoolStats {
+    fn new(threads: usize) -> Self {
+        PoolStats {
+            busy_ns: AtomicU64::new(0),
+            actions: AtomicU64::new(0),
+            running: (0..threads).map(|_| AtomicU64::new(0)).collect(),
+            epoch: Instant::now(),
+            stop: AtomicBool::new(false),
+        }
+    }
+
+    /// Busy time of steps still running, ns.
+    fn in_progress_ns(&self, now: Instant) -> u64 {
+        let now = now.saturating_duration_since(self.epoch).as_nanos() as u64;
+        self.running
+            .iter()
+            .map(|r| match r.load(Ordering::Relaxed) {
+                0 => 0,
+                t => now.saturating_sub(t),
+            })
+            .sum()
+    }
 }
 
 /// Rates measured over the last second.
@@ -117,6 +153,8 @@ impl Shared {
     pub async fn end(&self, id: &str, reason: EndReason) {
         let removed = self.sessions.write().unwrap_or_else(|e| e.into_inner()).remove(id);
         if let Some(s) = removed {
+            self.memory_bytes
+                .fetch_sub(lock(&s.view).memory_bytes, Ordering::Relaxed);
             {
                 let mut ended = lock(&self.ended);
                 if ended.len() >= 4096 {
@@ -136,13 +174,19 @@ impl Shared {
                 };
                 let e = ErrorReply::new(code, format!("session ended: {}", reason.describe()));
                 let payload = sac_proto::codec::encode(&e, sac_proto::Format::Json);
-                let _ = s.error_pub.put(payload).encoding(sac_proto::codec::JSON_ENCODING).await;
+                let tag = s.error_tag(&payload);
+                let _ = s
+                    .error_pub
+                    .put(payload)
+                    .encoding(sac_proto::codec::JSON_ENCODING)
+                    .attachment(tag.to_vec())
+                    .await;
             }
         }
     }
 }
 
-fn next_job(rx: &crossbeam_channel::Receiver<SessionRef>, spin: Duration) -> Option<SessionRef> {
+fn next_job(rx: &crossbeam_channel::Receiver<SessionRef>, spin: Duration, stop: &AtomicBool) -> Option<SessionRef> {
     if !spin.is_zero() {
         let until = Instant::now() + spin;
         loop {
@@ -154,15 +198,69 @@ fn next_job(rx: &crossbeam_channel::Receiver<SessionRef>, spin: Duration) -> Opt
             }
         }
     }
-    rx.recv().ok()
+    // Wakes now and then to see the stop flag (the threads hold a sender, to
+    // requeue, so the channel never disconnects while they run).
+    loop {
+        match rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(s) => return Some(s),
+            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => return None,
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) if stop.load(Ordering::Acquire) => return None,
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
+        }
+    }
 }
 
-fn compute_worker(rx: crossbeam_channel::Receiver<SessionRef>, stats: Arc<PoolStats>, spin: Duration) {
-    while let Some(s) = next_job(&rx, spin) {
-        let (busy, actions) = s.process();
-        stats.busy_ns.fetch_add(busy.as_nanos() as u64, Ordering::Relaxed);
-        stats.actions.fetch_add(actions, Ordering::Relaxed);
+fn compute_worker(
+    me: usize,
+    rx: crossbeam_channel::Receiver<SessionRef>,
+    tx: crossbeam_channel::Sender<SessionRef>,
+    stats: Arc<PoolStats>,
+    spin: Duration,
+) {
+    while !stats.stop.load(Ordering::Acquire)
+        && let Some(s) = next_job(&rx, spin, &stats.stop)
+    {
+        let tic = Instant::now();
+        let since = tic.saturating_duration_since(stats.epoch).as_nanos().max(1) as u64;
+        stats.running[me].store(since, Ordering::Relaxed);
+        let (published, more) = s.process();
+        stats.running[me].store(0, Ordering::Relaxed);
+        stats.busy_ns.fetch_add(tic.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        stats.actions.fetch_add(published as u64, Ordering::Relaxed);
+        if more {
+            // To the back of the queue: one step per turn, round robin.
+            let _ = tx.send(s);
+        }
     }
+}
+
+/// Measures each registry model's time per prediction node (ns) on its
+/// default preset, for admission estimates: a few bare rollouts each, about
+/// a millisecond in all. Models that cannot be measured get the slowest.
+fn calibrate() -> HashMap<&'static str, f64> {
+    let mut out = HashMap::new();
+    for m in sac_models::models() {
+        let preset = m.default_preset();
+        let Ok(mut c) = m.controller(&preset) else { continue };
+        let nodes = c.work().nodes.max(1) as f64;
+        let mut best = f64::INFINITY;
+        for _ in 0..5 {
+            let tic = Instant::now();
+            if c.predict(0.0, &preset.x0, preset.q0).is_err() {
+                break;
+            }
+            best = best.min(tic.elapsed().as_nanos() as f64);
+        }
+        if best.is_finite() {
+            out.insert(m.info.name, best / nodes);
+        }
+    }
+    let slowest = out.values().copied().fold(1_000.0_f64, f64::max);
+    for m in sac_models::models() {
+        out.entry(m.info.name).or_insert(slowest);
+    }
+    tracing::debug!(?out, "time per prediction node, ns");
+    out
 }
 
 /// Runs the server on `zenoh` until `shutdown` resolves, then stops cleanly:
@@ -179,7 +277,11 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         n => n,
     };
     let (qtx, qrx) = crossbeam_channel::unbounded();
+    let node_ns = tokio::task::spawn_blocking(calibrate)
+        .await
+        .context("calibration failed")?;
     let (etx, mut erx) = tokio::sync::mpsc::channel(1024);
+    let unknown_rate = cfg.limits.unknown_session_errors_per_s;
     let shared = Arc::new(Shared {
         cfg,
         id: id.clone(),
@@ -190,9 +292,12 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         errors: etx,
         started: Instant::now(),
         draining: AtomicBool::new(false),
-        pool: Arc::new(PoolStats::default()),
+        pool: Arc::new(PoolStats::new(threads)),
         total_states: AtomicU64::new(0),
         unknown_told: Mutex::new(HashMap::new()),
+        unknown_bucket: Mutex::new(stats::Bucket::new(unknown_rate)),
+        node_ns,
+        memory_bytes: AtomicUsize::new(0),
         peers: Mutex::new(std::collections::HashSet::new()),
         ended: Mutex::new(std::collections::VecDeque::new()),
         rates: Mutex::new(Rates::default()),
@@ -200,11 +305,11 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     });
     let workers: Vec<_> = (0..threads)
         .map(|i| {
-            let (rx, stats) = (qrx.clone(), shared.pool.clone());
+            let (rx, tx, stats) = (qrx.clone(), shared.queue.clone(), shared.pool.clone());
             let spin = Duration::from_micros(shared.cfg.compute_spin_us);
             std::thread::Builder::new()
                 .name(format!("sac-compute-{i}"))
-                .spawn(move || compute_worker(rx, stats, spin))
+                .spawn(move || compute_worker(i, rx, tx, stats, spin))
         })
         .collect::<std::io::Result<_>>()
         .context("cannot start compute threads")?;
@@ -314,9 +419,17 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
                     tracing::debug!(peers = peers.len(), "{other} {}", if s.kind() == SampleKind::Delete { "left" } else { "joined" });
                 }
             }
-            Some((key, e)) = erx.recv() => {
-                let payload = sac_proto::codec::encode(&e, sac_proto::Format::Json);
-                if let Err(err) = zenoh.put(key, payload).encoding(sac_proto::codec::JSON_ENCODING).await {
+            Some(r) = erx.recv() => {
+                let payload = sac_proto::codec::encode(&r.error, sac_proto::Format::Json);
+                let put = zenoh
+                    .put(r.key, payload.clone())
+                    .encoding(sac_proto::codec::JSON_ENCODING)
+                    .congestion_control(zenoh::qos::CongestionControl::Drop);
+                let put = match &r.session {
+                    Some(s) => put.attachment(s.error_tag(&payload).to_vec()),
+                    None => put, // no session, no key: the client treats it as advisory
+                };
+                if let Err(err) = put.await {
                     tracing::warn!("cannot publish error: {err}");
                 }
             }
@@ -335,13 +448,13 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
             _ = rate_tick.tick() => {
                 let now = Instant::now();
                 let (busy, st, ac) = (
-                    shared.pool.busy_ns.load(Ordering::Relaxed),
+                    shared.pool.busy_ns.load(Ordering::Relaxed) + shared.pool.in_progress_ns(now),
                     shared.total_states.load(Ordering::Relaxed),
                     shared.pool.actions.load(Ordering::Relaxed),
                 );
                 let dt = now.saturating_duration_since(last_rates.0).as_secs_f64().max(1e-3);
                 *lock(&shared.rates) = Rates {
-                    load: (busy - last_rates.1) as f64 * 1e-9 / dt / threads as f64,
+                    load: busy.saturating_sub(last_rates.1) as f64 * 1e-9 / dt / threads as f64,
                     states_per_s: (st - last_rates.2) as f64 / dt,
                     actions_per_s: (ac - last_rates.3) as f64 / dt,
                 };
@@ -360,16 +473,18 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         shared.end(&s.id, EndReason::Shutdown).await;
     }
     drop((models_q, status_q, ses_status_q, control_q, clients, token));
-    // The last `Shared` holds the work queue's sender: dropping it lets the
-    // compute threads finish what is queued and exit.
+    // Every session is closed, so queued work is skipped; a running step ends
+    // at its deadline at the latest.
+    shared.pool.stop.store(true, Ordering::Release);
+    let grace = Duration::from_secs_f64(shared.cfg.budget.step_deadline_ms * 1e-3) + Duration::from_millis(500);
     drop(shared);
     let join = tokio::task::spawn_blocking(move || {
         for w in workers {
             let _ = w.join();
         }
     });
-    if tokio::time::timeout(Duration::from_secs(5), join).await.is_err() {
-        tracing::warn!("compute threads did not stop within 5 s");
+    if tokio::time::timeout(grace, join).await.is_err() {
+        tracing::warn!("compute threads did not stop within {} ms; exiting anyway", grace.as_millis());
     }
     zenoh.close().await.map_err(z)?;
     Ok(())

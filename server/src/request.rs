@@ -103,10 +103,22 @@ pub fn prepare_create(req: &CreateRequest, cfg: &ServerConfig) -> Result<Prepare
     })
 }
 
+/// The largest `seq` a state may carry: 2⁵³, so that JSON clients (whose
+/// numbers are doubles) represent every seq exactly, and so that a session can
+/// never be wedged by a seq after which nothing is larger.
+pub const MAX_SEQ: u64 = 1 << 53;
+
 /// Checks a state against its session's model: dimension, location, finite
-/// time and components. (Order and rate are the session's own business.)
+/// time and components, seq in range. (Order and rate are the session's own
+/// business.)
 pub fn check_state(msg: &StateMsg, nx: usize, locations: usize, model: &str) -> Result<(), ErrorReply> {
     let reject = |code, text: String| ErrorReply::new(code, text).with_seq(msg.seq);
+    if msg.seq > MAX_SEQ {
+        return Err(reject(
+            ErrorCode::Malformed,
+            format!("seq {} is above the largest allowed, 2^53 = {MAX_SEQ}", msg.seq),
+        ));
+    }
     if msg.x.len() != nx {
         return Err(reject(
             ErrorCode::DimensionMismatch,
@@ -129,6 +141,66 @@ pub fn check_state(msg: &StateMsg, nx: usize, locations: usize, model: &str) -> 
         ));
     }
     Ok(())
+}
+
+/// What a controller is estimated to cost, for admission.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cost {
+    /// The worst step, s: prediction nodes × predictions per step × the
+    /// model's measured time per node.
+    pub step_s: f64,
+    /// The controller's heap, bytes.
+    pub memory_bytes: usize,
+}
+
+impl Cost {
+    /// The estimate for `controller`, given its model's time per node (ns).
+    pub fn of(controller: &dyn DynController, node_ns: f64) -> Cost {
+        let w = controller.work();
+        Cost {
+            step_s: w.nodes as f64 * w.rollouts_per_step * node_ns * 1e-9,
+            memory_bytes: w.memory_bytes,
+        }
+    }
+}
+
+/// Admission: refuses (`over_budget`) a controller whose estimated step or
+/// memory exceeds the budget, `others_bytes` being what the server's other
+/// sessions already hold. Called on every create and update.
+pub fn admit(cost: Cost, others_bytes: usize, budget: &crate::config::Budget) -> Result<(), ErrorReply> {
+    let mib = |b: usize| b as f64 / (1024.0 * 1024.0);
+    let over = |text: String| Err(ErrorReply::new(ErrorCode::OverBudget, text));
+    if cost.step_s * 1e3 > budget.max_step_estimate_ms {
+        return over(format!(
+            "a step of these parameters is estimated at {:.1} ms, over this server's {} ms \
+             (budget.max_step_estimate_ms): use a coarser sac.dt, a shorter sac.horizon or fewer line-search trials",
+            cost.step_s * 1e3,
+            budget.max_step_estimate_ms
+        ));
+    }
+    if mib(cost.memory_bytes) > budget.max_session_memory_mib {
+        return over(format!(
+            "the controller would take {:.1} MiB, over this server's {} MiB per session (budget.max_session_memory_mib)",
+            mib(cost.memory_bytes),
+            budget.max_session_memory_mib
+        ));
+    }
+    if mib(cost.memory_bytes + others_bytes) > budget.max_total_memory_mib {
+        return over(format!(
+            "the controller would take {:.1} MiB and the server's sessions already hold {:.1} MiB, over its {} MiB \
+             (budget.max_total_memory_mib)",
+            mib(cost.memory_bytes),
+            mib(others_bytes),
+            budget.max_total_memory_mib
+        ));
+    }
+    Ok(())
+}
+
+/// The state rate limit of a session, Hz: `state_rate_per_sample` states per
+/// sample time, never above `limits.max_state_rate_hz`.
+pub fn state_rate_hz(cfg: &ServerConfig, sample_time: f64) -> f64 {
+    (cfg.budget.state_rate_per_sample / sample_time).min(cfg.limits.max_state_rate_hz)
 }
 
 /// How far one input got in [`exercise`].
@@ -160,9 +232,14 @@ pub fn exercise(data: &[u8]) -> Reach {
         return reach;
     };
     reach.decoded = true;
-    let Ok(mut p) = prepare_create(&req, &ServerConfig::default()) else {
+    let cfg = ServerConfig::default();
+    let Ok(mut p) = prepare_create(&req, &cfg) else {
         return reach;
     };
+    // As sacd does, with a pessimistic time per node (1 µs, about a walker's).
+    if admit(Cost::of(&*p.controller, 1_000.0), 0, &cfg.budget).is_err() {
+        return reach;
+    }
     reach.prepared = true;
     let (nx, locations) = (p.controller.state_dim(), p.controller.locations());
     let mut out = sac_core::DynOutcome::default();

@@ -2,9 +2,12 @@
 //! its publishers and its counters.
 //!
 //! Ownership: the ingest callback writes the inbox; exactly one compute thread
-//! at a time drains it (the `queued` flag keeps a session in the work queue at
-//! most once) and steps the controller under the core lock; control requests
-//! take the same lock between steps, so an update never drops a step.
+//! at a time takes one state from it and steps the controller under the core
+//! lock (the `queued` flag keeps a session in the work queue at most once, and
+//! a session with more work goes to the back of the queue: round robin). The
+//! control loop never waits on the core lock: status reads the `view`, and an
+//! update that finds the core busy is left in `update` for the compute thread
+//! to swap in before its next step.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -13,7 +16,10 @@ use std::time::{Duration, Instant};
 use sac_core::{DynController, DynOutcome, SacError};
 use sac_models::{ModelEntry, Preset};
 use sac_proto::codec::{self, Format};
-use sac_proto::{ActionMsg, Counters, ErrorCode, ErrorReply, LastStep, SessionStatus, SessionSummary, StateMsg};
+use sac_proto::auth::{SessionKey, Signer};
+use sac_proto::{
+    ActionMsg, Counters, ErrorCode, ErrorReply, LastStep, Param, SessionStatus, SessionSummary, StateMsg, keys,
+};
 use zenoh::Wait;
 use zenoh::pubsub::Publisher;
 
@@ -58,8 +64,10 @@ pub struct Inbox {
 pub struct Core {
     /// The controller.
     pub controller: Box<dyn DynController>,
-    /// The resolved parameters it was built from.
-    pub preset: Preset,
+    /// Its prediction horizon, s (bounds the adaptive t_calc).
+    pub horizon: f64,
+    /// The plant's sampling time, s (the deadline when t_calc = 0).
+    pub sample_time: f64,
     /// Reused step outcome.
     pub outcome: DynOutcome,
     /// Reused action message and its encoding buffer.
@@ -80,6 +88,58 @@ impl std::fmt::Debug for Core {
             .field("adapt", &self.adapt)
             .finish_non_exhaustive()
     }
+}
+
+/// A new controller from an update, waiting for the compute thread.
+pub struct Update {
+    /// The controller built from the updated parameters.
+    pub controller: Box<dyn DynController>,
+    /// Their horizon, sample time and t_calc.
+    pub horizon: f64,
+    /// Sample time, s.
+    pub sample_time: f64,
+    /// t_calc, s.
+    pub t_calc: f64,
+    /// Adaptive t_calc.
+    pub adapt: bool,
+}
+
+impl std::fmt::Debug for Update {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Update").field("t_calc", &self.t_calc).finish_non_exhaustive()
+    }
+}
+
+impl Core {
+    /// Swaps in an update's controller, keeping the committed schedule.
+    pub fn apply(&mut self, u: Update) {
+        let mut controller = u.controller;
+        controller.import_schedule(&self.controller.export_schedule());
+        self.controller = controller;
+        self.horizon = u.horizon;
+        self.sample_time = u.sample_time;
+        self.t_calc_base = u.t_calc;
+        self.t_calc = u.t_calc;
+        self.adapt = u.adapt;
+    }
+}
+
+/// What the control loop reads and writes without touching the core: the
+/// parameters in force (or accepted and about to be) and the t_calc in use.
+#[derive(Debug)]
+pub struct View {
+    /// The latest accepted parameters (updates build on these).
+    pub preset: Preset,
+    /// Their wire form.
+    pub params: Vec<Param>,
+    /// The t_calc in use.
+    pub t_calc: f64,
+    /// Whether t_calc adapts.
+    pub adapt: bool,
+    /// The admission estimate of one step, s.
+    pub step_estimate_s: f64,
+    /// The controller's memory, bytes.
+    pub memory_bytes: usize,
 }
 
 /// Counters, updated lock-free.
@@ -103,6 +163,8 @@ pub struct Count {
     pub errors: AtomicU64,
     /// States and control requests without the owner capability.
     pub not_owner: AtomicU64,
+    /// Steps interrupted at the step deadline.
+    pub timeouts: AtomicU64,
 }
 
 /// What the status reply reports about recent steps.
@@ -141,6 +203,8 @@ impl EndReason {
     }
 }
 
+const ERROR_SLOTS: usize = ErrorCode::ALL.len() + 1;
+
 /// Error samples per code per session at most this often (a flood of bad
 /// states must not become a flood of errors).
 const ERROR_INTERVAL: Duration = Duration::from_millis(100);
@@ -155,8 +219,12 @@ pub struct Session {
     pub preset_name: String,
     /// The creating client's id, if it gave one.
     pub owner: Option<String>,
-    /// The owner capability (never shown in status or listings).
-    token: String,
+    /// Tags the owner's states and control requests must carry, and the
+    /// server's actions and errors do (never shown in status or listings).
+    state_sig: Signer,
+    control_sig: Signer,
+    action_sig: Signer,
+    error_sig: Signer,
     /// State and control dimensions, locations.
     pub nx: usize,
     /// Control dimension.
@@ -167,8 +235,8 @@ pub struct Session {
     pub format: Format,
     /// Lease without states, ms.
     pub lease_ms: u32,
-    /// The plant's sampling time, s (the deadline when t_calc = 0).
-    pub sample_time: f64,
+    /// A step still running after this long is interrupted.
+    pub step_deadline: Duration,
     /// Creation time.
     pub created: Instant,
     /// Server start, for `last_state_ns`.
@@ -181,13 +249,17 @@ pub struct Session {
     pub closed: AtomicBool,
     /// The inbox.
     pub inbox: Mutex<Inbox>,
-    /// The controller.
+    /// The controller (compute threads; the control loop only try-locks it).
     pub core: Mutex<Core>,
+    /// Parameters and t_calc for status and updates.
+    pub view: Mutex<View>,
+    /// An update the compute thread swaps in before its next step.
+    pub update: Mutex<Option<Update>>,
     /// Counters.
     pub count: Count,
     /// Recent steps.
     pub recent: Mutex<Recent>,
-    errors: Mutex<[Option<Instant>; 18]>,
+    errors: Mutex<[Option<Instant>; ERROR_SLOTS]>,
     /// Publisher of actions.
     pub action_pub: Publisher<'static>,
     /// Publisher of errors.
@@ -223,8 +295,10 @@ pub struct Spec {
     pub controller: Box<dyn DynController>,
     /// Owner client id.
     pub owner: Option<String>,
-    /// The owner capability every state and control request must attach.
-    pub token: String,
+    /// The session key (the owner's capability).
+    pub key: SessionKey,
+    /// The namespace, for the keys the tags are bound to.
+    pub ns: String,
     /// Action encoding.
     pub format: Format,
     /// Lease, ms.
@@ -235,6 +309,12 @@ pub struct Spec {
     pub adapt: bool,
     /// Allowance, s.
     pub allowance_s: f64,
+    /// Step deadline.
+    pub step_deadline: Duration,
+    /// Admission estimate of a step, s.
+    pub step_estimate_s: f64,
+    /// Controller memory, bytes.
+    pub memory_bytes: usize,
 }
 
 impl std::fmt::Debug for Spec {
@@ -259,19 +339,24 @@ impl Session {
         let nu = spec.controller.control_dim();
         let t_calc = spec.preset.sac.t_calc;
         let sample_time = spec.preset.sac.sample_time;
+        let horizon = spec.preset.sac.horizon;
         let now = Instant::now();
+        let sig = |k: String| spec.key.signer(&k);
         Session {
+            state_sig: sig(keys::state(&spec.ns, &spec.id)),
+            control_sig: sig(keys::control(&spec.ns, &spec.id)),
+            action_sig: sig(keys::action(&spec.ns, &spec.id)),
+            error_sig: sig(keys::error(&spec.ns, &spec.id)),
             id: spec.id,
             entry: spec.entry,
             preset_name: spec.preset_name,
             owner: spec.owner,
-            token: spec.token,
             nx,
             nu,
             locations: spec.controller.locations(),
             format: spec.format,
             lease_ms: spec.lease_ms,
-            sample_time,
+            step_deadline: spec.step_deadline,
             created: now,
             epoch,
             last_state_ns: AtomicU64::new(now.saturating_duration_since(epoch).as_nanos() as u64),
@@ -283,9 +368,19 @@ impl Session {
                 bucket: Bucket::new(spec.max_rate_hz),
                 spare: Vec::with_capacity(nx),
             }),
+            view: Mutex::new(View {
+                params: convert::params_out(&spec.preset),
+                preset: spec.preset,
+                t_calc,
+                adapt: spec.adapt,
+                step_estimate_s: spec.step_estimate_s,
+                memory_bytes: spec.memory_bytes,
+            }),
+            update: Mutex::new(None),
             core: Mutex::new(Core {
                 controller: spec.controller,
-                preset: spec.preset,
+                horizon,
+                sample_time,
                 outcome: DynOutcome::default(),
                 action: convert::empty_action(),
                 buf: Vec::with_capacity(256),
@@ -295,7 +390,7 @@ impl Session {
             }),
             count: Count::default(),
             recent: Mutex::new(Recent::default()),
-            errors: Mutex::new([None; 18]),
+            errors: Mutex::new([None; ERROR_SLOTS]),
             action_pub,
             error_pub,
             state_sub: Mutex::new(None),
@@ -304,14 +399,24 @@ impl Session {
         }
     }
 
-    /// Whether a sample's or query's attachment is this session's owner
-    /// capability.
-    pub fn is_owner(&self, attachment: Option<&zenoh::bytes::ZBytes>) -> bool {
-        attachment.is_some_and(|a| {
-            let b = a.to_bytes();
-            // Constant time in the length, so the comparison leaks nothing.
-            b.len() == self.token.len() && b.iter().zip(self.token.as_bytes()).fold(0u8, |d, (x, y)| d | (x ^ y)) == 0
-        })
+    /// Whether a state's attachment is the owner's tag of its payload.
+    pub fn authentic_state(&self, payload: &[u8], attachment: Option<&zenoh::bytes::ZBytes>) -> bool {
+        self.state_sig.verify(payload, attachment.map(|a| a.to_bytes()).as_deref())
+    }
+
+    /// Whether a control request's attachment is the owner's tag of its payload.
+    pub fn authentic_control(&self, payload: &[u8], attachment: Option<&zenoh::bytes::ZBytes>) -> bool {
+        self.control_sig.verify(payload, attachment.map(|a| a.to_bytes()).as_deref())
+    }
+
+    /// The tag the server attaches to an error sample of this session.
+    pub fn error_tag(&self, payload: &[u8]) -> [u8; sac_proto::auth::TAG_LEN] {
+        self.error_sig.tag(payload)
+    }
+
+    /// Changes the state rate limit (after an update changed the sample time).
+    pub fn set_rate(&self, hz: f64) {
+        lock(&self.inbox).bucket = Bucket::new(hz);
     }
 
     /// Seconds since the last accepted state (or creation).
@@ -382,71 +487,107 @@ impl Session {
     pub fn publish_error(&self, e: &ErrorReply) {
         if self.may_report(e.code, Instant::now()) {
             let payload = codec::encode(e, Format::Json);
-            if let Err(err) = self.error_pub.put(payload).encoding(codec::JSON_ENCODING).wait() {
+            let tag = self.error_tag(&payload);
+            if let Err(err) = self
+                .error_pub
+                .put(payload)
+                .encoding(codec::JSON_ENCODING)
+                .attachment(tag.to_vec())
+                .wait()
+            {
                 tracing::warn!(session = %self.id, "cannot publish error: {err}");
             }
         }
     }
 
-    /// Drains the inbox, stepping the controller for each newest state, until it
-    /// is empty. Runs on a compute thread. Returns the busy time and the number
-    /// of actions published.
-    pub fn process(&self) -> (Duration, u64) {
-        let mut busy = Duration::ZERO;
-        let mut actions = 0;
-        loop {
-            if self.closed.load(Ordering::Acquire) {
-                self.queued.store(false, Ordering::Release);
-                return (busy, actions);
-            }
-            let next = lock(&self.inbox).pending.take();
-            match next {
-                Some(p) => {
-                    let tic = Instant::now();
-                    actions += self.compute(&p) as u64;
-                    busy += tic.elapsed();
-                    let mut inbox = lock(&self.inbox);
-                    if inbox.spare.capacity() < p.x.capacity() {
-                        inbox.spare = p.x;
-                    }
-                }
-                None => {
-                    self.queued.store(false, Ordering::Release);
-                    // A state may have landed between take() and the store.
-                    if lock(&self.inbox).pending.is_some() && !self.queued.swap(true, Ordering::AcqRel) {
-                        continue;
-                    }
-                    return (busy, actions);
-                }
-            }
+    /// One turn on a compute thread: steps the controller for the newest
+    /// state, if any. Returns whether an action was published and whether the
+    /// session has more work, in which case the caller queues it again at the
+    /// back (round robin: no session holds a thread while others wait).
+    pub fn process(&self) -> (bool, bool) {
+        if self.closed.load(Ordering::Acquire) {
+            self.queued.store(false, Ordering::Release);
+            return (false, false);
         }
+        let next = lock(&self.inbox).pending.take();
+        let published = match next {
+            Some(p) => {
+                let published = self.compute(&p);
+                let mut inbox = lock(&self.inbox);
+                if inbox.spare.capacity() < p.x.capacity() {
+                    inbox.spare = p.x;
+                }
+                published
+            }
+            None => false,
+        };
+        if self.closed.load(Ordering::Acquire) {
+            self.queued.store(false, Ordering::Release);
+            return (published, false);
+        }
+        if lock(&self.inbox).pending.is_some() {
+            return (published, true); // still queued: the caller requeues it
+        }
+        self.queued.store(false, Ordering::Release);
+        // A state may have landed between the check and the store.
+        let more = lock(&self.inbox).pending.is_some() && !self.queued.swap(true, Ordering::AcqRel);
+        (published, more)
     }
 
     /// One step for one state; whether an action was published.
     fn compute(&self, p: &Pending) -> bool {
         let mut guard = lock(&self.core);
         let core = &mut *guard;
+        if let Some(u) = lock(&self.update).take() {
+            core.apply(u);
+        }
         let tic = Instant::now();
-        let result = core.controller.step(p.t, &p.x, p.q, &mut core.outcome);
+        let due = tic + self.step_deadline;
+        let deadline = || Instant::now() >= due;
+        let result = core.controller.step_until(p.t, &p.x, p.q, &mut core.outcome, &deadline);
         let compute = tic.elapsed();
-        if let Err(e) = result {
-            self.count.errors.fetch_add(1, Ordering::Relaxed);
-            let code = match e {
-                SacError::NonFiniteState { .. } | SacError::NonFiniteTime => ErrorCode::NonFinite,
-                SacError::StateDimension { .. } | SacError::UnknownLocation(_) => ErrorCode::DimensionMismatch,
-                SacError::Diverged { .. } => ErrorCode::Internal,
-            };
+        let failure = match result {
+            Err(e) => {
+                self.count.errors.fetch_add(1, Ordering::Relaxed);
+                let (code, text) = match e {
+                    SacError::NonFiniteState { .. } | SacError::NonFiniteTime => (ErrorCode::NonFinite, e.to_string()),
+                    SacError::StateDimension { .. } | SacError::UnknownLocation(_) => {
+                        (ErrorCode::DimensionMismatch, e.to_string())
+                    }
+                    SacError::TimeResolution { .. } => (
+                        ErrorCode::InvalidParams,
+                        format!("{e}: shift the plant's clock so its times stay small"),
+                    ),
+                    SacError::Diverged { .. } => (ErrorCode::Internal, e.to_string()),
+                };
+                Some(ErrorReply::new(code, format!("step failed: {text}")))
+            }
+            Ok(()) if core.outcome.status == sac_core::StepStatus::Timeout => {
+                self.count.timeouts.fetch_add(1, Ordering::Relaxed);
+                Some(ErrorReply::new(
+                    ErrorCode::Timeout,
+                    format!(
+                        "step interrupted after {} ms (budget.step_deadline_ms); nothing new was committed",
+                        self.step_deadline.as_millis()
+                    ),
+                ))
+            }
+            Ok(()) => None,
+        };
+        if let Some(e) = failure {
             drop(guard);
-            self.publish_error(&ErrorReply::new(code, format!("step failed: {e}")).with_seq(p.seq));
+            self.publish_error(&e.with_seq(p.seq));
             return false;
         }
         let compute_us = compute.as_micros().min(u32::MAX as u128) as u32;
         convert::action_into(&mut core.action, p.seq, p.t, &core.outcome, core.t_calc, compute_us);
         codec::encode_into(&core.action, self.format, &mut core.buf);
+        let tag = self.action_sig.tag(&core.buf);
         let put = self
             .action_pub
             .put(core.buf.clone())
             .encoding(self.format.encoding())
+            .attachment(tag.to_vec())
             .timestamp(self.zenoh.new_timestamp())
             .wait();
         let latency = p.arrived.elapsed();
@@ -463,7 +604,7 @@ impl Session {
         let deadline = if core.t_calc > 0.0 {
             core.t_calc
         } else {
-            self.sample_time
+            core.sample_time
         };
         if latency.as_secs_f64() > deadline {
             self.count.deadline_misses.fetch_add(1, Ordering::Relaxed);
@@ -478,10 +619,10 @@ impl Session {
             let need = recent.latency.percentile(99.0) * 1e-6 + self.allowance_s;
             let target = core.t_calc_base.max((need * 1e4).ceil() * 1e-4);
             if target > core.t_calc || target < 0.7 * core.t_calc {
-                let horizon = core.preset.sac.horizon;
-                let t = target.min(0.5 * horizon);
+                let t = target.min(0.5 * core.horizon);
                 if core.controller.set_t_calc(t).is_ok() {
                     core.t_calc = t;
+                    lock(&self.view).t_calc = t;
                 }
             }
         }
@@ -501,10 +642,12 @@ impl Session {
             deadline_misses: c.deadline_misses.load(Ordering::Relaxed),
             errors: c.errors.load(Ordering::Relaxed),
             not_owner: c.not_owner.load(Ordering::Relaxed),
+            timeouts: c.timeouts.load(Ordering::Relaxed),
         };
+        // Never the core lock: a long step must not hold up the control loop.
         let (params, t_calc) = {
-            let core = lock(&self.core);
-            (convert::params_out(&core.preset), core.t_calc)
+            let view = lock(&self.view);
+            (view.params.clone(), view.t_calc)
         };
         let recent = lock(&self.recent);
         SessionStatus {

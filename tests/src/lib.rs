@@ -365,8 +365,9 @@ pub mod raw {
     use zenoh::sample::Sample;
 
     /// A raw client: a zenoh session and a namespace. It remembers the owner
-    /// capability of every session it created and attaches it to states and
-    /// control requests for that session (the `_as` variants choose).
+    /// capability (session key) of every session it created and tags states
+    /// and control requests for that session with it (the `_as` variants
+    /// choose: a 64-hex-digit key tags, anything else is attached as it is).
     #[derive(Debug, Clone)]
     pub struct Raw {
         /// The session.
@@ -374,6 +375,16 @@ pub mod raw {
         /// The namespace.
         pub ns: String,
         owners: std::sync::Arc<std::sync::Mutex<std::collections::HashMap<String, String>>>,
+    }
+
+    /// What a sample or query for `key` carrying `payload` attaches when told
+    /// `owner`: the tag under that session key (docs/protocol.md 4.6) when it
+    /// is one, else its bytes as they are (to test garbage).
+    pub fn attachment_for(owner: &str, key: &str, payload: &[u8]) -> Vec<u8> {
+        match sac_proto::auth::SessionKey::from_hex(owner) {
+            Ok(k) => k.signer(key).tag(payload).to_vec(),
+            Err(_) => owner.as_bytes().to_vec(),
+        }
     }
 
     /// A reply: the decoded payload or the server's error.
@@ -409,11 +420,12 @@ pub mod raw {
             attachment: Option<&str>,
         ) -> Option<Reply<T>> {
             let mut g = self.z.get(key).timeout(Duration::from_secs(5));
+            let payload_bytes = payload.clone();
             if let Some(p) = payload {
                 g = g.payload(p).encoding(Encoding::APPLICATION_JSON);
             }
             if let Some(a) = attachment {
-                g = g.attachment(a.as_bytes().to_vec());
+                g = g.attachment(attachment_for(a, key, payload_bytes.as_deref().unwrap_or(&[])));
             }
             let replies = g.await.expect("get");
             let reply = replies.recv_async().await.ok()?;
@@ -511,9 +523,10 @@ pub mod raw {
 
         /// Puts raw bytes with an encoding and the given attachment (or none).
         pub async fn put_raw_as(&self, key: &str, bytes: Vec<u8>, encoding: &str, owner: Option<&str>) {
+            let tag = owner.map(|a| attachment_for(a, key, &bytes));
             let mut p = self.z.put(key, bytes).encoding(encoding.to_string());
-            if let Some(a) = owner {
-                p = p.attachment(a.as_bytes().to_vec());
+            if let Some(t) = tag {
+                p = p.attachment(t);
             }
             p.await.expect("put");
         }

@@ -26,7 +26,7 @@ async fn another_client_can_neither_drive_nor_update_nor_close_a_session() {
         .await
         .unwrap();
     let id = session.id().to_string();
-    assert_eq!(session.info().owner.len(), 32);
+    assert_eq!(session.info().owner.len(), 64);
     let a = session
         .step(1, 0.0, &[3.0, 0.0], 0, Duration::from_secs(5))
         .await

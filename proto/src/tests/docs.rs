@@ -88,6 +88,19 @@ fn json_dumps_are_the_golden_encodings() {
     assert_eq!(seen, 3);
 }
 
+#[test]
+fn the_auth_tag_example_is_what_the_code_computes() {
+    let body = blocks("golden")
+        .into_iter()
+        .find(|(n, _)| *n == "auth-tag")
+        .expect("docs/protocol.md golden:auth-tag")
+        .1;
+    let key: Vec<u8> = (0u8..32).collect();
+    let key = auth::SessionKey::new(key.as_slice().try_into().unwrap());
+    let tag = key.signer("sac/ses/a/state").tag(b"payload");
+    assert_eq!(body.trim(), auth::to_hex(&tag), "docs/protocol.md golden:auth-tag");
+}
+
 fn check<T: DeserializeOwned + serde::Serialize>(name: &str, body: &str) {
     let v: T = decode(body.as_bytes(), Format::Json)
         .unwrap_or_else(|e| panic!("docs/protocol.md example:{name} does not decode: {e}\n{body}"));

@@ -38,6 +38,14 @@ fn config(args: &Args) -> Result<zenoh::Config, String> {
     let mut set = |k: &str, v: &str| c.insert_json5(k, v).map_err(|e| format!("{k}: {e}"));
     set("mode", "\"router\"")?;
     if args.config.is_none() {
+        // Refuse (rather than reassemble) messages larger than SAC sends;
+        // zenoh's default is 1 GiB. A file or --cfg may say otherwise.
+        set(
+            "transport/link/rx/max_message_size",
+            &sac_proto::ZENOH_RX_LIMIT_CLIENT.to_string(),
+        )?;
+    }
+    if args.config.is_none() {
         // Like zenohd, but never scouting unless a file asks for it.
         set("scouting/multicast/enabled", "false")?;
     }
