@@ -686,7 +686,7 @@ mod tests {
         let json = sac_proto::to_json_string(&SessionRequest::new("m").to_create_request("c").clone());
         assert_eq!(
             json,
-            r#"{"version":1,"model":"m","preset":null,"overrides":[],"client":"c","lease_ms":null,"action_format":"bincode"}"#
+            r#"{"version":2,"model":"m","preset":null,"overrides":[],"client":"c","lease_ms":null,"action_format":"bincode"}"#
         );
     }
 
@@ -735,7 +735,7 @@ mod tests {
     #[test]
     fn versions_and_ids_are_checked() {
         assert!(check_version(PROTOCOL_VERSION).is_ok());
-        assert_eq!(check_version(2), Err(ClientError::Version { got: 2 }));
+        assert_eq!(check_version(1), Err(ClientError::Version { got: 1 }));
         assert!(check_id("session", "s-1").is_ok());
         assert!(matches!(check_id("session", "a/*"), Err(ClientError::Decode(_))));
     }

@@ -33,7 +33,7 @@ where
     let tf = nodes[last].t;
     nodes[last].rho = cost.terminal_gradient(tf, &nodes[last].x);
     for i in (0..last).rev() {
-        if (last - i) % ADJOINT_CHECK == 0 && deadline.passed() {
+        if (last - i).is_multiple_of(ADJOINT_CHECK) && deadline.passed() {
             return Err(Halt::Deadline);
         }
         let (a, b) = (nodes[i], nodes[i + 1]);

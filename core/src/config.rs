@@ -173,8 +173,7 @@ impl SacConfig {
                 expected: "t_calc < horizon",
             });
         }
-        // NaN-proof: the ratio of two finite positives is positive or +inf.
-        if !(work::grid_nodes_f64(self) <= MAX_GRID_NODES as f64) {
+        if !within(work::grid_nodes_f64(self), MAX_GRID_NODES as f64) {
             return Err(ConfigError::OutOfRange {
                 field: "dt",
                 value: self.dt,
@@ -242,7 +241,7 @@ impl SacConfig {
             });
         }
         // Checked last: it needs every other size in range.
-        if !(work::schedule_f64(self) <= MAX_SCHEDULE as f64) {
+        if !within(work::schedule_f64(self), MAX_SCHEDULE as f64) {
             return Err(ConfigError::OutOfRange {
                 field: "sample_time",
                 value: self.sample_time,
@@ -250,7 +249,7 @@ impl SacConfig {
             });
         }
         let w = self.work();
-        if !(w.nodes as f64 * w.rollouts_per_step <= MAX_STEP_WORK as f64) {
+        if !within(w.nodes as f64 * w.rollouts_per_step, MAX_STEP_WORK as f64) {
             return Err(ConfigError::OutOfRange {
                 field: "k_max",
                 value: f64::from(ls.k_max),
@@ -381,6 +380,14 @@ impl<const M: usize> Bounds<M> {
         }
         Ok(())
     }
+}
+
+/// `v ≤ cap`, false for NaN: sizes are compared in `f64` before any cast.
+fn within(v: f64, cap: f64) -> bool {
+    matches!(
+        v.partial_cmp(&cap),
+        Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+    )
 }
 
 pub(crate) fn finite(field: &'static str, v: f64) -> Result<(), ConfigError> {

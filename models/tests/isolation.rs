@@ -7,8 +7,7 @@ use std::cell::Cell;
 use proptest::prelude::*;
 use sac_core::config::{MAX_PREDICTION_NODES, MAX_SCHEDULE, MAX_STEP_WORK};
 use sac_core::{
-    Alpha, ConfigError, DynController, DynOutcome, DynScheduled, NoDeadline, SacError, ScheduleOf, StepStatus,
-    TimeSearch,
+    Alpha, DynController, DynOutcome, DynScheduled, NoDeadline, SacError, ScheduleOf, StepStatus, TimeSearch,
 };
 use sac_models::{Preset, PresetError};
 
@@ -372,14 +371,4 @@ fn check(hybrid: bool, p: &Preset) -> Result<(), TestCaseError> {
         }
     }
     Ok(())
-}
-
-#[test]
-fn a_config_error_names_its_limit() {
-    let e = ConfigError::OutOfRange {
-        field: "dt",
-        value: 1e-9,
-        expected: "x",
-    };
-    assert!(e.to_string().contains("dt"));
 }

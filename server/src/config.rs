@@ -267,6 +267,15 @@ impl ServerConfig {
             "transport/link/rx/max_message_size",
             sac_proto::ZENOH_RX_LIMIT_DAEMON.to_string(),
         )?;
+        // Everything this daemon receives is forwarded as droppable, whatever its
+        // sender asked: a client that stops reading (SIGSTOP, a full
+        // subscriber) must never block the daemon's routing of others' samples
+        // or its replies (a reply inherits its query's congestion control).
+        set(
+            &mut c,
+            "qos/network",
+            r#"[{ id: "sac-never-block", messages: ["put", "delete", "query"], flows: ["ingress"], overwrite: { congestion_control: "drop" } }]"#.into(),
+        )?;
         // Whatever still blocks (declarations, liveliness) gives a stalled peer
         // one second, not zenoh's five, before its link is closed.
         set(

@@ -571,7 +571,31 @@ pub mod healthy {
     #[derive(Debug)]
     pub struct Healthy {
         stop: Arc<AtomicBool>,
-        task: tokio::task::JoinHandle<Result<usize, String>>,
+        task: tokio::task::JoinHandle<Result<Report, String>>,
+        /// The session it drives.
+        pub session: String,
+    }
+
+    /// What a healthy session saw.
+    #[derive(Clone, Debug, Default)]
+    pub struct Report {
+        /// Actions verified bit for bit against the in-process controller.
+        pub verified: usize,
+        /// Samples on its action key without the server's tag (dropped).
+        pub forged: usize,
+        /// State-to-action round trips, ms, sorted.
+        pub rtt_ms: Vec<f64>,
+    }
+
+    impl Report {
+        /// The p-th percentile (0-100) of the round trips, ms.
+        pub fn rtt(&self, p: f64) -> f64 {
+            if self.rtt_ms.is_empty() {
+                return 0.0;
+            }
+            let i = ((p / 100.0) * (self.rtt_ms.len() - 1) as f64).round() as usize;
+            self.rtt_ms[i]
+        }
     }
 
     impl Healthy {
@@ -590,7 +614,12 @@ pub mod healthy {
             let actions = raw.subscribe(&info.keys.action).await;
             let stop = Arc::new(AtomicBool::new(false));
             let flag = stop.clone();
+            let session = info.session.clone();
+            let signer = sac_proto::auth::SessionKey::from_hex(&info.owner)
+                .unwrap()
+                .signer(&info.keys.action);
             let task = tokio::spawn(async move {
+                let mut report = Report::default();
                 let mut local = entry.controller(&preset).unwrap();
                 let mut plant = entry.plant(&preset, &Default::default()).unwrap();
                 let ts = preset.sac.sample_time;
@@ -599,6 +628,7 @@ pub mod healthy {
                 while !flag.load(Ordering::Relaxed) {
                     let t = k as f64 * ts;
                     let x = plant.state().to_vec();
+                    let sent = std::time::Instant::now();
                     raw.put_state(
                         &info.session,
                         &StateMsg {
@@ -610,10 +640,18 @@ pub mod healthy {
                     )
                     .await;
                     local.step(t, &x, 0, &mut out).unwrap();
-                    let sample = tokio::time::timeout(Duration::from_secs(5), actions.recv_async())
-                        .await
-                        .map_err(|_| format!("healthy session: no action for step {k} within 5 s"))?
-                        .map_err(|e| e.to_string())?;
+                    let sample = loop {
+                        let s = tokio::time::timeout(Duration::from_secs(5), actions.recv_async())
+                            .await
+                            .map_err(|_| format!("healthy session: no action for step {k} within 5 s"))?
+                            .map_err(|e| e.to_string())?;
+                        let tag = s.attachment().map(|a| a.to_bytes());
+                        if signer.verify(&s.payload().to_bytes(), tag.as_deref()) {
+                            break s;
+                        }
+                        report.forged += 1; // not the server's: a client drops it
+                    };
+                    report.rtt_ms.push(sent.elapsed().as_secs_f64() * 1e3);
                     let a: ActionMsg = codec::decode(&sample.payload().to_bytes(), codec::Format::Bincode)
                         .map_err(|e| e.to_string())?;
                     if a.seq != k + 1 {
@@ -638,16 +676,24 @@ pub mod healthy {
                     k += 1;
                     tokio::time::sleep(pace).await;
                 }
-                Ok(k as usize)
+                report.verified = k as usize;
+                report.rtt_ms.sort_by(f64::total_cmp);
+                Ok(report)
             });
-            Healthy { stop, task }
+            Healthy { stop, task, session }
         }
 
         /// Stops it and returns how many actions it verified; panics if any was wrong.
         pub async fn finish(self) -> usize {
+            self.finish_report().await.verified
+        }
+
+        /// Stops it and returns what it saw; panics if any action was wrong
+        /// or missing.
+        pub async fn finish_report(self) -> Report {
             self.stop.store(true, Ordering::Relaxed);
             match self.task.await.expect("healthy task") {
-                Ok(n) => n,
+                Ok(r) => r,
                 Err(e) => panic!("{e}"),
             }
         }

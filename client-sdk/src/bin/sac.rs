@@ -77,7 +77,8 @@ enum Command {
     Close {
         /// The session id (see `sac sessions`).
         session: String,
-        /// The session's owner capability (32 hex digits).
+        /// The session's owner capability: its session key, 64 hex digits (the request is
+        /// tagged with it; the key itself is never sent).
         #[arg(long, env = "SAC_OWNER")]
         owner: String,
     },

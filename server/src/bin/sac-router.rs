@@ -44,6 +44,12 @@ fn config(args: &Args) -> Result<zenoh::Config, String> {
             "transport/link/rx/max_message_size",
             &sac_proto::ZENOH_RX_LIMIT_CLIENT.to_string(),
         )?;
+        // Route everything as droppable, so a client that stops reading cannot
+        // block the router's forwarding to everyone else.
+        set(
+            "qos/network",
+            r#"[{ id: "sac-never-block", messages: ["put", "delete", "query"], flows: ["ingress"], overwrite: { congestion_control: "drop" } }]"#,
+        )?;
     }
     if args.config.is_none() {
         // Like zenohd, but never scouting unless a file asks for it.
