@@ -827,7 +827,10 @@ mod wire_tests {
         let (rig, mut s) = bounded(setup(Format::Bincode)).await;
         // Untagged samples (a forger's) are dropped and counted, never decoded.
         rig.net
-            .put(keys::action(&rig.ns, SESSION), sac_proto::encode(&action(99), Format::Bincode))
+            .put(
+                keys::action(&rig.ns, SESSION),
+                sac_proto::encode(&action(99), Format::Bincode),
+            )
             .encoding(sac_proto::BINCODE_ENCODING)
             .await
             .unwrap();
@@ -848,11 +851,19 @@ mod wire_tests {
         );
         assert_eq!(s.forged_samples(), 2);
         assert!(!s.is_server_gone(), "a forged unknown_session must not end the session");
-        rig.put_tagged(keys::action(&rig.ns, SESSION), vec![1u8, 2, 3], sac_proto::BINCODE_ENCODING)
-            .await;
+        rig.put_tagged(
+            keys::action(&rig.ns, SESSION),
+            vec![1u8, 2, 3],
+            sac_proto::BINCODE_ENCODING,
+        )
+        .await;
         assert!(matches!(bounded(s.next_event()).await, Err(ClientError::Decode(_))));
-        rig.put_tagged(keys::action(&rig.ns, SESSION), vec![1u8, 2, 3], "application/x-sac-bincode;v1")
-            .await;
+        rig.put_tagged(
+            keys::action(&rig.ns, SESSION),
+            vec![1u8, 2, 3],
+            "application/x-sac-bincode;v1",
+        )
+        .await;
         assert!(matches!(
             bounded(s.next_event()).await,
             Err(ClientError::Decode(sac_proto::DecodeError::UnsupportedVersion(_)))

@@ -91,8 +91,13 @@ async fn queries_without_a_server_end_quickly() {
             Err(ClientError::NoServer | ClientError::Timeout { .. })
         ));
         assert!(matches!(
-            c.close_session("s-1", "0123").await,
+            c.close_session("s-1", &"0123".repeat(16)).await,
             Err(ClientError::Timeout { .. })
+        ));
+        // A capability that is not a session key is refused before anything is sent.
+        assert!(matches!(
+            c.close_session("s-1", "0123").await,
+            Err(ClientError::Config(_))
         ));
 
         let t = Instant::now();

@@ -4,7 +4,7 @@
 //! caller's decision (a server that hosts many sessions knows its own budget,
 //! its clock and its load; the algorithm does not). A [`Deadline`] is asked,
 //! cheaply and at a bounded interval of work, whether the step should stop:
-//! every 16 nodes of a rollout, every 16 nodes of the adjoint, before each
+//! every 256 nodes of a rollout, every 256 nodes of the adjoint, before each
 //! line-search trial and every 1024 nodes of the time search's scan. When it
 //! has passed, [`crate::Sac::step_until`] returns `Ok` with
 //! [`crate::StepStatus::Timeout`] and commits nothing.
@@ -60,9 +60,9 @@ impl From<SacError> for Halt {
 }
 
 /// Rollouts check the deadline every this many planned steps.
-pub(crate) const ROLLOUT_CHECK: usize = 16;
+pub(crate) const ROLLOUT_CHECK: usize = 256;
 /// The adjoint checks the deadline every this many nodes.
-pub(crate) const ADJOINT_CHECK: usize = 16;
+pub(crate) const ADJOINT_CHECK: usize = 256;
 /// The time search's node scan checks the deadline every this many nodes.
 pub(crate) const SCAN_CHECK: usize = 1024;
 

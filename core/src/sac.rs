@@ -404,7 +404,7 @@ where
     }
 
     /// [`Sac::step_at`] that gives up once `deadline` has passed. The deadline is
-    /// asked every 16 nodes of a rollout or of the adjoint, before each
+    /// asked every 256 nodes of a rollout or of the adjoint, before each
     /// line-search trial and every 1024 nodes of the time search; when it has
     /// passed the step returns `Ok` with [`StepStatus::Timeout`] and the schedule
     /// exactly as it was (not even pruned). The controller reads no clock:

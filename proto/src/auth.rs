@@ -159,7 +159,13 @@ mod tests {
         assert!(!k.signer("sac/ses/b/state").verify(b"payload", Some(&t)));
         let other = SessionKey::from_hex(&HEX.replace("1f", "ff")).unwrap();
         assert!(!other.signer("sac/ses/a/state").verify(b"payload", Some(&t)));
-        assert_eq!(SessionKey::from_hex(&HEX.to_uppercase()).unwrap().signer("sac/ses/a/state").tag(b"payload"), t);
+        assert_eq!(
+            SessionKey::from_hex(&HEX.to_uppercase())
+                .unwrap()
+                .signer("sac/ses/a/state")
+                .tag(b"payload"),
+            t
+        );
     }
 
     #[test]

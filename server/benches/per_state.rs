@@ -40,10 +40,11 @@ fn per_state(c: &mut Criterion) {
             check_state(black_box(&msg), 4, 1, "cart-pendulum").unwrap();
             let now = Instant::now();
             assert!(bucket.take(now));
-            // The step deadline: one clock read to set it, and the rollout's
-            // checks (every 32 nodes; a cp-1khz step has about 10 of them).
+            // The step deadline: one clock read to set it, and its checks (every
+            // 256 nodes and before each line-search trial: a cp-1khz step, 11
+            // nodes and up to 4 trials, makes about 5).
             let due = now + Duration::from_millis(250);
-            for _ in 0..10 {
+            for _ in 0..5 {
                 black_box(Instant::now() >= due);
             }
         })

@@ -51,6 +51,8 @@ pub struct ZenohSection {
     pub config_file: String,
     /// Link lease in ms.
     pub lease_ms: u64,
+    /// Forward everything received as droppable (a stalled peer never blocks).
+    pub never_block: bool,
 }
 
 /// Limits, each with the error a client gets when it hits it.
@@ -271,11 +273,13 @@ impl ServerConfig {
         // sender asked: a client that stops reading (SIGSTOP, a full
         // subscriber) must never block the daemon's routing of others' samples
         // or its replies (a reply inherits its query's congestion control).
-        set(
-            &mut c,
-            "qos/network",
-            r#"[{ id: "sac-never-block", messages: ["put", "delete", "query"], flows: ["ingress"], overwrite: { congestion_control: "drop" } }]"#.into(),
-        )?;
+        if z.never_block {
+            set(
+                &mut c,
+                "qos/network",
+                r#"[{ id: "sac-never-block", messages: ["put", "delete", "query"], flows: ["ingress"], overwrite: { congestion_control: "drop" } }]"#.into(),
+            )?;
+        }
         // Whatever still blocks (declarations, liveliness) gives a stalled peer
         // one second, not zenoh's five, before its link is closed.
         set(

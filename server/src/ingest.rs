@@ -98,7 +98,10 @@ pub(crate) fn on_state(shared: &Arc<Shared>, s: &SessionRef, sample: Sample) {
     let len = sample.payload().len();
     if len > max {
         s.count.rejected.fetch_add(1, Ordering::Relaxed);
-        let e = ErrorReply::new(ErrorCode::PayloadTooLarge, format!("state of {len} bytes exceeds {max}"));
+        let e = ErrorReply::new(
+            ErrorCode::PayloadTooLarge,
+            format!("state of {len} bytes exceeds {max}"),
+        );
         report(shared, s, e, now);
         return;
     }

@@ -225,7 +225,9 @@ fn compute_worker(
         stats.running[me].store(since, Ordering::Relaxed);
         let (published, more) = s.process();
         stats.running[me].store(0, Ordering::Relaxed);
-        stats.busy_ns.fetch_add(tic.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        stats
+            .busy_ns
+            .fetch_add(tic.elapsed().as_nanos() as u64, Ordering::Relaxed);
         stats.actions.fetch_add(published as u64, Ordering::Relaxed);
         if more {
             // To the back of the queue: one step per turn, round robin.
@@ -484,7 +486,10 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         }
     });
     if tokio::time::timeout(grace, join).await.is_err() {
-        tracing::warn!("compute threads did not stop within {} ms; exiting anyway", grace.as_millis());
+        tracing::warn!(
+            "compute threads did not stop within {} ms; exiting anyway",
+            grace.as_millis()
+        );
     }
     zenoh.close().await.map_err(z)?;
     Ok(())

@@ -15,8 +15,8 @@ use std::time::{Duration, Instant};
 
 use sac_core::{DynController, DynOutcome, SacError};
 use sac_models::{ModelEntry, Preset};
-use sac_proto::codec::{self, Format};
 use sac_proto::auth::{SessionKey, Signer};
+use sac_proto::codec::{self, Format};
 use sac_proto::{
     ActionMsg, Counters, ErrorCode, ErrorReply, LastStep, Param, SessionStatus, SessionSummary, StateMsg, keys,
 };
@@ -106,7 +106,9 @@ pub struct Update {
 
 impl std::fmt::Debug for Update {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Update").field("t_calc", &self.t_calc).finish_non_exhaustive()
+        f.debug_struct("Update")
+            .field("t_calc", &self.t_calc)
+            .finish_non_exhaustive()
     }
 }
 
@@ -401,12 +403,14 @@ impl Session {
 
     /// Whether a state's attachment is the owner's tag of its payload.
     pub fn authentic_state(&self, payload: &[u8], attachment: Option<&zenoh::bytes::ZBytes>) -> bool {
-        self.state_sig.verify(payload, attachment.map(|a| a.to_bytes()).as_deref())
+        self.state_sig
+            .verify(payload, attachment.map(|a| a.to_bytes()).as_deref())
     }
 
     /// Whether a control request's attachment is the owner's tag of its payload.
     pub fn authentic_control(&self, payload: &[u8], attachment: Option<&zenoh::bytes::ZBytes>) -> bool {
-        self.control_sig.verify(payload, attachment.map(|a| a.to_bytes()).as_deref())
+        self.control_sig
+            .verify(payload, attachment.map(|a| a.to_bytes()).as_deref())
     }
 
     /// The tag the server attaches to an error sample of this session.

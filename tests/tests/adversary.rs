@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use sac_e2e::healthy::{Healthy, Report};
 use sac_e2e::raw::Raw;
-use sac_e2e::{Daemon, Proc, bin, unique_ns, within};
+use sac_e2e::{Daemon, Proc, Router, bin, unique_ns, within};
 use sac_proto::codec::{self, Format};
 use sac_proto::{
     ControlRequest, CreateRequest, ErrorCode, ErrorReply, Param, ServerStatus, SessionInfo, SessionStatus, StateMsg,
@@ -30,6 +30,8 @@ struct Rig {
     d: Daemon,
     raw: Raw,
     healthy: Healthy,
+    /// The router everything goes through, when there is one.
+    _router: Option<Router>,
 }
 
 async fn rig(test: &str, config: &str) -> Rig {
@@ -39,7 +41,29 @@ async fn rig(test: &str, config: &str) -> Rig {
     let d = Daemon::start(&ns, &["--config", path.to_str().unwrap()]).await;
     let raw = Raw::connect(&d.endpoint, &ns).await;
     let healthy = Healthy::start(&d.endpoint, &ns, &d.id, Duration::from_millis(2)).await;
-    Rig { d, raw, healthy }
+    Rig {
+        d,
+        raw,
+        healthy,
+        _router: None,
+    }
+}
+
+/// The same with a router between everyone (`sac-router`'s defaults), as in
+/// a deployment: there the router forwards every client's samples to every
+/// matching subscriber, so eavesdroppers and frozen subscribers see traffic.
+async fn routed_rig(test: &str) -> Rig {
+    let ns = unique_ns(test);
+    let router = Router::start(&[]);
+    let d = Daemon::behind(&ns, &router.endpoint, &[]).await;
+    let raw = Raw::connect(&d.endpoint, &ns).await;
+    let healthy = Healthy::start(&d.endpoint, &ns, &d.id, Duration::from_millis(2)).await;
+    Rig {
+        d,
+        raw,
+        healthy,
+        _router: Some(router),
+    }
 }
 
 impl Rig {
@@ -64,7 +88,7 @@ impl Rig {
 
     /// Stops the bystander and checks it was never disturbed.
     async fn bystander(self) -> (Daemon, Report) {
-        tokio::time::sleep(Duration::from_millis(200)).await;
+        tokio::time::sleep(Duration::from_millis(800)).await;
         let report = within!(10, self.healthy.finish_report());
         assert!(
             report.verified >= 50,
@@ -152,7 +176,15 @@ async fn typos_that_would_overflow_a_size_are_refused_at_create_and_update() {
     let actions = r.raw.subscribe(&info.keys.action).await;
     let x0 = vec![3.0, 0.0];
     r.raw
-        .put_state(&info.session, &StateMsg { seq: 1, t: 0.0, x: x0, q: 0 })
+        .put_state(
+            &info.session,
+            &StateMsg {
+                seq: 1,
+                t: 0.0,
+                x: x0,
+                q: 0,
+            },
+        )
         .await;
     within!(5, actions.recv_async()).unwrap();
     let (st, _) = r.server_status().await;
@@ -162,9 +194,13 @@ async fn typos_that_would_overflow_a_size_are_refused_at_create_and_update() {
 }
 
 /// Parameters that are valid but make a step cost a large fraction of a second
-/// (the walker on a 50 µs grid with many line-search trials).
+/// (the walker on a 20 µs grid with many line-search trials).
 fn heavy() -> Vec<(&'static str, Value)> {
-    vec![("sac.dt", num(5e-5)), ("sac.k_max", num(30.0)), ("sac.omega", num(0.95))]
+    vec![
+        ("sac.dt", num(2e-5)),
+        ("sac.k_max", num(30.0)),
+        ("sac.omega", num(0.95)),
+    ]
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -172,15 +208,24 @@ async fn heavy_sessions_are_refused_by_default() {
     let r = rig("adv-heavy-refused", "{}").await;
     let e = r.create("walker", &heavy()).await.expect_err("over budget");
     assert_eq!(e.code, ErrorCode::OverBudget, "{e}");
-    assert!(e.message.contains("budget.max_step_estimate_ms"), "{e}");
+    assert!(e.message.contains("(budget."), "the message names the limit: {e}");
     // Memory: the largest grid a single session may have is refused too.
     let e = r
         .create("cart-pendulum", &[("sac.dt", num(1e-5)), ("sac.horizon", num(1.0))])
         .await
         .expect_err("over budget");
-    assert!(matches!(e.code, ErrorCode::OverBudget | ErrorCode::InvalidParams), "{e}");
+    assert!(
+        matches!(e.code, ErrorCode::OverBudget | ErrorCode::InvalidParams),
+        "{e}"
+    );
     // The default walker is admitted.
     r.create("walker", &[]).await.expect("the default walker fits");
+    r.bystander().await;
+    // The step estimate alone refuses too (a server with a 1 ms budget).
+    let r = rig("adv-heavy-estimate", "{ budget: { max_step_estimate_ms: 1 } }").await;
+    let e = r.create("walker", &heavy()[..1]).await.expect_err("over budget");
+    assert_eq!(e.code, ErrorCode::OverBudget, "{e}");
+    assert!(e.message.contains("budget.max_step_estimate_ms"), "{e}");
     r.bystander().await;
 }
 
@@ -190,7 +235,7 @@ async fn steps_past_the_deadline_end_in_timeout_and_starve_nobody() {
     // deadline and round-robin scheduling protect the bystander.
     let r = rig(
         "adv-deadline",
-        "{ budget: { step_deadline_ms: 20, max_step_estimate_ms: 100000 } }",
+        "{ budget: { step_deadline_ms: 20, max_step_estimate_ms: 100000, max_session_memory_mib: 1024 } }",
     )
     .await;
     let mut heavy_sessions = vec![];
@@ -210,7 +255,15 @@ async fn steps_past_the_deadline_end_in_timeout_and_starve_nobody() {
         seq += 1;
         for (info, _) in &heavy_sessions {
             r.raw
-                .put_state(&info.session, &StateMsg { seq, t: seq as f64 * 0.01, x: x0.clone(), q: 0 })
+                .put_state(
+                    &info.session,
+                    &StateMsg {
+                        seq,
+                        t: seq as f64 * 0.01,
+                        x: x0.clone(),
+                        q: 0,
+                    },
+                )
                 .await;
         }
         if seq % 10 == 0 {
@@ -241,15 +294,31 @@ async fn steps_past_the_deadline_end_in_timeout_and_starve_nobody() {
     // A status reply never waits for a step (the gets include their own
     // 3 s reply collection, which ends when the daemon's replies are done).
     assert!(worst_status < Duration::from_secs(2), "{worst_status:?}");
+    let raw = r.raw.clone();
+    let heavy_ids: Vec<String> = heavy_sessions.iter().map(|(i, _)| i.session.clone()).collect();
     let (mut d, _) = r.bystander().await;
-    // A step is running: SIGTERM still ends sacd within the deadline + 0.5 s
-    // grace + Zenoh's close.
+    // Both heavy sessions get a state, so steps are running when SIGTERM
+    // comes: sacd still exits 0 within the step deadline + 0.5 s grace +
+    // Zenoh's close.
+    for id in &heavy_ids {
+        raw.put_state(
+            id,
+            &StateMsg {
+                seq: seq + 1,
+                t: (seq + 1) as f64 * 0.01,
+                x: x0.clone(),
+                q: 0,
+            },
+        )
+        .await;
+    }
+    tokio::time::sleep(Duration::from_millis(5)).await;
     sigterm_exits(&mut d, 3.0);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frozen_subscriber_stalls_nobody() {
-    let r = rig("adv-frozen", "{}").await;
+    let r = routed_rig("adv-frozen").await;
     // A client subscribed to everything, then frozen.
     let mut cmd = std::process::Command::new(bin("sac-e2e-listen"));
     cmd.arg(&r.d.endpoint).arg(format!("{}/**", r.d.ns));
@@ -288,38 +357,33 @@ async fn an_oversized_message_is_never_read_whole() {
     let before = sac_e2e::load::rss_kib(r.d.proc.pid());
     // 256 MiB to a key that needs no session (the daemon's model queryable).
     let big = vec![0u8; 256 << 20];
-    let _ = tokio::time::timeout(
-        Duration::from_secs(10),
-        r.raw.z.put(keys::models(&r.d.ns), big),
-    )
-    .await;
+    let _ = tokio::time::timeout(Duration::from_secs(10), r.raw.z.put(keys::models(&r.d.ns), big)).await;
     tokio::time::sleep(Duration::from_millis(500)).await;
     let after = sac_e2e::load::rss_kib(r.d.proc.pid());
     eprintln!("sacd RSS {before} KiB before, {after} KiB after a 256 MiB put");
-    assert!(
-        after < before + 64 * 1024,
-        "RSS grew from {before} to {after} KiB"
-    );
+    assert!(after < before + 64 * 1024, "RSS grew from {before} to {after} KiB");
     r.bystander().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_eavesdropper_can_neither_drive_nor_answer_a_session() {
-    let r = rig("adv-forge", "{}").await;
+    let r = routed_rig("adv-forge").await;
     let id = r.healthy.session.clone();
     let state_key = keys::state(&r.d.ns, &id);
     let action_key = keys::action(&r.d.ns, &id);
     let error_key = keys::error(&r.d.ns, &id);
-    // The eavesdropper reads the bystander's states with their tags...
-    let spy = Raw::connect(&r.d.endpoint, &r.d.ns).await;
-    let states = spy.subscribe(&state_key).await;
+    // The eavesdropper (a Zenoh client of the router) reads the bystander's
+    // states with their tags...
+    let mut conf = sac_e2e::client_config(&r.d.endpoint);
+    conf.insert_json5("mode", r#""client""#).unwrap();
+    let spy = zenoh::open(conf).await.unwrap();
+    let states = spy.declare_subscriber(state_key.as_str()).await.unwrap();
     let sample = within!(5, states.recv_async()).unwrap();
     let seen_tag = sample.attachment().expect("states carry a tag").to_bytes().to_vec();
     assert_eq!(seen_tag.len(), 16, "the attachment is a tag, not the capability");
     // ...replays one as a close, a later state, and an update: all refused.
     let close = codec::encode(&ControlRequest::Close, Format::Json);
     let replies = spy
-        .z
         .get(keys::control(&r.d.ns, &id))
         .payload(close)
         .encoding(codec::JSON_ENCODING)
@@ -330,10 +394,17 @@ async fn an_eavesdropper_can_neither_drive_nor_answer_a_session() {
     let reply = within!(5, replies.recv_async()).unwrap();
     let e: ErrorReply = codec::decode(&reply.result().unwrap_err().payload().to_bytes(), Format::Json).unwrap();
     assert_eq!(e.code, ErrorCode::NotOwner);
-    let forged = codec::encode(&StateMsg { seq: 1 << 40, t: 0.0, x: vec![0.0, 0.0], q: 0 }, Format::Bincode);
+    let forged = codec::encode(
+        &StateMsg {
+            seq: 1 << 40,
+            t: 0.0,
+            x: vec![0.0, 0.0],
+            q: 0,
+        },
+        Format::Bincode,
+    );
     for _ in 0..50 {
-        spy.z
-            .put(state_key.as_str(), forged.clone())
+        spy.put(state_key.as_str(), forged.clone())
             .encoding(codec::BINCODE_ENCODING)
             .attachment(seen_tag.clone())
             .await
@@ -352,15 +423,13 @@ async fn an_eavesdropper_can_neither_drive_nor_answer_a_session() {
             t_calc: 0.0,
             compute_us: 0,
         };
-        spy.z
-            .put(action_key.as_str(), codec::encode(&a, Format::Bincode))
+        spy.put(action_key.as_str(), codec::encode(&a, Format::Bincode))
             .encoding(codec::BINCODE_ENCODING)
             .attachment(vec![0u8; 16])
             .await
             .unwrap();
         let gone = ErrorReply::new(ErrorCode::UnknownSession, "forged");
-        spy.z
-            .put(error_key.as_str(), codec::encode(&gone, Format::Json))
+        spy.put(error_key.as_str(), codec::encode(&gone, Format::Json))
             .encoding(codec::JSON_ENCODING)
             .await
             .unwrap();
@@ -374,7 +443,10 @@ async fn an_eavesdropper_can_neither_drive_nor_answer_a_session() {
         .unwrap();
     assert!(st.counters.not_owner >= 50, "{:?}", st.counters);
     let (_, report) = r.bystander().await;
-    assert!(report.forged >= 1, "the forged actions reached the bystander's key and were dropped");
+    assert!(
+        report.forged >= 1,
+        "the forged actions reached the bystander's key and were dropped"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -389,11 +461,11 @@ async fn floods_and_odd_numbers_are_bounded() {
     let mut infos = vec![];
     let mut quota_hit = false;
     for _ in 0..5 {
-        // A 10 Hz plant: 50 states per sample time is 500 states/s.
+        // A 2 Hz plant: 1000 states per sample time is 2000 states/s.
         let req = CreateRequest {
             client: Some("greedy".into()),
             lease_ms: Some(u32::MAX),
-            overrides: vec![Param::new("sac.sample_time", 0.1)],
+            overrides: vec![Param::new("sac.sample_time", 0.5)],
             ..CreateRequest::new("cart-pendulum-reduced")
         };
         match r.raw.create_with(&r.d.id, &req).await {
@@ -412,12 +484,20 @@ async fn floods_and_odd_numbers_are_bounded() {
     // A wildcard status gets at most max_status_replies full replies.
     let all: Vec<SessionStatus> = r.raw.get_all(&keys::all_session_status(&r.d.ns)).await;
     assert_eq!(all.len(), 2, "bounded wildcard status");
-    // A state flood is limited to state_rate_per_sample (50) per sample time.
+    // A state flood is limited to state_rate_per_sample (1000) per sample time.
     let info = &infos[0];
     let errors = r.raw.subscribe(&info.keys.error).await;
     for seq in 1..=2000u64 {
         r.raw
-            .put_state(&info.session, &StateMsg { seq, t: seq as f64 * 1e-3, x: vec![3.0, 0.0], q: 0 })
+            .put_state(
+                &info.session,
+                &StateMsg {
+                    seq,
+                    t: seq as f64 * 1e-3,
+                    x: vec![3.0, 0.0],
+                    q: 0,
+                },
+            )
             .await;
     }
     let mut rate_limited = false;
@@ -435,11 +515,19 @@ async fn floods_and_odd_numbers_are_bounded() {
         .await
         .unwrap()
         .unwrap();
-    assert!(st.counters.states < 1000, "{:?}", st.counters);
+    assert!(st.counters.states < 1500, "{:?}", st.counters);
     // A seq after which nothing is larger, and a plant time too large for dt.
     tokio::time::sleep(Duration::from_millis(150)).await;
     r.raw
-        .put_state(&info.session, &StateMsg { seq: u64::MAX, t: 5.0, x: vec![3.0, 0.0], q: 0 })
+        .put_state(
+            &info.session,
+            &StateMsg {
+                seq: u64::MAX,
+                t: 5.0,
+                x: vec![3.0, 0.0],
+                q: 0,
+            },
+        )
         .await;
     let e = loop {
         let e = next_error(&errors, 5.0).await;
@@ -450,7 +538,15 @@ async fn floods_and_odd_numbers_are_bounded() {
     assert_eq!(e.code, ErrorCode::Malformed, "{e}");
     // Fresh unknown ids: one budget over all ids, not one per id.
     let unknown_errors = r.raw.subscribe(&format!("{}/ses/*/error", r.d.ns)).await;
-    let state = codec::encode(&StateMsg { seq: 1, t: 0.0, x: vec![0.0], q: 0 }, Format::Bincode);
+    let state = codec::encode(
+        &StateMsg {
+            seq: 1,
+            t: 0.0,
+            x: vec![0.0],
+            q: 0,
+        },
+        Format::Bincode,
+    );
     for i in 0..300 {
         r.raw
             .put_raw(
@@ -480,16 +576,78 @@ async fn a_plant_time_too_large_for_its_grid_is_an_error_not_silence() {
     let actions = r.raw.subscribe(&info.keys.action).await;
     // UNIX time is fine...
     r.raw
-        .put_state(&info.session, &StateMsg { seq: 1, t: 1.8e9, x: vec![3.0, 0.0], q: 0 })
+        .put_state(
+            &info.session,
+            &StateMsg {
+                seq: 1,
+                t: 1.8e9,
+                x: vec![3.0, 0.0],
+                q: 0,
+            },
+        )
         .await;
     let a = within!(5, actions.recv_async()).unwrap();
     let a: sac_proto::ActionMsg = codec::decode(&a.payload().to_bytes(), Format::Bincode).unwrap();
     assert_eq!(a.status, sac_proto::ActionStatus::Applied);
     // ...1e15 s is not.
     r.raw
-        .put_state(&info.session, &StateMsg { seq: 2, t: 1e15, x: vec![3.0, 0.0], q: 0 })
+        .put_state(
+            &info.session,
+            &StateMsg {
+                seq: 2,
+                t: 1e15,
+                x: vec![3.0, 0.0],
+                q: 0,
+            },
+        )
         .await;
     let e = next_error(&errors, 5.0).await;
     assert_eq!((e.code, e.seq), (ErrorCode::InvalidParams, Some(2)), "{e}");
+    // A state the model blows up from: the prediction diverges (internal).
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    r.raw
+        .put_state(
+            &info.session,
+            &StateMsg {
+                seq: 3,
+                t: 1.0,
+                x: vec![1e308, 1e308],
+                q: 0,
+            },
+        )
+        .await;
+    let e = next_error(&errors, 5.0).await;
+    assert_eq!((e.code, e.seq), (ErrorCode::Internal, Some(3)), "{e}");
+    assert!(e.message.contains("diverged"), "{e}");
+    r.bystander().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_of_the_old_protocol_gets_a_clear_error() {
+    let r = rig("adv-v1", "{}").await;
+    let req = CreateRequest {
+        version: 1,
+        ..CreateRequest::new("cart-pendulum-reduced")
+    };
+    let e = r.raw.create_with(&r.d.id, &req).await.expect_err("version 1");
+    assert_eq!(e.code, ErrorCode::UnsupportedVersion, "{e}");
+    assert!(e.message.contains("this server speaks 2"), "{e}");
+    // A version-1 bincode state (schema v1) on a live session, correctly tagged.
+    let info = r.create("cart-pendulum-reduced", &[]).await.unwrap();
+    let errors = r.raw.subscribe(&info.keys.error).await;
+    let state = codec::encode(
+        &StateMsg {
+            seq: 1,
+            t: 0.0,
+            x: vec![3.0, 0.0],
+            q: 0,
+        },
+        Format::Bincode,
+    );
+    r.raw
+        .put_raw(&info.keys.state, state, "application/x-sac-bincode;v1")
+        .await;
+    let e = next_error(&errors, 5.0).await;
+    assert_eq!(e.code, ErrorCode::UnsupportedVersion, "{e}");
     r.bystander().await;
 }

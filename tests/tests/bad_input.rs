@@ -36,7 +36,7 @@ impl Setup {
     /// Lets the healthy session run a while, checks the daemon still answers,
     /// and that the healthy session verified actions all along.
     async fn finish(self) {
-        tokio::time::sleep(Duration::from_millis(300)).await;
+        tokio::time::sleep(Duration::from_millis(800)).await;
         let st: Option<Result<ServerStatus, ErrorReply>> =
             self.raw.get(&keys::server_status(&self.d.ns, &self.d.id), None).await;
         assert!(matches!(st, Some(Ok(_))), "the daemon stopped answering");

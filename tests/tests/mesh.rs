@@ -59,7 +59,7 @@ async fn one_listing_shows_every_daemon_and_requests_reach_their_host() {
     assert_eq!(left, 0);
     // A session nobody hosts: with peers alive, nobody claims it is unknown...
     let err = client
-        .close_session("00000000000000000000000000000000", "00000000000000000000000000000000")
+        .close_session("00000000000000000000000000000000", &"0".repeat(64))
         .await
         .unwrap_err();
     assert!(

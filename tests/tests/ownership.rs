@@ -37,7 +37,7 @@ async fn another_client_can_neither_drive_nor_update_nor_close_a_session() {
     let stranger = Raw::connect(&d.endpoint, &ns).await;
     let errors = stranger.subscribe(&keys::error(&ns, &id)).await;
     let actions = stranger.subscribe(&keys::action(&ns, &id)).await;
-    let wrong = "ffffffffffffffffffffffffffffffff";
+    let wrong = "ffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffffff";
     for (k, owner_bytes) in [None, Some(wrong), Some("")].into_iter().enumerate() {
         let s = StateMsg {
             seq: 100 + k as u64,

@@ -209,11 +209,20 @@ async fn roles_limit_plants_and_operators_to_their_rights() {
         .await
         .expect("the owner keeps driving");
     assert_eq!(a.seq, seq);
-    let first = tokio::time::timeout(Duration::from_secs(5), seen.recv_async())
-        .await
-        .expect("the watcher gets sacd's action")
-        .unwrap();
-    assert_eq!(decode(first).seq, seq, "the next action the watcher sees is sacd's");
+    // Every sample the watcher gets decodes (a forged one would panic in
+    // `decode`) until sacd's answer to this state: an earlier state's action
+    // may still be on its way to the watcher.
+    loop {
+        let next = tokio::time::timeout(Duration::from_secs(5), seen.recv_async())
+            .await
+            .expect("the watcher gets sacd's action")
+            .unwrap();
+        let got = decode(next).seq;
+        assert!(got <= seq, "the watcher saw seq {got} after {seq}");
+        if got == seq {
+            break;
+        }
+    }
     tokio::time::sleep(Duration::from_millis(300)).await;
     while let Ok(Some(s)) = seen.try_recv() {
         decode(s);

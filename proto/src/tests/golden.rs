@@ -184,10 +184,10 @@ fn param_and_request_json() {
     let req = CreateRequest::new("cart-pendulum");
     assert_eq!(
         to_json_string(&req),
-        r#"{"version":1,"model":"cart-pendulum","preset":null,"overrides":[],"client":null,"lease_ms":null,"action_format":null}"#
+        r#"{"version":2,"model":"cart-pendulum","preset":null,"overrides":[],"client":null,"lease_ms":null,"action_format":null}"#
     );
     // Optional fields may be left out.
-    let min: CreateRequest = decode(br#"{"version":1,"model":"cart-pendulum"}"#, Format::Json).unwrap();
+    let min: CreateRequest = decode(br#"{"version":2,"model":"cart-pendulum"}"#, Format::Json).unwrap();
     assert_eq!(min, req);
     // Required ones may not.
     assert!(decode::<CreateRequest>(br#"{"model":"cart-pendulum"}"#, Format::Json).is_err());
@@ -217,7 +217,8 @@ fn enums_json_names_and_codes() {
         );
     }
     assert_eq!(ErrorCode::from_code(0), None);
-    assert_eq!(ErrorCode::from_code(18), None);
+    assert_eq!(ErrorCode::from_code(19), None);
+    assert_eq!(ErrorCode::OverBudget.code(), 18);
     assert_eq!(ErrorCode::Timeout.code(), 17);
     assert_eq!(ErrorCode::NonFinite.name(), "non_finite");
     assert_eq!(to_json_string(&Format::Bincode), r#""bincode""#);
