@@ -99,7 +99,7 @@ pub(crate) struct Options {
 
 /// Runs `model` over the nodes of `plan` from `start`, applying `control(t_mid)`
 /// on each planned step, and appends the nodes to `out` (which is cleared).
-/// Every [`ROLLOUT_CHECK`] planned steps it asks `deadline`, and stops with
+/// At its first planned step and every [`ROLLOUT_CHECK`] after, it asks `deadline`, and stops with
 /// [`Halt::Deadline`] once it has passed (`out` then holds a partial prediction).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn rollout<P, const N: usize, const M: usize>(
@@ -140,7 +140,7 @@ where
     let mut just_reset = false;
     let mut carried = Carried::default();
     for i in 0..last {
-        if i % ROLLOUT_CHECK == ROLLOUT_CHECK - 1 && deadline.passed() {
+        if i.is_multiple_of(ROLLOUT_CHECK) && deadline.passed() {
             out.push(node);
             return Err(Halt::Deadline);
         }
