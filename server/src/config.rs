@@ -293,8 +293,40 @@ impl ServerConfig {
             "connect/retry",
             "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}".into(),
         )?;
+        refuse_downgrade(&c, &z.config_file)?;
         Ok(c)
     }
+}
+
+/// A configuration that sets up TLS (a root CA or a certificate) must use
+/// only encrypted endpoints: a plain `tcp/` one, e.g. from a mesh config's
+/// `connect` laid over a secure zenoh file, would silently serve clients
+/// without certificates, or wait for a router that is not there.
+fn refuse_downgrade(c: &zenoh::Config, file: &str) -> Result<()> {
+    let tls = [
+        "transport/link/tls/root_ca_certificate",
+        "transport/link/tls/connect_certificate",
+        "transport/link/tls/listen_certificate",
+    ]
+    .iter()
+    .any(|k| c.get_json(k).is_ok_and(|v| v != "null" && v != "\"\""));
+    if !tls {
+        return Ok(());
+    }
+    for key in ["connect/endpoints", "listen/endpoints"] {
+        let eps: Vec<String> = c
+            .get_json(key)
+            .ok()
+            .and_then(|v| serde_json::from_str(&v).ok())
+            .unwrap_or_default();
+        if let Some(ep) = eps.iter().find(|e| !(e.starts_with("tls/") || e.starts_with("quic/"))) {
+            bail!(
+                "refusing to start: the zenoh config {file:?} sets up TLS, but {key} has the plain endpoint {ep:?}; \
+                 give the secured endpoint (e.g. --connect tls/localhost:7448) instead of downgrading"
+            );
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -316,6 +348,33 @@ mod tests {
         assert_eq!(c.namespace, "lab");
         assert_eq!(c.limits.max_sessions, 3);
         assert_eq!(c.limits.max_payload_bytes, 65536);
+    }
+
+    #[test]
+    fn a_tls_config_with_a_plain_endpoint_is_refused() {
+        let dir = std::env::temp_dir().join(format!("sacd-tls-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("z.json5");
+        std::fs::write(
+            &file,
+            r#"{ mode: "client", connect: { endpoints: ["tls/localhost:7448"] },
+                 transport: { link: { tls: { root_ca_certificate: "ca.pem" } } } }"#,
+        )
+        .unwrap();
+        let f = file.display().to_string();
+        // The file's own endpoint: fine.
+        let ok = ServerConfig::from_json5(&format!("{{ zenoh: {{ mode: 'client', config_file: '{f}' }} }}")).unwrap();
+        ok.zenoh_config().unwrap();
+        // A mesh config's plain connect laid over it: refused, saying why.
+        let bad = ServerConfig::from_json5(&format!(
+            "{{ zenoh: {{ mode: 'client', config_file: '{f}', connect: ['tcp/127.0.0.1:7447'] }} }}"
+        ))
+        .unwrap();
+        let e = bad.zenoh_config().unwrap_err().to_string();
+        assert!(e.contains("plain endpoint") && e.contains("tcp/127.0.0.1:7447"), "{e}");
+        // Without TLS, plain endpoints are the default.
+        ServerConfig::default().zenoh_config().unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

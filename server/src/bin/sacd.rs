@@ -116,6 +116,17 @@ async fn shutdown_signal() {
 
 async fn serve(cfg: ServerConfig) -> Result<()> {
     let zcfg = cfg.zenoh_config()?;
+    // Say which transport and identity this daemon runs with, before a
+    // connect that may wait for its router.
+    let get = |k: &str| zcfg.get_json(k).unwrap_or_else(|_| "null".into());
+    tracing::info!(
+        mode = %get("mode"),
+        listen = %get("listen/endpoints"),
+        connect = %get("connect/endpoints"),
+        certificate = %get("transport/link/tls/connect_certificate"),
+        root_ca = %get("transport/link/tls/root_ca_certificate"),
+        "opening the zenoh session"
+    );
     let zenoh = zenoh::open(zcfg)
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))
