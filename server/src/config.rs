@@ -6,6 +6,10 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
+/// Zenoh's `qos/network` that re-marks every message received as droppable
+/// (sacd's `zenoh.never_block`, and sac-router's default).
+pub const NEVER_BLOCK_QOS: &str = r#"[{ id: "sac-never-block", messages: ["put", "delete", "query"], flows: ["ingress"], overwrite: { congestion_control: "drop" } }]"#;
+
 /// The built-in defaults, with a comment on every field.
 pub const DEFAULTS: &str = include_str!("../sacd.json5");
 
@@ -274,11 +278,7 @@ impl ServerConfig {
         // subscriber) must never block the daemon's routing of others' samples
         // or its replies (a reply inherits its query's congestion control).
         if z.never_block {
-            set(
-                &mut c,
-                "qos/network",
-                r#"[{ id: "sac-never-block", messages: ["put", "delete", "query"], flows: ["ingress"], overwrite: { congestion_control: "drop" } }]"#.into(),
-            )?;
+            set(&mut c, "qos/network", NEVER_BLOCK_QOS.into())?;
         }
         // Whatever still blocks (declarations, liveliness) gives a stalled peer
         // one second, not zenoh's five, before its link is closed.

@@ -46,10 +46,7 @@ fn config(args: &Args) -> Result<zenoh::Config, String> {
         )?;
         // Route everything as droppable, so a client that stops reading cannot
         // block the router's forwarding to everyone else.
-        set(
-            "qos/network",
-            r#"[{ id: "sac-never-block", messages: ["put", "delete", "query"], flows: ["ingress"], overwrite: { congestion_control: "drop" } }]"#,
-        )?;
+        set("qos/network", sac_server::config::NEVER_BLOCK_QOS)?;
     }
     if args.config.is_none() {
         // Like zenohd, but never scouting unless a file asks for it.
