@@ -9,19 +9,20 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 secs="${FUZZ_SECONDS:-120}"
-targets=(state action requests replies daemon_request)
+targets=(state action requests replies daemon_request model_file)
 [ "$#" -gt 0 ] && targets=("$@")
 mkdir -p corpus
 # Seeds: valid messages, so the fuzzer starts from the grammar.
-for t in state action requests replies daemon_request; do mkdir -p "corpus/$t"; done
+for t in state action requests replies daemon_request model_file; do mkdir -p "corpus/$t"; done
+cp ../examples/models/*.json5 corpus/model_file/
 printf '{"seq":1,"t":0.0,"x":[3.0,0.0],"q":0}' > corpus/state/json
-printf '{"version":1,"model":"cart-pendulum","preset":"paper-10hz","overrides":[{"key":"sac.t_calc","value":0.015625}],"client":"plant-7","lease_ms":5000,"action_format":"bincode"}' > corpus/requests/create
+printf '{"version":3,"model":"cart-pendulum","preset":"paper-10hz","overrides":[{"key":"sac.t_calc","value":0.015625}],"client":"plant-7","lease_ms":5000,"action_format":"bincode"}' > corpus/requests/create
 printf '\001{"update":{"overrides":[{"key":"sac.horizon","value":0.3}]}}' > corpus/requests/update
 # daemon_request: a create, NUL, then states [q][n][t f64][n x f64] (3.0 = 00..08 40 LE).
 x3='\x00\x00\x00\x00\x00\x00\x08\x40'; z8='\x00\x00\x00\x00\x00\x00\x00\x00'
-printf '{"version":1,"model":"cart-pendulum-reduced","preset":"paper-1khz","overrides":[]}\x00\x00\x02'"$z8$x3$z8" > corpus/daemon_request/reduced
-printf '{"version":1,"model":"bouncing-ball","overrides":[{"key":"sac.horizon","value":0.5}]}\x00\x00\x04'"$z8$z8$x3$z8$z8" > corpus/daemon_request/ball
-printf '{"version":1,"model":"cart-pendulum","preset":"paper-10hz"}\x00\x00\x04'"$z8$x3$z8$x3$z8" > corpus/daemon_request/cp
+printf '{"version":3,"model":"cart-pendulum-reduced","preset":"paper-1khz","overrides":[]}\x00\x00\x02'"$z8$x3$z8" > corpus/daemon_request/reduced
+printf '{"version":3,"model":"bouncing-ball","overrides":[{"key":"sac.horizon","value":0.5}]}\x00\x00\x04'"$z8$z8$x3$z8$z8" > corpus/daemon_request/ball
+printf '{"version":3,"model":"cart-pendulum","preset":"paper-10hz"}\x00\x00\x04'"$z8$x3$z8$x3$z8" > corpus/daemon_request/cp
 printf '{"code":"not_owner","message":"m","seq":null,"field":null}' > corpus/replies/error
 echo "target           seconds        execs   crashes"
 status=0

@@ -317,3 +317,91 @@ impl<const M: usize> From<&Scheduled<M>> for DynScheduled {
         }
     }
 }
+
+/// A model's functions with run-time-sized arguments, for tools and tests
+/// (`sac model check`, comparing a model file with a compiled model); not for
+/// the hot path, which stays typed. Matrices are column-major.
+pub trait DynModel: Send + Sync {
+    /// n.
+    fn states(&self) -> usize;
+    /// m.
+    fn controls(&self) -> usize;
+    /// |Q|.
+    fn locations(&self) -> usize;
+    /// f(t, x, u) at location `q`.
+    fn dynamics(&self, t: f64, q: Location, x: &[f64], u: &[f64]) -> Vec<f64>;
+    /// g and h (n·m, column-major).
+    fn affine(&self, t: f64, q: Location, x: &[f64]) -> (Vec<f64>, Vec<f64>);
+    /// D_x f (n·n, column-major).
+    fn jacobian(&self, t: f64, q: Location, x: &[f64], u: &[f64]) -> Vec<f64>;
+    /// Guards leaving `q`.
+    fn guard_count(&self, q: Location) -> usize;
+    /// Φ of guard `k`.
+    fn guard(&self, t: f64, q: Location, k: usize, x: &[f64]) -> f64;
+    /// D_x Φ of guard `k`.
+    fn guard_gradient(&self, t: f64, q: Location, k: usize, x: &[f64]) -> Vec<f64>;
+    /// The next location and Ω of guard `k`.
+    fn reset(&self, t: f64, q: Location, k: usize, x: &[f64]) -> (Location, Vec<f64>);
+    /// D_x Ω of guard `k` (n·n, column-major).
+    fn reset_jacobian(&self, t: f64, q: Location, k: usize, x: &[f64]) -> Vec<f64>;
+}
+
+/// A typed model behind [`DynModel`].
+#[derive(Clone, Debug)]
+pub struct ErasedModel<P, const N: usize, const M: usize>(pub P);
+
+impl<P: Model<N, M>, const N: usize, const M: usize> DynModel for ErasedModel<P, N, M> {
+    fn states(&self) -> usize {
+        N
+    }
+    fn controls(&self) -> usize {
+        M
+    }
+    fn locations(&self) -> usize {
+        self.0.locations()
+    }
+    fn dynamics(&self, t: f64, q: Location, x: &[f64], u: &[f64]) -> Vec<f64> {
+        let f = self.0.dynamics(
+            t,
+            q,
+            &Vector::<N>::from_column_slice(x),
+            &Vector::<M>::from_column_slice(u),
+        );
+        f.as_slice().to_vec()
+    }
+    fn affine(&self, t: f64, q: Location, x: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let (g, h) = self.0.affine(t, q, &Vector::<N>::from_column_slice(x));
+        (g.as_slice().to_vec(), h.as_slice().to_vec())
+    }
+    fn jacobian(&self, t: f64, q: Location, x: &[f64], u: &[f64]) -> Vec<f64> {
+        let a = self.0.jacobian(
+            t,
+            q,
+            &Vector::<N>::from_column_slice(x),
+            &Vector::<M>::from_column_slice(u),
+        );
+        a.as_slice().to_vec()
+    }
+    fn guard_count(&self, q: Location) -> usize {
+        if P::HYBRID { self.0.guard_count(q) } else { 0 }
+    }
+    fn guard(&self, t: f64, q: Location, k: usize, x: &[f64]) -> f64 {
+        self.0.guard(t, q, k, &Vector::<N>::from_column_slice(x))
+    }
+    fn guard_gradient(&self, t: f64, q: Location, k: usize, x: &[f64]) -> Vec<f64> {
+        self.0
+            .guard_gradient(t, q, k, &Vector::<N>::from_column_slice(x))
+            .as_slice()
+            .to_vec()
+    }
+    fn reset(&self, t: f64, q: Location, k: usize, x: &[f64]) -> (Location, Vec<f64>) {
+        let (q2, x2) = self.0.reset(t, q, k, &Vector::<N>::from_column_slice(x));
+        (q2, x2.as_slice().to_vec())
+    }
+    fn reset_jacobian(&self, t: f64, q: Location, k: usize, x: &[f64]) -> Vec<f64> {
+        self.0
+            .reset_jacobian(t, q, k, &Vector::<N>::from_column_slice(x))
+            .as_slice()
+            .to_vec()
+    }
+}

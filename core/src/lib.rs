@@ -74,7 +74,7 @@ pub mod work;
 pub use config::{AdjointKind, Alpha, ApplyWindow, Bounds, LineSearch, SacConfig, Saturation, TimeSearch};
 pub use cost::{Barrier, Cost, Penalty, Reference};
 pub use deadline::{Deadline, NoDeadline};
-pub use erased::{DynAction, DynController, DynOutcome, DynPlant, DynScheduled, ScheduleOf};
+pub use erased::{DynAction, DynController, DynModel, DynOutcome, DynPlant, DynScheduled, ErasedModel, ScheduleOf};
 pub use error::{ConfigError, SacError};
 pub use model::{Location, Matrix, Model, Vector, wrap_angle};
 pub use plant::{ControlSource, Plant, PlantConfig};

@@ -49,10 +49,10 @@ pub trait Model<const N: usize, const M: usize>: Send + Sync {
     }
 
     /// Names of the state components, in order.
-    fn state_names(&self) -> [&'static str; N];
+    fn state_names(&self) -> [&str; N];
 
     /// Names of the control components, in order.
-    fn control_names(&self) -> [&'static str; M];
+    fn control_names(&self) -> [&str; M];
 
     /// Which state components are angles: tracking errors on them wrap to [-π, π]
     /// (the paper's footnote 9). The dynamics always see the unwrapped state.

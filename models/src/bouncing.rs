@@ -54,7 +54,7 @@ impl Model<2, 1> for BouncingMass {
     }
 }
 
-impl RegistryModel<2, 1> for BouncingMass {
+impl crate::build::FromPreset<2, 1> for BouncingMass {
     fn from_preset(p: &Preset) -> Result<Self, PresetError> {
         Ok(BouncingMass {
             gravity: positive(p, "g")?,
@@ -62,6 +62,8 @@ impl RegistryModel<2, 1> for BouncingMass {
         })
     }
 }
+
+impl RegistryModel<2, 1> for BouncingMass {}
 
 fn restitution(p: &Preset) -> Result<f64, PresetError> {
     let e = p.param("e");
@@ -165,7 +167,7 @@ impl Model<4, 2> for BouncingBall {
     }
 }
 
-impl RegistryModel<4, 2> for BouncingBall {
+impl crate::build::FromPreset<4, 2> for BouncingBall {
     fn from_preset(p: &Preset) -> Result<Self, PresetError> {
         let a = p.param("amplitude");
         let k = p.param("wavenumber");
@@ -183,6 +185,8 @@ impl RegistryModel<4, 2> for BouncingBall {
         })
     }
 }
+
+impl RegistryModel<4, 2> for BouncingBall {}
 
 /// mass-1d (Sec. V-A): dropped from 1 m at rest. The paper's J = ∫ xᵀQx dt has
 /// no ½, so Q here is twice Diag[200, 0.01]. The horizon 0.6916 s is the t_f at

@@ -10,11 +10,9 @@ use sac_core::{
 
 use crate::preset::{Preset, PresetError, ReferenceSpec};
 
-/// A model the registry can build from a preset.
-pub(crate) trait RegistryModel<const N: usize, const M: usize>: Model<N, M> + Clone + 'static {
-    /// The model with the preset's physical parameters (each checked).
-    fn from_preset(p: &Preset) -> Result<Self, PresetError>;
-
+/// A model the registry can build controllers and plants of: a `sac-core`
+/// model plus the named extra costs and reference paths a preset may ask for.
+pub trait RegistryModel<const N: usize, const M: usize>: Model<N, M> + Clone + 'static {
     /// A named extra running cost with its parameters, if the model defines one.
     fn penalty(&self, name: &str, _params: &[f64]) -> Result<sac_core::Penalty<N>, PresetError> {
         Err(PresetError::BadValue {
@@ -32,6 +30,12 @@ pub(crate) trait RegistryModel<const N: usize, const M: usize>: Model<N, M> + Cl
     }
 }
 
+/// A compiled-in model, made from a preset's physical parameters.
+pub(crate) trait FromPreset<const N: usize, const M: usize>: RegistryModel<N, M> {
+    /// The model with the preset's physical parameters (each checked).
+    fn from_preset(p: &Preset) -> Result<Self, PresetError>;
+}
+
 /// The metric a simulated plant integrates: ∫ ½(eᵀQe + uᵀRu) dt toward the goal.
 /// Empty lists mean "the preset's own Q and R".
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -42,7 +46,8 @@ pub struct Metric {
     pub r: Vec<f64>,
 }
 
-pub(crate) fn square<const D: usize>(key: &str, v: &[f64]) -> Result<Matrix<D, D>, PresetError> {
+/// A D×D matrix from D (diagonal) or D² (row-major) finite entries, errors naming `key`.
+pub fn square<const D: usize>(key: &str, v: &[f64]) -> Result<Matrix<D, D>, PresetError> {
     check_finite(key, v)?;
     if v.len() == D {
         Ok(Matrix::<D, D>::from_diagonal(&Vector::<D>::from_column_slice(v)))
@@ -57,7 +62,8 @@ pub(crate) fn square<const D: usize>(key: &str, v: &[f64]) -> Result<Matrix<D, D
     }
 }
 
-pub(crate) fn vector<const D: usize>(key: &str, v: &[f64]) -> Result<Vector<D>, PresetError> {
+/// A D-vector from exactly D entries, errors naming `key`.
+pub fn vector<const D: usize>(key: &str, v: &[f64]) -> Result<Vector<D>, PresetError> {
     if v.len() != D {
         return Err(PresetError::Dimension {
             key: key.into(),
@@ -137,11 +143,12 @@ fn cost<P: RegistryModel<N, M>, const N: usize, const M: usize>(
     })
 }
 
-/// The typed problem and configuration a preset describes, fully validated.
-pub(crate) fn problem<P: RegistryModel<N, M>, const N: usize, const M: usize>(
+/// The typed problem of `model` (already holding the preset's physical
+/// parameters) and the preset's configuration, fully validated.
+pub fn problem_with<P: RegistryModel<N, M>, const N: usize, const M: usize>(
+    model: P,
     p: &Preset,
 ) -> Result<(Problem<P, N, M>, SacConfig), PresetError> {
-    let model = P::from_preset(p)?;
     let cost = cost(&model, p, &p.q, &p.r)?;
     let bounds = Bounds {
         min: vector::<M>("bounds.min", &p.bounds_min)?,
@@ -183,18 +190,42 @@ pub(crate) fn problem<P: RegistryModel<N, M>, const N: usize, const M: usize>(
     Ok((problem, p.sac))
 }
 
-pub(crate) fn controller<P: RegistryModel<N, M>, const N: usize, const M: usize>(
+pub(crate) fn controller<P: FromPreset<N, M>, const N: usize, const M: usize>(
     p: &Preset,
 ) -> Result<Box<dyn DynController>, PresetError> {
-    let (problem, config) = problem::<P, N, M>(p)?;
+    controller_with(P::from_preset(p)?, p)
+}
+
+/// A type-erased controller of `model` (holding the preset's physical
+/// parameters) configured by the rest of `p`.
+pub fn controller_with<P: RegistryModel<N, M>, const N: usize, const M: usize>(
+    model: P,
+    p: &Preset,
+) -> Result<Box<dyn DynController>, PresetError> {
+    let (problem, config) = problem_with::<P, N, M>(model, p)?;
     Ok(Box::new(Sac::new(problem, config)?))
 }
 
-pub(crate) fn plant<P: RegistryModel<N, M>, const N: usize, const M: usize>(
+pub(crate) fn dyn_model<P: FromPreset<N, M>, const N: usize, const M: usize>(
+    p: &Preset,
+) -> Result<Box<dyn sac_core::DynModel>, PresetError> {
+    Ok(Box::new(sac_core::ErasedModel::<P, N, M>(P::from_preset(p)?)))
+}
+
+pub(crate) fn plant<P: FromPreset<N, M>, const N: usize, const M: usize>(
     p: &Preset,
     metric: &Metric,
 ) -> Result<Box<dyn DynPlant>, PresetError> {
-    let model = P::from_preset(p)?;
+    plant_with(P::from_preset(p)?, p, metric)
+}
+
+/// A type-erased simulated plant of `model` from `p` (its `x0`, `q0`,
+/// `plant.dt`), integrating `metric`.
+pub fn plant_with<P: RegistryModel<N, M>, const N: usize, const M: usize>(
+    model: P,
+    p: &Preset,
+    metric: &Metric,
+) -> Result<Box<dyn DynPlant>, PresetError> {
     let q = if metric.q.is_empty() { &p.q } else { &metric.q };
     let r = if metric.r.is_empty() { &p.r } else { &metric.r };
     let mut m = cost(&model, p, q, r)?;

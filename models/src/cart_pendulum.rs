@@ -125,7 +125,7 @@ impl Model<2, 1> for CartPendulumReduced {
     }
 }
 
-impl RegistryModel<4, 1> for CartPendulum {
+impl crate::build::FromPreset<4, 1> for CartPendulum {
     fn from_preset(p: &Preset) -> Result<Self, PresetError> {
         Ok(CartPendulum {
             length: positive(p, "h")?,
@@ -134,7 +134,9 @@ impl RegistryModel<4, 1> for CartPendulum {
     }
 }
 
-impl RegistryModel<2, 1> for CartPendulumReduced {
+impl RegistryModel<4, 1> for CartPendulum {}
+
+impl crate::build::FromPreset<2, 1> for CartPendulumReduced {
     fn from_preset(p: &Preset) -> Result<Self, PresetError> {
         Ok(CartPendulumReduced {
             length: positive(p, "h")?,
@@ -142,6 +144,8 @@ impl RegistryModel<2, 1> for CartPendulumReduced {
         })
     }
 }
+
+impl RegistryModel<2, 1> for CartPendulumReduced {}
 
 pub(crate) fn params() -> Vec<(String, f64)> {
     vec![("h".into(), 2.0), ("g".into(), 9.81)]

@@ -62,11 +62,13 @@ pub fn circle(r: f64, v: f64, cx: f64, cy: f64) -> Reference<3> {
     }))
 }
 
-impl RegistryModel<3, 2> for DiffDrive {
+impl crate::build::FromPreset<3, 2> for DiffDrive {
     fn from_preset(_p: &Preset) -> Result<Self, PresetError> {
         Ok(DiffDrive)
     }
+}
 
+impl RegistryModel<3, 2> for DiffDrive {
     fn path(&self, name: &str, params: &[f64]) -> Result<Reference<3>, PresetError> {
         match name {
             "circle" => {

@@ -33,20 +33,20 @@ pub mod slip;
 pub mod two_link;
 pub mod walker;
 
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
-use sac_core::{DynController, DynPlant, Model};
+use sac_core::{DynController, DynModel, DynPlant, Model};
 
-pub use build::Metric;
-pub use preset::{FIELDS, PenaltySpec, Preset, PresetError, ReferenceSpec, TerminalSpec, Value};
+pub use build::{Metric, RegistryModel, controller_with, plant_with, problem_with, square, vector};
+pub use preset::{FIELDS, PenaltySpec, Preset, PresetError, ReferenceSpec, TerminalSpec, Value, base_config};
 
 /// One state component.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StateInfo {
     /// Name.
-    pub name: &'static str,
+    pub name: String,
     /// Unit.
-    pub unit: &'static str,
+    pub unit: String,
     /// Whether tracking errors on it wrap to [-π, π].
     pub angle: bool,
 }
@@ -55,9 +55,9 @@ pub struct StateInfo {
 #[derive(Clone, Debug, PartialEq)]
 pub struct ControlInfo {
     /// Name.
-    pub name: &'static str,
+    pub name: String,
     /// Unit.
-    pub unit: &'static str,
+    pub unit: String,
     /// The default preset's lower bound.
     pub min: f64,
     /// The default preset's upper bound.
@@ -68,11 +68,11 @@ pub struct ControlInfo {
 #[derive(Clone, Debug, PartialEq)]
 pub struct ParamInfo {
     /// Name (the preset field is `params.<name>`).
-    pub name: &'static str,
+    pub name: String,
     /// Unit.
-    pub unit: &'static str,
+    pub unit: String,
     /// What it is.
-    pub description: &'static str,
+    pub description: String,
     /// The default preset's value.
     pub default: f64,
 }
@@ -81,9 +81,9 @@ pub struct ParamInfo {
 #[derive(Clone, Debug, PartialEq)]
 pub struct ModelInfo {
     /// Registry name.
-    pub name: &'static str,
+    pub name: String,
     /// One line on what it is, with its conventions.
-    pub description: &'static str,
+    pub description: String,
     /// Whether it has guards and resets.
     pub hybrid: bool,
     /// State components.
@@ -96,28 +96,98 @@ pub struct ModelInfo {
 
 type ControllerFn = fn(&Preset) -> Result<Box<dyn DynController>, PresetError>;
 type PlantFn = fn(&Preset, &Metric) -> Result<Box<dyn DynPlant>, PresetError>;
+type DynModelFn = fn(&Preset) -> Result<Box<dyn DynModel>, PresetError>;
+
+/// Where a registry entry came from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Origin {
+    /// Compiled into the program.
+    BuiltIn,
+    /// A model file loaded at start (its path).
+    File(String),
+    /// Registered over the wire by a client (its id).
+    Registered(String),
+    /// Sent inline with one session's create request; private to it.
+    Inline,
+}
+
+impl std::fmt::Display for Origin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Origin::BuiltIn => f.write_str("built-in"),
+            Origin::File(p) => write!(f, "file {p}"),
+            Origin::Registered(c) => write!(f, "registered by {c}"),
+            Origin::Inline => f.write_str("inline"),
+        }
+    }
+}
+
+/// A model defined at run time (a model file): what the registry needs from it.
+/// Built-ins are plain functions; this is the same three operations behind a
+/// trait object, so both kinds live in one registry.
+pub trait ModelSource: Send + Sync {
+    /// All presets; the first is the default.
+    fn presets(&self) -> Vec<Preset>;
+    /// A controller built from `preset` (validated whole).
+    fn controller(&self, preset: &Preset) -> Result<Box<dyn DynController>, PresetError>;
+    /// A simulated plant built from `preset`, integrating `metric`.
+    fn plant(&self, preset: &Preset, metric: &Metric) -> Result<Box<dyn DynPlant>, PresetError>;
+    /// The model's functions with `preset`'s parameters, for tools and tests.
+    fn model(&self, preset: &Preset) -> Result<Box<dyn DynModel>, PresetError>;
+}
+
+#[derive(Clone)]
+enum Source {
+    BuiltIn {
+        presets: fn() -> Vec<Preset>,
+        controller: ControllerFn,
+        plant: PlantFn,
+        model: DynModelFn,
+    },
+    Dynamic(Arc<dyn ModelSource>),
+}
 
 /// A registered model.
+#[derive(Clone)]
 pub struct ModelEntry {
     /// Its description.
     pub info: ModelInfo,
-    presets: fn() -> Vec<Preset>,
-    controller: ControllerFn,
-    plant: PlantFn,
+    /// Where it came from.
+    pub origin: Origin,
+    source: Source,
 }
 
 impl std::fmt::Debug for ModelEntry {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ModelEntry")
             .field("info", &self.info)
+            .field("origin", &self.origin)
             .finish_non_exhaustive()
     }
 }
 
 impl ModelEntry {
+    /// An entry for a model defined at run time.
+    pub fn dynamic(info: ModelInfo, origin: Origin, source: Arc<dyn ModelSource>) -> Self {
+        ModelEntry {
+            info,
+            origin,
+            source: Source::Dynamic(source),
+        }
+    }
+
+    /// The same entry with another origin.
+    pub fn with_origin(mut self, origin: Origin) -> Self {
+        self.origin = origin;
+        self
+    }
+
     /// All presets; the first is the default.
     pub fn presets(&self) -> Vec<Preset> {
-        (self.presets)()
+        match &self.source {
+            Source::BuiltIn { presets, .. } => presets(),
+            Source::Dynamic(s) => s.presets(),
+        }
     }
 
     /// The preset called `name`.
@@ -138,13 +208,38 @@ impl ModelEntry {
 
     /// A controller built from `preset` (validated whole).
     pub fn controller(&self, preset: &Preset) -> Result<Box<dyn DynController>, PresetError> {
-        (self.controller)(preset)
+        match &self.source {
+            Source::BuiltIn { controller, .. } => controller(preset),
+            Source::Dynamic(s) => s.controller(preset),
+        }
     }
 
     /// A simulated plant built from `preset` (its `params.*`, `x0`, `q0`,
     /// `plant.dt`), integrating `metric`.
     pub fn plant(&self, preset: &Preset, metric: &Metric) -> Result<Box<dyn DynPlant>, PresetError> {
-        (self.plant)(preset, metric)
+        match &self.source {
+            Source::BuiltIn { plant, .. } => plant(preset, metric),
+            Source::Dynamic(s) => s.plant(preset, metric),
+        }
+    }
+
+    /// The model's functions (f, g, h, D_x f, guards, resets) with `preset`'s
+    /// physical parameters, run-time sized: for tools and tests.
+    pub fn model(&self, preset: &Preset) -> Result<Box<dyn DynModel>, PresetError> {
+        match &self.source {
+            Source::BuiltIn { model, .. } => model(preset),
+            Source::Dynamic(s) => s.model(preset),
+        }
+    }
+
+    /// Resolves an optional preset name and overrides into a preset of this model.
+    pub fn resolve(&self, preset: Option<&str>, overrides: &[(String, Value)]) -> Result<Preset, PresetError> {
+        let mut p = match preset {
+            Some(name) => self.preset(name)?,
+            None => self.default_preset(),
+        };
+        p.apply(overrides)?;
+        Ok(p)
     }
 }
 
@@ -158,8 +253,8 @@ fn info<P: Model<N, M>, const N: usize, const M: usize>(
 ) -> ModelInfo {
     let angles = model.angles();
     ModelInfo {
-        name,
-        description,
+        name: name.to_string(),
+        description: description.to_string(),
         hybrid: P::HYBRID,
         states: model
             .state_names()
@@ -167,8 +262,8 @@ fn info<P: Model<N, M>, const N: usize, const M: usize>(
             .zip(units.0)
             .zip(angles)
             .map(|((n, u), a)| StateInfo {
-                name: n,
-                unit: u,
+                name: n.to_string(),
+                unit: u.to_string(),
                 angle: a,
             })
             .collect(),
@@ -178,8 +273,8 @@ fn info<P: Model<N, M>, const N: usize, const M: usize>(
             .zip(units.1)
             .enumerate()
             .map(|(k, (n, u))| ControlInfo {
-                name: n,
-                unit: u,
+                name: n.to_string(),
+                unit: u.to_string(),
                 min: default.bounds_min[k],
                 max: default.bounds_max[k],
             })
@@ -187,9 +282,9 @@ fn info<P: Model<N, M>, const N: usize, const M: usize>(
         params: params
             .iter()
             .map(|(n, u, d)| ParamInfo {
-                name: n,
-                unit: u,
-                description: d,
+                name: n.to_string(),
+                unit: u.to_string(),
+                description: d.to_string(),
                 default: default.param(n),
             })
             .collect(),
@@ -255,9 +350,13 @@ fn build_registry() -> Vec<ModelEntry> {
                 &cart_pendulum::preset_10hz(),
                 &cp_params,
             ),
-            presets: || vec![cart_pendulum::preset_10hz()],
-            controller: build::controller::<CartPendulum, 4, 1>,
-            plant: build::plant::<CartPendulum, 4, 1>,
+            origin: Origin::BuiltIn,
+            source: Source::BuiltIn {
+                presets: || vec![cart_pendulum::preset_10hz()],
+                controller: build::controller::<CartPendulum, 4, 1>,
+                plant: build::plant::<CartPendulum, 4, 1>,
+                model: build::dyn_model::<CartPendulum, 4, 1>,
+            },
         },
         ModelEntry {
             info: info(
@@ -268,9 +367,13 @@ fn build_registry() -> Vec<ModelEntry> {
                 &cart_pendulum::preset_1khz(),
                 &cp_params,
             ),
-            presets: || vec![cart_pendulum::preset_1khz(), cart_pendulum::preset_ic()],
-            controller: build::controller::<CartPendulumReduced, 2, 1>,
-            plant: build::plant::<CartPendulumReduced, 2, 1>,
+            origin: Origin::BuiltIn,
+            source: Source::BuiltIn {
+                presets: || vec![cart_pendulum::preset_1khz(), cart_pendulum::preset_ic()],
+                controller: build::controller::<CartPendulumReduced, 2, 1>,
+                plant: build::plant::<CartPendulumReduced, 2, 1>,
+                model: build::dyn_model::<CartPendulumReduced, 2, 1>,
+            },
         },
         ModelEntry {
             info: info(
@@ -281,9 +384,13 @@ fn build_registry() -> Vec<ModelEntry> {
                 &two_link::pendubot_preset(),
                 &tl_params,
             ),
-            presets: || vec![two_link::pendubot_preset()],
-            controller: build::controller::<Pendubot, 4, 1>,
-            plant: build::plant::<Pendubot, 4, 1>,
+            origin: Origin::BuiltIn,
+            source: Source::BuiltIn {
+                presets: || vec![two_link::pendubot_preset()],
+                controller: build::controller::<Pendubot, 4, 1>,
+                plant: build::plant::<Pendubot, 4, 1>,
+                model: build::dyn_model::<Pendubot, 4, 1>,
+            },
         },
         ModelEntry {
             info: info(
@@ -294,9 +401,13 @@ fn build_registry() -> Vec<ModelEntry> {
                 &two_link::acrobot_preset(),
                 &tl_params,
             ),
-            presets: || vec![two_link::acrobot_preset()],
-            controller: build::controller::<Acrobot, 4, 1>,
-            plant: build::plant::<Acrobot, 4, 1>,
+            origin: Origin::BuiltIn,
+            source: Source::BuiltIn {
+                presets: || vec![two_link::acrobot_preset()],
+                controller: build::controller::<Acrobot, 4, 1>,
+                plant: build::plant::<Acrobot, 4, 1>,
+                model: build::dyn_model::<Acrobot, 4, 1>,
+            },
         },
         ModelEntry {
             info: info(
@@ -307,9 +418,13 @@ fn build_registry() -> Vec<ModelEntry> {
                 &diff_drive::preset_circle(),
                 &[],
             ),
-            presets: || vec![diff_drive::preset_circle()],
-            controller: build::controller::<diff_drive::DiffDrive, 3, 2>,
-            plant: build::plant::<diff_drive::DiffDrive, 3, 2>,
+            origin: Origin::BuiltIn,
+            source: Source::BuiltIn {
+                presets: || vec![diff_drive::preset_circle()],
+                controller: build::controller::<diff_drive::DiffDrive, 3, 2>,
+                plant: build::plant::<diff_drive::DiffDrive, 3, 2>,
+                model: build::dyn_model::<diff_drive::DiffDrive, 3, 2>,
+            },
         },
         ModelEntry {
             info: info(
@@ -320,9 +435,13 @@ fn build_registry() -> Vec<ModelEntry> {
                 &bouncing::mass_preset(),
                 &[("g", "m/s^2", "gravity"), ("e", "", "coefficient of restitution")],
             ),
-            presets: || vec![bouncing::mass_preset()],
-            controller: build::controller::<bouncing::BouncingMass, 2, 1>,
-            plant: build::plant::<bouncing::BouncingMass, 2, 1>,
+            origin: Origin::BuiltIn,
+            source: Source::BuiltIn {
+                presets: || vec![bouncing::mass_preset()],
+                controller: build::controller::<bouncing::BouncingMass, 2, 1>,
+                plant: build::plant::<bouncing::BouncingMass, 2, 1>,
+                model: build::dyn_model::<bouncing::BouncingMass, 2, 1>,
+            },
         },
         ModelEntry {
             info: info(
@@ -338,15 +457,19 @@ fn build_registry() -> Vec<ModelEntry> {
                     ("wavenumber", "rad/m", "floor wavenumber k"),
                 ],
             ),
-            presets: || {
-                vec![
-                    bouncing::ball_up_preset(),
-                    bouncing::ball_down_preset(),
-                    bouncing::ball_wavy_preset(),
-                ]
+            origin: Origin::BuiltIn,
+            source: Source::BuiltIn {
+                presets: || {
+                    vec![
+                        bouncing::ball_up_preset(),
+                        bouncing::ball_down_preset(),
+                        bouncing::ball_wavy_preset(),
+                    ]
+                },
+                controller: build::controller::<bouncing::BouncingBall, 4, 2>,
+                plant: build::plant::<bouncing::BouncingBall, 4, 2>,
+                model: build::dyn_model::<bouncing::BouncingBall, 4, 2>,
             },
-            controller: build::controller::<bouncing::BouncingBall, 4, 2>,
-            plant: build::plant::<bouncing::BouncingBall, 4, 2>,
         },
         ModelEntry {
             info: info(
@@ -373,9 +496,13 @@ fn build_registry() -> Vec<ModelEntry> {
                     ),
                 ],
             ),
-            presets: || vec![walker::walk_preset(), walker::paper_preset()],
-            controller: build::controller::<walker::Walker, 7, 2>,
-            plant: build::plant::<walker::Walker, 7, 2>,
+            origin: Origin::BuiltIn,
+            source: Source::BuiltIn {
+                presets: || vec![walker::walk_preset(), walker::paper_preset()],
+                controller: build::controller::<walker::Walker, 7, 2>,
+                plant: build::plant::<walker::Walker, 7, 2>,
+                model: build::dyn_model::<walker::Walker, 7, 2>,
+            },
         },
         ModelEntry {
             info: info(
@@ -400,9 +527,13 @@ fn build_registry() -> Vec<ModelEntry> {
                     ),
                 ],
             ),
-            presets: || vec![slip::stairs_preset(), slip::paper_preset(), slip::flat_preset()],
-            controller: build::controller::<slip::Slip, 8, 3>,
-            plant: build::plant::<slip::Slip, 8, 3>,
+            origin: Origin::BuiltIn,
+            source: Source::BuiltIn {
+                presets: || vec![slip::stairs_preset(), slip::paper_preset(), slip::flat_preset()],
+                controller: build::controller::<slip::Slip, 8, 3>,
+                plant: build::plant::<slip::Slip, 8, 3>,
+                model: build::dyn_model::<slip::Slip, 8, 3>,
+            },
         },
     ]
 }
@@ -441,10 +572,5 @@ pub fn resolve(
     overrides: &[(String, Value)],
 ) -> Result<(&'static ModelEntry, Preset), PresetError> {
     let entry = model(model_name)?;
-    let mut p = match preset {
-        Some(name) => entry.preset(name)?,
-        None => entry.default_preset(),
-    };
-    p.apply(overrides)?;
-    Ok((entry, p))
+    Ok((entry, entry.resolve(preset, overrides)?))
 }

@@ -625,7 +625,7 @@ impl Preset {
 }
 
 /// SAC defaults shared by the presets unless they say otherwise.
-pub(crate) fn base_config() -> SacConfig {
+pub fn base_config() -> SacConfig {
     SacConfig {
         horizon: 1.0,
         dt: 0.01,

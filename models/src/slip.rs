@@ -362,7 +362,7 @@ impl Slip {
     }
 }
 
-impl RegistryModel<8, 3> for Slip {
+impl crate::build::FromPreset<8, 3> for Slip {
     fn from_preset(p: &Preset) -> Result<Self, PresetError> {
         let steps = p.param("steps");
         if !(steps.is_finite() && steps >= 0.0 && steps.fract() == 0.0 && steps <= 64.0) {
@@ -399,7 +399,9 @@ impl RegistryModel<8, 3> for Slip {
             },
         })
     }
+}
 
+impl RegistryModel<8, 3> for Slip {
     fn penalty(&self, name: &str, params: &[f64]) -> Result<Penalty<8>, PresetError> {
         if name != "terrain-clearance" {
             return Err(PresetError::BadValue {
@@ -597,7 +599,7 @@ pub(crate) fn flat_preset() -> Preset {
 impl Slip {
     /// The SLIP a preset describes (its `params.*`, each checked).
     pub fn of_preset(p: &Preset) -> Result<Self, PresetError> {
-        Self::from_preset(p)
+        <Self as crate::build::FromPreset<8, 3>>::from_preset(p)
     }
 }
 

@@ -239,21 +239,23 @@ macro_rules! delegate {
             ) -> (Vector<4>, Matrix<4, 1>, Matrix<4, 4>) {
                 self.0.affine_jacobian(t, q, x, u)
             }
-            fn state_names(&self) -> [&'static str; 4] {
+            fn state_names(&self) -> [&str; 4] {
                 self.0.state_names()
             }
-            fn control_names(&self) -> [&'static str; 1] {
+            fn control_names(&self) -> [&str; 1] {
                 self.0.control_names()
             }
             fn angles(&self) -> [bool; 4] {
                 self.0.angles()
             }
         }
-        impl RegistryModel<4, 1> for $t {
+        impl crate::build::FromPreset<4, 1> for $t {
             fn from_preset(p: &Preset) -> Result<Self, PresetError> {
                 Ok(Self(from_preset(p, $act)?))
             }
         }
+
+        impl RegistryModel<4, 1> for $t {}
     };
 }
 delegate!(Pendubot, Actuation::Base);

@@ -329,7 +329,7 @@ impl Model<7, 2> for Walker {
     }
 }
 
-impl RegistryModel<7, 2> for Walker {
+impl crate::build::FromPreset<7, 2> for Walker {
     fn from_preset(p: &Preset) -> Result<Self, PresetError> {
         let swing_angle = p.param("swing_angle");
         if !(0.0..std::f64::consts::FRAC_PI_2).contains(&swing_angle) {
@@ -347,6 +347,8 @@ impl RegistryModel<7, 2> for Walker {
         })
     }
 }
+
+impl RegistryModel<7, 2> for Walker {}
 
 /// walker (Sec. V-C, the authors' code): m = 80 kg, k = 14000 N/m, L₀ = 1 m;
 /// from standing on the left leg at its static height 0.944 m with the right

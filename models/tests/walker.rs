@@ -187,7 +187,7 @@ fn guards_and_resets_follow_the_convention() {
 fn registry_builds_the_walker_from_its_preset() {
     let entry = sac_models::model("walker").unwrap();
     assert!(entry.info.hybrid);
-    let names: Vec<_> = entry.info.states.iter().map(|s| s.name).collect();
+    let names: Vec<_> = entry.info.states.iter().map(|s| s.name.as_str()).collect();
     assert_eq!(names, ["x", "x_dot", "z", "z_dot", "t_l", "t_r", "alpha"]);
     let p = entry.preset("paper").unwrap();
     assert_eq!(p.x0.len(), 7);
