@@ -72,6 +72,12 @@ pub struct CreateRequest {
     /// `None` = [`Format::Bincode`].
     #[serde(default)]
     pub action_format: Option<Format>,
+    /// Optional model file text (`docs/models.md`): the session controls
+    /// this model, private to it, instead of a registered one; `model` must
+    /// be the file's `name`. Refused with `bad_model` (the file's error) or
+    /// `invalid_params` when the server does not accept inline models.
+    #[serde(default)]
+    pub model_text: Option<String>,
 }
 
 impl CreateRequest {
@@ -86,6 +92,7 @@ impl CreateRequest {
             client: None,
             lease_ms: None,
             action_format: None,
+            model_text: None,
         }
     }
 }
@@ -109,4 +116,31 @@ pub enum ControlRequest {
     /// End the session: the server stops computing for it, undeclares its
     /// queryables and replies with `closed: true`.
     Close,
+}
+
+/// A request to change a server's model registry: the payload of a get on
+/// [`keys::model_admin`](crate::keys::model_admin). Always JSON.
+///
+/// JSON forms: `{"register":{"version":3,"text":"..."}}` and
+/// `{"remove":{"version":3,"name":"..."}}`. The reply is the
+/// [`ModelInfo`](crate::ModelInfo) registered or removed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum ModelRequest {
+    /// Add a model from its model file text, validated whole (every preset
+    /// builds). A name already in the registry is refused (`model_exists`).
+    Register {
+        /// [`PROTOCOL_VERSION`](crate::PROTOCOL_VERSION).
+        version: u16,
+        /// The model file.
+        text: String,
+    },
+    /// Remove a registered model. Sessions already running on it keep it;
+    /// built-in and file models cannot be removed (`invalid_params`).
+    Remove {
+        /// [`PROTOCOL_VERSION`](crate::PROTOCOL_VERSION).
+        version: u16,
+        /// Its name.
+        name: String,
+    },
 }

@@ -16,6 +16,7 @@
 //! |---|---|
 //! | [`models`] | `{ns}/models` |
 //! | [`create`] | `{ns}/srv/{server}/create` |
+//! | [`model_admin`] | `{ns}/srv/{server}/model` |
 //! | [`sessions`] / [`all_sessions`] | `{ns}/srv/{server}/sessions` / `{ns}/srv/*/sessions` |
 //! | [`server_status`] / [`all_server_status`] | `{ns}/srv/{server}/status` / `{ns}/srv/*/status` |
 //! | [`state`] / [`all_states`] | `{ns}/ses/{session}/state` / `{ns}/ses/*/state` |
@@ -93,6 +94,16 @@ pub fn validate_ns(ns: &str) -> Result<(), KeyError> {
 ///   replies; the lists may differ between servers.
 pub fn models(ns: &str) -> String {
     format!("{ns}/models")
+}
+
+/// `{ns}/srv/{server}/model`.
+///
+/// - Declared by: server `server`, as a queryable.
+/// - Get with: a [`ModelRequest`](crate::ModelRequest) (JSON) to register
+///   or remove a model on that server only; reply: the
+///   [`ModelInfo`](crate::ModelInfo). Deployments restrict it by ACL.
+pub fn model_admin(ns: &str, server: &str) -> String {
+    format!("{ns}/srv/{server}/model")
 }
 
 /// `{ns}/srv/{server}/create`.

@@ -111,10 +111,13 @@ pub mod value;
 mod tests;
 
 /// The protocol version: sent in [`CreateRequest::version`] and every
-/// status/info message, and as the `v2` schema of [`BINCODE_ENCODING`].
-pub const PROTOCOL_VERSION: u16 = 2;
+/// status/info message. Version 3 added model files (the `model` admin key,
+/// `CreateRequest::model_text`, `ModelInfo::origin`, `bad_model` and
+/// `model_exists`); the bincode layouts, and so the `v2` schema of
+/// [`BINCODE_ENCODING`], are those of version 2.
+pub const PROTOCOL_VERSION: u16 = 3;
 
-pub use client_to_server::{ControlRequest, CreateRequest, StateMsg};
+pub use client_to_server::{ControlRequest, CreateRequest, ModelRequest, StateMsg};
 pub use codec::{
     BINCODE_ENCODING, BINCODE_MIME, BINCODE_SCHEMA, DecodeError, Format, JSON_ENCODING, MAX_MESSAGE_BYTES,
     ZENOH_RX_LIMIT_CLIENT, ZENOH_RX_LIMIT_DAEMON, decode, encode, encode_into, format_for_encoding, to_json_string,

@@ -191,11 +191,19 @@ pub enum ErrorCode {
     /// estimated step time or the controller's memory (one session, or all
     /// together). The message gives the estimate and the limit.
     OverBudget = 18,
+    /// A model file (registered, or inline in a create) was refused: the
+    /// message starts with the kind in brackets (`[syntax]`, `[unknown_symbol]`,
+    /// `[not_affine]`, ...; `docs/models.md` lists them) and names the place,
+    /// with line and column when it can.
+    BadModel = 19,
+    /// A model of that name already exists on this server (built in, loaded
+    /// from a file or registered): a registration never replaces one.
+    ModelExists = 20,
 }
 
 impl ErrorCode {
     /// Every code, in numeric order.
-    pub const ALL: [ErrorCode; 18] = [
+    pub const ALL: [ErrorCode; 20] = [
         ErrorCode::Malformed,
         ErrorCode::UnsupportedVersion,
         ErrorCode::UnsupportedEncoding,
@@ -214,9 +222,11 @@ impl ErrorCode {
         ErrorCode::Internal,
         ErrorCode::Timeout,
         ErrorCode::OverBudget,
+        ErrorCode::BadModel,
+        ErrorCode::ModelExists,
     ];
 
-    /// The stable numeric code (1 to 18).
+    /// The stable numeric code (1 to 20).
     pub fn code(self) -> u16 {
         self as u16
     }
@@ -247,6 +257,8 @@ impl ErrorCode {
             ErrorCode::Internal => "internal",
             ErrorCode::Timeout => "timeout",
             ErrorCode::OverBudget => "over_budget",
+            ErrorCode::BadModel => "bad_model",
+            ErrorCode::ModelExists => "model_exists",
         }
     }
 }
@@ -635,6 +647,16 @@ pub struct ModelInfo {
     pub params: Vec<ParamInfo>,
     /// The presets a session can start from; the first is the default.
     pub presets: Vec<PresetInfo>,
+    /// Where the model comes from: `"built-in"`, `"file"` (loaded when the
+    /// server started), `"registered"` (over the wire, see
+    /// [`ModelRequest`](crate::ModelRequest)) or `"inline"` (one session's).
+    /// Absent from servers before model files: read as `"built-in"`.
+    #[serde(default = "builtin_origin")]
+    pub origin: String,
+}
+
+fn builtin_origin() -> String {
+    "built-in".into()
 }
 
 /// One state entry of a model.

@@ -39,6 +39,24 @@ pub struct ServerConfig {
     pub timing: Timing,
     /// What one session may cost.
     pub budget: Budget,
+    /// Models beyond the built-in ones.
+    pub models: ModelsSection,
+}
+
+/// Model files: loaded at start, registered over the wire, inline.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelsSection {
+    /// Model files or directories of them, loaded at start.
+    pub files: Vec<std::path::PathBuf>,
+    /// Clients may register and remove models.
+    pub allow_register: bool,
+    /// Creates may carry a model text.
+    pub allow_inline: bool,
+    /// Most models registered at once.
+    pub max_registered: usize,
+    /// Largest model text over the wire, bytes.
+    pub max_text_bytes: usize,
 }
 
 /// The zenoh session's settings.
@@ -193,6 +211,12 @@ impl ServerConfig {
             if !(v.is_finite() && v > 0.0) {
                 bail!("{name} must be a positive number, got {v}");
             }
+        }
+        if self.models.max_text_bytes == 0 || self.models.max_text_bytes > sac_modelfile::compile::MAX_FILE_BYTES {
+            bail!(
+                "models.max_text_bytes must be 1 to {} (a model file's limit)",
+                sac_modelfile::compile::MAX_FILE_BYTES
+            );
         }
         if self.timing.network_allowance_ms.is_nan() || self.timing.network_allowance_ms < 0.0 {
             bail!("timing.network_allowance_ms must be >= 0");

@@ -19,11 +19,6 @@ use zenoh::query::Query;
 use crate::session::{EndReason, Session, Spec, Update, lock};
 use crate::{Shared, convert, request};
 
-/// The registry as JSON, built once.
-pub(crate) fn models_json() -> Vec<u8> {
-    codec::encode(&convert::model_list(), Format::Json)
-}
-
 // (A reply's congestion control is the query's: zenoh ignores the replier's.)
 pub(crate) async fn reply_raw(q: &Query, key: &str, payload: &[u8]) {
     if let Err(e) = q
@@ -86,11 +81,6 @@ fn session_key() -> (sac_proto::auth::SessionKey, String) {
     let mut b = [0u8; sac_proto::auth::KEY_LEN];
     rand::rngs::OsRng.fill_bytes(&mut b);
     (sac_proto::auth::SessionKey::new(&b), sac_proto::auth::to_hex(&b))
-}
-
-/// The model's measured time per prediction node, ns.
-fn node_ns(shared: &Shared, model: &str) -> f64 {
-    shared.node_ns.get(model).copied().unwrap_or(1_000.0)
 }
 
 /// `{ns}/srv/{id}/sessions`: the list (a payload here is a misdirected create).
@@ -171,14 +161,23 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
             ),
         ));
     }
+    let (entry, node_ns) = if req.model_text.is_some() {
+        // Compiling a model text takes up to milliseconds: off the control loop.
+        let (r, sh) = (req.clone(), shared.clone());
+        tokio::task::spawn_blocking(move || request::resolve_model(&r, &sh.cfg, &sh.catalogue))
+            .await
+            .map_err(|e| ErrorReply::new(ErrorCode::Internal, format!("model compile task: {e}")))??
+    } else {
+        request::resolve_model(&req, &shared.cfg, &shared.catalogue)?
+    };
     let request::Prepared {
         entry,
         preset,
         controller,
         opts,
         lease_ms,
-    } = request::prepare_create(&req, &shared.cfg)?;
-    let cost = request::Cost::of(&*controller, node_ns(shared, entry.info.name));
+    } = request::prepare_create(&req, &shared.cfg, entry)?;
+    let cost = request::Cost::of(&*controller, node_ns);
     request::admit(cost, shared.memory_bytes.load(Ordering::Relaxed), &shared.cfg.budget)?;
     let id = session_id();
     let format = req.action_format.unwrap_or(Format::Bincode);
@@ -217,9 +216,13 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
     let (nx, nu) = (controller.state_dim(), controller.control_dim());
     let rate_hz = request::state_rate_hz(&shared.cfg, preset.sac.sample_time);
     let (key, owner_token) = session_key();
+    let model_name = entry.info.name.clone();
+    let state_names = entry.info.states.iter().map(|s| s.name.clone()).collect();
+    let control_names = entry.info.controls.iter().map(|c| c.name.clone()).collect();
     let spec = Spec {
         id: id.clone(),
         entry,
+        node_ns,
         preset_name: preset_name.clone(),
         preset,
         controller,
@@ -265,17 +268,17 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
         .write()
         .unwrap_or_else(|e| e.into_inner())
         .insert(id.clone(), session);
-    tracing::info!(session = %id, model = entry.info.name, preset = %preset_name, owner = ?req.client, "session created");
+    tracing::info!(session = %id, model = %model_name, preset = %preset_name, owner = ?req.client, inline = req.model_text.is_some(), "session created");
     Ok(SessionInfo {
         version: PROTOCOL_VERSION,
         session: id.clone(),
         server: shared.id.clone(),
-        model: entry.info.name.to_string(),
+        model: model_name,
         preset: preset_name,
         nx: nx as u32,
         nu: nu as u32,
-        state_names: entry.info.states.iter().map(|s| s.name.to_string()).collect(),
-        control_names: entry.info.controls.iter().map(|c| c.name.to_string()).collect(),
+        state_names,
+        control_names,
         params,
         lease_ms,
         action_format: format,
@@ -297,7 +300,7 @@ pub(crate) async fn server_status(shared: &Arc<Shared>, q: Query) {
         load: rates.load,
         states_per_s: rates.states_per_s,
         actions_per_s: rates.actions_per_s,
-        models: sac_models::models().iter().map(|m| m.info.name.to_string()).collect(),
+        models: shared.catalogue.names(),
     };
     reply(&q, &keys::server_status(&shared.ns, &shared.id), &status).await;
 }
@@ -423,7 +426,7 @@ fn update(shared: &Shared, s: &Session, overrides: &[Param]) -> Result<Vec<Param
         .apply(&convert::overrides_in(&rest))
         .map_err(|e| convert::preset_error(&e))?;
     let controller = s.entry.controller(&preset).map_err(|e| convert::preset_error(&e))?;
-    let cost = request::Cost::of(&*controller, node_ns(shared, s.entry.info.name));
+    let cost = request::Cost::of(&*controller, s.node_ns);
     let others = shared.memory_bytes.load(Ordering::Relaxed).saturating_sub(old_bytes);
     request::admit(cost, others, &shared.cfg.budget)?;
     let params = convert::params_out(&preset);
@@ -454,4 +457,67 @@ fn update(shared: &Shared, s: &Session, overrides: &[Param]) -> Result<Vec<Param
     }
     tracing::info!(session = %s.id, changed = overrides.len(), "session updated");
     Ok(params)
+}
+
+/// `{ns}/srv/{id}/model`: register or remove a model (a `ModelRequest` in,
+/// the `ModelInfo` registered or removed out).
+pub(crate) async fn model_admin(shared: &Arc<Shared>, q: Query) {
+    let own_key = keys::model_admin(&shared.ns, &shared.id);
+    // Like create: only the exact key changes this server's registry.
+    if q.key_expr().as_str() != own_key {
+        return;
+    }
+    let result = match payload(shared, &q) {
+        Ok(None) => Err(ErrorReply::new(
+            ErrorCode::Malformed,
+            "a model request needs a ModelRequest payload",
+        )),
+        Ok(Some((bytes, f))) => model_request(shared, &bytes, f).await,
+        Err(e) => Err(e),
+    };
+    match result {
+        Ok(info) => reply(&q, &own_key, &info).await,
+        Err(e) => reply_err(&q, &e).await,
+    }
+}
+
+async fn model_request(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<sac_proto::ModelInfo, ErrorReply> {
+    let req: sac_proto::ModelRequest = decode(bytes, f)?;
+    let version = match &req {
+        sac_proto::ModelRequest::Register { version, .. } | sac_proto::ModelRequest::Remove { version, .. } => *version,
+    };
+    if version != PROTOCOL_VERSION {
+        return Err(ErrorReply::new(
+            ErrorCode::UnsupportedVersion,
+            format!("protocol version {version} is not supported (this server speaks {PROTOCOL_VERSION})"),
+        ));
+    }
+    let models = &shared.cfg.models;
+    if !models.allow_register {
+        return Err(ErrorReply::new(
+            ErrorCode::InvalidParams,
+            "this server does not accept model registrations (models.allow_register)",
+        ));
+    }
+    match req {
+        sac_proto::ModelRequest::Register { text, .. } => {
+            let max = models.max_text_bytes;
+            // Compile and calibrate off the control loop (milliseconds).
+            let (entry, node_ns) = tokio::task::spawn_blocking(move || {
+                let entry = crate::catalogue::compile_text(&text, sac_models::Origin::Registered(String::new()), max)?;
+                let node_ns = crate::catalogue::calibrate(&entry).unwrap_or(1_000.0);
+                Ok::<_, ErrorReply>((entry, node_ns))
+            })
+            .await
+            .map_err(|e| ErrorReply::new(ErrorCode::Internal, format!("model compile task: {e}")))??;
+            let entry = shared.catalogue.register(entry, node_ns, models.max_registered)?;
+            tracing::info!(model = %entry.info.name, node_ns, "model registered");
+            Ok(convert::model_info(&entry))
+        }
+        sac_proto::ModelRequest::Remove { name, .. } => {
+            let gone = shared.catalogue.remove(&name)?;
+            tracing::info!(model = %gone.info.name, "model removed");
+            Ok(convert::model_info(&gone))
+        }
+    }
 }

@@ -9,54 +9,65 @@ use sac_proto::{
 };
 
 /// The registry as the wire describes it.
-pub fn model_list() -> ModelList {
+pub fn model_list<'a>(entries: impl Iterator<Item = &'a sac_models::ModelEntry>) -> ModelList {
     ModelList {
-        models: sac_models::models()
+        models: entries.map(model_info).collect(),
+    }
+}
+
+/// Where a model comes from, as the wire names it.
+pub fn origin_name(o: &sac_models::Origin) -> &'static str {
+    match o {
+        sac_models::Origin::BuiltIn => "built-in",
+        sac_models::Origin::File(_) => "file",
+        sac_models::Origin::Registered(_) => "registered",
+        sac_models::Origin::Inline => "inline",
+    }
+}
+
+/// One model as the wire describes it.
+pub fn model_info(m: &sac_models::ModelEntry) -> ModelInfo {
+    let i = &m.info;
+    ModelInfo {
+        origin: origin_name(&m.origin).to_string(),
+        name: i.name.to_string(),
+        description: i.description.to_string(),
+        hybrid: i.hybrid,
+        states: i
+            .states
             .iter()
-            .map(|m| {
-                let i = &m.info;
-                ModelInfo {
-                    name: i.name.to_string(),
-                    description: i.description.to_string(),
-                    hybrid: i.hybrid,
-                    states: i
-                        .states
-                        .iter()
-                        .map(|s| StateInfo {
-                            name: s.name.into(),
-                            unit: s.unit.into(),
-                            angle: s.angle,
-                        })
-                        .collect(),
-                    controls: i
-                        .controls
-                        .iter()
-                        .map(|c| ControlInfo {
-                            name: c.name.into(),
-                            unit: c.unit.into(),
-                            min: c.min,
-                            max: c.max,
-                        })
-                        .collect(),
-                    params: i
-                        .params
-                        .iter()
-                        .map(|p| ParamInfo {
-                            name: p.name.into(),
-                            unit: p.unit.into(),
-                            description: p.description.into(),
-                            default: p.default,
-                        })
-                        .collect(),
-                    presets: m
-                        .presets()
-                        .into_iter()
-                        .map(|p| PresetInfo {
-                            name: p.name,
-                            description: p.description,
-                        })
-                        .collect(),
-                }
+            .map(|s| StateInfo {
+                name: s.name.clone(),
+                unit: s.unit.clone(),
+                angle: s.angle,
+            })
+            .collect(),
+        controls: i
+            .controls
+            .iter()
+            .map(|c| ControlInfo {
+                name: c.name.clone(),
+                unit: c.unit.clone(),
+                min: c.min,
+                max: c.max,
+            })
+            .collect(),
+        params: i
+            .params
+            .iter()
+            .map(|p| ParamInfo {
+                name: p.name.clone(),
+                unit: p.unit.clone(),
+                description: p.description.clone(),
+                default: p.default,
+            })
+            .collect(),
+        presets: m
+            .presets()
+            .into_iter()
+            .map(|p| PresetInfo {
+                name: p.name,
+                description: p.description,
             })
             .collect(),
     }
@@ -170,7 +181,7 @@ mod tests {
 
     #[test]
     fn every_registry_model_is_listed_with_its_presets() {
-        let list = model_list();
+        let list = model_list(sac_models::models().iter());
         assert_eq!(list.models.len(), sac_models::models().len());
         let cp = list.models.iter().find(|m| m.name == "cart-pendulum-reduced").unwrap();
         assert!(cp.presets.iter().any(|p| p.name == "paper-1khz"));

@@ -21,6 +21,7 @@
 
 #![deny(missing_docs)]
 
+pub mod catalogue;
 pub mod config;
 mod control;
 mod convert;
@@ -62,8 +63,8 @@ pub(crate) struct Shared {
     pub unknown_told: Mutex<HashMap<String, Instant>>,
     /// The budget of unknown_session errors over all ids.
     pub unknown_bucket: Mutex<stats::Bucket>,
-    /// Each model's measured time per prediction node, ns (admission).
-    pub node_ns: HashMap<&'static str, f64>,
+    /// The models, each with its measured time per prediction node.
+    pub catalogue: Arc<catalogue::Catalogue>,
     /// The controller memory all sessions hold, bytes.
     pub memory_bytes: AtomicUsize,
     /// Other servers of the namespace whose liveliness tokens are up.
@@ -165,7 +166,7 @@ impl Shared {
             s.closed.store(true, Ordering::Release);
             // Undeclaring its subscriber breaks the callback's reference cycle.
             drop(lock(&s.state_sub).take());
-            tracing::info!(session = %id, model = s.entry.info.name, "session ended: {}", reason.describe());
+            tracing::info!(session = %id, model = %s.entry.info.name, "session ended: {}", reason.describe());
             if reason != EndReason::Closed {
                 let code = if reason == EndReason::Shutdown {
                     ErrorCode::ShuttingDown
@@ -236,35 +237,6 @@ fn compute_worker(
     }
 }
 
-/// Measures each registry model's time per prediction node (ns) on its
-/// default preset, for admission estimates: a few bare rollouts each, about
-/// a millisecond in all. Models that cannot be measured get the slowest.
-fn calibrate() -> HashMap<&'static str, f64> {
-    let mut out = HashMap::new();
-    for m in sac_models::models() {
-        let preset = m.default_preset();
-        let Ok(mut c) = m.controller(&preset) else { continue };
-        let nodes = c.work().nodes.max(1) as f64;
-        let mut best = f64::INFINITY;
-        for _ in 0..5 {
-            let tic = Instant::now();
-            if c.predict(0.0, &preset.x0, preset.q0).is_err() {
-                break;
-            }
-            best = best.min(tic.elapsed().as_nanos() as f64);
-        }
-        if best.is_finite() {
-            out.insert(m.info.name, best / nodes);
-        }
-    }
-    let slowest = out.values().copied().fold(1_000.0_f64, f64::max);
-    for m in sac_models::models() {
-        out.entry(m.info.name).or_insert(slowest);
-    }
-    tracing::debug!(?out, "time per prediction node, ns");
-    out
-}
-
 /// Runs the server on `zenoh` until `shutdown` resolves, then stops cleanly:
 /// stops accepting sessions, tells every client, and closes the session.
 ///
@@ -279,9 +251,10 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         n => n,
     };
     let (qtx, qrx) = crossbeam_channel::unbounded();
-    let node_ns = tokio::task::spawn_blocking(calibrate)
+    let models_cfg = cfg.models.clone();
+    let catalogue = tokio::task::spawn_blocking(move || catalogue::Catalogue::load(&models_cfg))
         .await
-        .context("calibration failed")?;
+        .context("loading the models failed")??;
     let (etx, mut erx) = tokio::sync::mpsc::channel(1024);
     let unknown_rate = cfg.limits.unknown_session_errors_per_s;
     let shared = Arc::new(Shared {
@@ -298,7 +271,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         total_states: AtomicU64::new(0),
         unknown_told: Mutex::new(HashMap::new()),
         unknown_bucket: Mutex::new(stats::Bucket::new(unknown_rate)),
-        node_ns,
+        catalogue: Arc::new(catalogue),
         memory_bytes: AtomicUsize::new(0),
         peers: Mutex::new(std::collections::HashSet::new()),
         ended: Mutex::new(std::collections::VecDeque::new()),
@@ -333,6 +306,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     let models_q = zenoh.declare_queryable(keys::models(&ns)).await.map_err(z)?;
     let sessions_q = zenoh.declare_queryable(keys::sessions(&ns, &id)).await.map_err(z)?;
     let create_q = zenoh.declare_queryable(keys::create(&ns, &id)).await.map_err(z)?;
+    let model_q = zenoh.declare_queryable(keys::model_admin(&ns, &id)).await.map_err(z)?;
     let status_q = zenoh
         .declare_queryable(keys::server_status(&ns, &id))
         .await
@@ -379,7 +353,6 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     };
     tracing::info!(server = %id, namespace = %ns, compute_threads = threads, "sacd ready");
 
-    let models_json = control::models_json();
     let mut lease_tick = tokio::time::interval(Duration::from_millis(50));
     let mut rate_tick = tokio::time::interval(Duration::from_secs(1));
     let mut last_rates = (Instant::now(), 0u64, 0u64, 0u64);
@@ -387,7 +360,8 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
-            Ok(q) = models_q.recv_async() => control::reply_raw(&q, &keys::models(&ns), &models_json).await,
+            Ok(q) = models_q.recv_async() => control::reply_raw(&q, &keys::models(&ns), &shared.catalogue.json()).await,
+            Ok(q) = model_q.recv_async() => control::model_admin(&shared, q).await,
             Ok(q) = sessions_q.recv_async() => control::sessions(&shared, q).await,
             Ok(q) = create_q.recv_async() => control::create_query(&shared, q).await,
             Ok(q) = status_q.recv_async() => control::server_status(&shared, q).await,
@@ -470,6 +444,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     shared.draining.store(true, Ordering::Release);
     drop(sessions_q);
     drop(create_q);
+    drop(model_q);
     drop(state_sub);
     for s in shared.all_sessions() {
         shared.end(&s.id, EndReason::Shutdown).await;

@@ -3,12 +3,15 @@
 //! these; so do the fuzz targets (`fuzz/`), which is why they are public and
 //! free of I/O.
 
+use std::sync::{Arc, OnceLock};
+
 use sac_core::DynController;
 use sac_models::{ModelEntry, Preset};
 use sac_proto::codec::{self, Format};
 use sac_proto::{CreateRequest, ErrorCode, ErrorReply, PROTOCOL_VERSION, Param, StateMsg, Value, keys};
 
 use crate::ServerConfig;
+use crate::catalogue::Catalogue;
 use crate::convert;
 
 /// Server-side session options; they travel as `server.*` overrides.
@@ -62,7 +65,7 @@ pub fn decode_create(bytes: &[u8], f: Format) -> Result<CreateRequest, ErrorRepl
 #[allow(missing_debug_implementations)] // the controller is a type-erased trait object
 pub struct Prepared {
     /// The model.
-    pub entry: &'static ModelEntry,
+    pub entry: Arc<ModelEntry>,
     /// The resolved parameters.
     pub preset: Preset,
     /// The controller, ready to step.
@@ -73,9 +76,44 @@ pub struct Prepared {
     pub lease_ms: u32,
 }
 
-/// Validates the whole request (client id, options, model, preset,
-/// overrides) and builds the controller, or says what is wrong.
-pub fn prepare_create(req: &CreateRequest, cfg: &ServerConfig) -> Result<Prepared, ErrorReply> {
+/// The model a create request names, with its time per prediction node: a
+/// catalogue entry, or the request's own model text compiled (which takes up
+/// to milliseconds: sacd runs this off its control loop then).
+pub fn resolve_model(
+    req: &CreateRequest,
+    cfg: &ServerConfig,
+    catalogue: &Catalogue,
+) -> Result<(Arc<ModelEntry>, f64), ErrorReply> {
+    let Some(text) = &req.model_text else {
+        return catalogue.get(&req.model).ok_or_else(|| {
+            convert::preset_error(&sac_models::PresetError::UnknownModel(req.model.clone())).with_field("model")
+        });
+    };
+    if !cfg.models.allow_inline {
+        return Err(ErrorReply::new(
+            ErrorCode::InvalidParams,
+            "this server does not accept inline models (models.allow_inline)",
+        )
+        .with_field("model_text"));
+    }
+    let entry = crate::catalogue::compile_text(text, sac_models::Origin::Inline, cfg.models.max_text_bytes)?;
+    if entry.info.name != req.model {
+        return Err(ErrorReply::new(
+            ErrorCode::InvalidParams,
+            format!(
+                "the inline model is named {:?} but the request asks for {:?}: they must agree",
+                entry.info.name, req.model
+            ),
+        )
+        .with_field("model"));
+    }
+    let node_ns = crate::catalogue::calibrate(&entry).unwrap_or(1_000.0);
+    Ok((Arc::new(entry), node_ns))
+}
+
+/// Validates the whole request (client id, options, preset, overrides)
+/// against its model and builds the controller, or says what is wrong.
+pub fn prepare_create(req: &CreateRequest, cfg: &ServerConfig, entry: Arc<ModelEntry>) -> Result<Prepared, ErrorReply> {
     if let Some(c) = &req.client {
         keys::validate_id(c)
             .map_err(|e| ErrorReply::new(ErrorCode::Malformed, format!("client id: {e}")).with_field("client"))?;
@@ -86,7 +124,8 @@ pub fn prepare_create(req: &CreateRequest, cfg: &ServerConfig) -> Result<Prepare
             adapt: cfg.timing.adapt_t_calc,
         },
     )?;
-    let (entry, preset) = sac_models::resolve(&req.model, req.preset.as_deref(), &convert::overrides_in(&overrides))
+    let preset = entry
+        .resolve(req.preset.as_deref(), &convert::overrides_in(&overrides))
         .map_err(|e| convert::preset_error(&e))?;
     let controller = entry.controller(&preset).map_err(|e| convert::preset_error(&e))?;
     let limits = &cfg.limits;
@@ -233,7 +272,12 @@ pub fn exercise(data: &[u8]) -> Reach {
     };
     reach.decoded = true;
     let cfg = ServerConfig::default();
-    let Ok(mut p) = prepare_create(&req, &cfg) else {
+    static CATALOGUE: OnceLock<Catalogue> = OnceLock::new();
+    let catalogue = CATALOGUE.get_or_init(Catalogue::builtins);
+    let Ok((entry, _)) = resolve_model(&req, &cfg, catalogue) else {
+        return reach;
+    };
+    let Ok(mut p) = prepare_create(&req, &cfg, entry) else {
         return reach;
     };
     // As sacd does, with a pessimistic time per node (1 µs, about a walker's).
@@ -257,7 +301,7 @@ pub fn exercise(data: &[u8]) -> Reach {
         let x: Option<Vec<f64>> = (0..n).map(|_| f64_at(&mut bytes)).collect();
         let Some(x) = x else { break };
         let msg = StateMsg { seq, t, x, q };
-        if check_state(&msg, nx, locations, p.entry.info.name).is_err() {
+        if check_state(&msg, nx, locations, &p.entry.info.name).is_err() {
             continue;
         }
         reach.stepped += 1;

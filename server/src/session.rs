@@ -216,7 +216,9 @@ pub struct Session {
     /// Unguessable id (128 random bits, hex).
     pub id: String,
     /// The registry entry.
-    pub entry: &'static ModelEntry,
+    pub entry: Arc<ModelEntry>,
+    /// The model's measured time per prediction node, ns (admission of updates).
+    pub node_ns: f64,
     /// The preset it started from.
     pub preset_name: String,
     /// The creating client's id, if it gave one.
@@ -288,7 +290,9 @@ pub struct Spec {
     /// Session id.
     pub id: String,
     /// Registry entry.
-    pub entry: &'static ModelEntry,
+    pub entry: Arc<ModelEntry>,
+    /// Its time per prediction node, ns.
+    pub node_ns: f64,
     /// Preset name.
     pub preset_name: String,
     /// Resolved preset.
@@ -351,6 +355,7 @@ impl Session {
             error_sig: sig(keys::error(&spec.ns, &spec.id)),
             id: spec.id,
             entry: spec.entry,
+            node_ns: spec.node_ns,
             preset_name: spec.preset_name,
             owner: spec.owner,
             nx,
@@ -432,7 +437,7 @@ impl Session {
     /// Accepts a decoded state into the inbox, or says why not. Returns whether
     /// the session must be queued for compute.
     pub fn offer(&self, msg: StateMsg, now: Instant) -> Result<bool, ErrorReply> {
-        crate::request::check_state(&msg, self.nx, self.locations, self.entry.info.name)?;
+        crate::request::check_state(&msg, self.nx, self.locations, &self.entry.info.name)?;
         let reject = |code, text: String| ErrorReply::new(code, text).with_seq(msg.seq);
         let mut inbox = lock(&self.inbox);
         if let Some(last) = inbox.last_seq

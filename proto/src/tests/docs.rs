@@ -126,6 +126,7 @@ fn json_examples_decode_strictly() {
             "SessionStatus" => check::<SessionStatus>(name, body),
             "ServerStatus" => check::<ServerStatus>(name, body),
             "ModelList" => check::<ModelList>(name, body),
+            "ModelRequest" => check::<ModelRequest>(name, body),
             other => panic!("docs/protocol.md: unknown example type {other}"),
         }
     }

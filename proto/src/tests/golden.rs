@@ -184,10 +184,10 @@ fn param_and_request_json() {
     let req = CreateRequest::new("cart-pendulum");
     assert_eq!(
         to_json_string(&req),
-        r#"{"version":2,"model":"cart-pendulum","preset":null,"overrides":[],"client":null,"lease_ms":null,"action_format":null}"#
+        r#"{"version":3,"model":"cart-pendulum","preset":null,"overrides":[],"client":null,"lease_ms":null,"action_format":null,"model_text":null}"#
     );
     // Optional fields may be left out.
-    let min: CreateRequest = decode(br#"{"version":2,"model":"cart-pendulum"}"#, Format::Json).unwrap();
+    let min: CreateRequest = decode(br#"{"version":3,"model":"cart-pendulum"}"#, Format::Json).unwrap();
     assert_eq!(min, req);
     // Required ones may not.
     assert!(decode::<CreateRequest>(br#"{"model":"cart-pendulum"}"#, Format::Json).is_err());
@@ -217,7 +217,9 @@ fn enums_json_names_and_codes() {
         );
     }
     assert_eq!(ErrorCode::from_code(0), None);
-    assert_eq!(ErrorCode::from_code(19), None);
+    assert_eq!(ErrorCode::from_code(21), None);
+    assert_eq!(ErrorCode::BadModel.code(), 19);
+    assert_eq!(ErrorCode::ModelExists.code(), 20);
     assert_eq!(ErrorCode::OverBudget.code(), 18);
     assert_eq!(ErrorCode::Timeout.code(), 17);
     assert_eq!(ErrorCode::NonFinite.name(), "non_finite");

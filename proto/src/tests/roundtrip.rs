@@ -134,9 +134,10 @@ fn create() -> impl Strategy<Value = CreateRequest> {
         proptest::option::of("[A-Za-z0-9_-]{1,64}"),
         proptest::option::of(any::<u32>()),
         proptest::option::of(prop_oneof![Just(Format::Bincode), Just(Format::Json)]),
+        proptest::option::of(text()),
     )
         .prop_map(
-            |(version, model, preset, overrides, client, lease_ms, action_format)| CreateRequest {
+            |(version, model, preset, overrides, client, lease_ms, action_format, model_text)| CreateRequest {
                 version,
                 model,
                 preset,
@@ -144,6 +145,7 @@ fn create() -> impl Strategy<Value = CreateRequest> {
                 client,
                 lease_ms,
                 action_format,
+                model_text,
             },
         )
 }

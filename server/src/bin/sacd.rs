@@ -55,6 +55,11 @@ struct Args {
     /// Echo <ns>/bench/ping to <ns>/bench/pong (the baseline sac-netbench measures).
     #[arg(long)]
     bench_echo: bool,
+    /// A model file (docs/models.md), or a directory of *.json5 model files,
+    /// to serve beside the built-in models (repeatable; adds to the config's
+    /// models.files). A file that does not compile stops sacd with its error.
+    #[arg(long = "model", value_name = "FILE")]
+    models: Vec<PathBuf>,
 }
 
 fn config(args: &Args) -> Result<ServerConfig> {
@@ -89,6 +94,7 @@ fn config(args: &Args) -> Result<ServerConfig> {
     if args.bench_echo {
         c.bench_echo = true;
     }
+    c.models.files.extend(args.models.iter().cloned());
     c.validate()?;
     Ok(c)
 }
