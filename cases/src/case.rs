@@ -42,6 +42,9 @@ pub struct Case {
     pub metric: Metric,
     /// The paper's own figures, for the report.
     pub paper: &'static str,
+    /// A model (a model file's) to run instead of the registry's `model`:
+    /// the file must name the same presets (`paper-cases --model-file`).
+    pub model_file: Option<std::sync::Arc<sac_models::ModelEntry>>,
     judge: fn(&Case, &Trace) -> Vec<(bool, String)>,
 }
 
@@ -54,7 +57,11 @@ impl Case {
 
     /// The simulation this case runs, or why its overrides do not apply.
     pub fn try_setup(&self) -> Result<Setup, sac_models::PresetError> {
-        let (entry, preset) = sac_models::resolve(self.model, Some(self.preset), &self.overrides)?;
+        let entry = match &self.model_file {
+            Some(e) => e.clone(),
+            None => std::sync::Arc::new(sac_models::model(self.model)?.clone()),
+        };
+        let preset = entry.resolve(Some(self.preset), &self.overrides)?;
         Ok(Setup {
             entry,
             plant: preset.clone(),
@@ -488,6 +495,7 @@ pub fn slip_trial(i: usize) -> Case {
         metric: Metric::default(),
         paper: "the authors' code: 16 of 25 finish, 8 fall, 1 hangs",
         judge: judge_slip_trial,
+        model_file: None,
     }
 }
 
@@ -546,6 +554,7 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "Fig. 5: inverted after several swings, x_c in [-2, 2]",
             judge: judge_cp10,
+            model_file: None,
         },
         Case {
             id: "cp-1khz",
@@ -557,6 +566,7 @@ pub fn cases() -> Vec<Case> {
             metric: metric(&[1000.0, 10.0], &[0.3]),
             paper: "J_pend = 2215 (2215-2660 over parameters); < 0.5 s compute",
             judge: judge_cp1khz,
+            model_file: None,
         },
         Case {
             id: "pendubot",
@@ -568,6 +578,7 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "LQR at t = 1.89 s, inverted in ~3 s; 20 s in 1.23 s",
             judge: judge_two_link,
+            model_file: None,
         },
         Case {
             id: "acrobot",
@@ -579,6 +590,7 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "swings up, LQR holds; 20 s in 4.7 s",
             judge: judge_two_link,
+            model_file: None,
         },
         Case {
             id: "ball-up",
@@ -590,6 +602,7 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "Fig. 13a: reaches x = 1, bounces higher by pushing into the floor; 10 s in 0.21 s",
             judge: judge_ball_up,
+            model_file: None,
         },
         Case {
             id: "ball-up-smooth",
@@ -601,6 +614,7 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "Fig. 13a text: without the jump terms it does not thrust in a_z and keeps bouncing at 0.5 m",
             judge: judge_ball_up_smooth,
+            model_file: None,
         },
         Case {
             id: "ball-down",
@@ -612,6 +626,7 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "Fig. 13b: the bounce height falls toward 0; 10 s in 0.29 s",
             judge: judge_ball_down,
+            model_file: None,
         },
         Case {
             id: "ball-down-smooth",
@@ -623,6 +638,7 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "Fig. 13b text: the smooth adjoint cannot reduce the bounce below about 0.3 m",
             judge: judge_ball_down_smooth,
+            model_file: None,
         },
         Case {
             id: "slip",
@@ -634,6 +650,7 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "Fig. 15: diagonal path up the stairs at ~0.7 m/s each way; 10 s in ~1.6 s",
             judge: judge_slip,
+            model_file: None,
         },
         Case {
             id: "slip-paper",
@@ -645,6 +662,7 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "Fig. 15: diagonal path up the stairs at ~0.7 m/s each way; 10 s in ~1.6 s",
             judge: judge_slip,
+            model_file: None,
         },
         Case {
             id: "walker",
@@ -656,6 +674,7 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "video only; the authors' code walks 10.8 m at 1.10 m/s in 1.24 s",
             judge: judge_walker,
+            model_file: None,
         },
         Case {
             id: "diff-drive",
@@ -667,6 +686,7 @@ pub fn cases() -> Vec<Case> {
             metric: Metric::default(),
             paper: "not shown in the paper",
             judge: judge_diff_drive,
+            model_file: None,
         },
     ]
 }
@@ -710,5 +730,6 @@ pub fn ic_case(i: usize, j: usize) -> Case {
         metric: Metric::default(),
         paper: "740/740 reach |theta| < 0.001, |theta_dot| < 0.001 at 10 s; ~1 s per trajectory",
         judge: judge_cp740_one,
+        model_file: None,
     }
 }

@@ -1,6 +1,7 @@
 //! The in-process closed loop: step the controller at every sample, integrate
 //! the plant under the committed schedule until the next sample, record both.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use sac_core::{DynOutcome, ScheduleOf};
@@ -28,7 +29,7 @@ pub enum RunError {
 #[derive(Clone, Debug)]
 pub struct Setup {
     /// The model.
-    pub entry: &'static ModelEntry,
+    pub entry: Arc<ModelEntry>,
     /// The controller's preset.
     pub preset: Preset,
     /// The plant's preset (the same, or with other physical parameters for a

@@ -273,9 +273,10 @@ impl Client {
             }
             None => {
                 let servers = self.servers().await?;
+                // An inline model is hosted wherever it is sent.
                 let hosting: Vec<ServerStatus> = servers
                     .iter()
-                    .filter(|s| s.models.contains(&req.model))
+                    .filter(|s| req.model_text.is_some() || s.models.contains(&req.model))
                     .cloned()
                     .collect();
                 let pool = if hosting.is_empty() { &servers } else { &hosting };
@@ -298,6 +299,44 @@ impl Client {
         check_id("server", &info.server)?;
         tracing::debug!(session = %info.session, server = %info.server, model = %info.model, "session created");
         Ok(info)
+    }
+
+    /// Registers a model file's model on server `server` (or, with `None`,
+    /// on the server [`pick_server`] chooses), for every client of that
+    /// server; returns it as the server lists it.
+    pub async fn register_model(&self, server: Option<&str>, text: &str) -> Result<ModelInfo> {
+        let req = sac_proto::ModelRequest::Register {
+            version: PROTOCOL_VERSION,
+            text: text.to_string(),
+        };
+        self.model_request(server, &req).await
+    }
+
+    /// Removes a registered model from server `server` (or the one chosen).
+    pub async fn remove_model(&self, server: Option<&str>, name: &str) -> Result<ModelInfo> {
+        let req = sac_proto::ModelRequest::Remove {
+            version: PROTOCOL_VERSION,
+            name: name.to_string(),
+        };
+        self.model_request(server, &req).await
+    }
+
+    async fn model_request(&self, server: Option<&str>, req: &sac_proto::ModelRequest) -> Result<ModelInfo> {
+        let server = match server {
+            Some(s) => {
+                check_id("server", s)?;
+                s.to_string()
+            }
+            None => pick_server(&self.servers().await?)
+                .ok_or(ClientError::NoServer)?
+                .server
+                .clone(),
+        };
+        let key = keys::model_admin(self.namespace(), &server);
+        let payload = sac_proto::encode(req, Format::Json);
+        self.query_first(&key, Some(payload), None, QueryTarget::BestMatching, self.timeout)
+            .await?
+            .ok_or(ClientError::NoServer)
     }
 
     /// Sends a control request to session `id` (`{ns}/ses/{id}/control`),
@@ -525,6 +564,9 @@ pub struct SessionRequest {
     /// Encoding of the actions the server puts (and of the states this client
     /// sends): bincode (default) or JSON.
     pub action_format: Format,
+    /// A model file text to control instead of a registered model (private
+    /// to the session); `model` must be its name.
+    pub model_text: Option<String>,
 }
 
 impl SessionRequest {
@@ -537,6 +579,16 @@ impl SessionRequest {
             server: None,
             lease_ms: None,
             action_format: Format::Bincode,
+            model_text: None,
+        }
+    }
+
+    /// A request for the model of a model file (its text, `docs/models.md`),
+    /// sent inline: the server compiles it for this session alone.
+    pub fn inline(name: impl Into<String>, text: impl Into<String>) -> Self {
+        SessionRequest {
+            model_text: Some(text.into()),
+            ..SessionRequest::new(name)
         }
     }
 
@@ -586,6 +638,7 @@ impl SessionRequest {
             client: Some(client.to_owned()),
             lease_ms: self.lease_ms,
             action_format: Some(self.action_format),
+            model_text: self.model_text.clone(),
         }
     }
 }
@@ -686,7 +739,7 @@ mod tests {
         let json = sac_proto::to_json_string(&SessionRequest::new("m").to_create_request("c").clone());
         assert_eq!(
             json,
-            r#"{"version":2,"model":"m","preset":null,"overrides":[],"client":"c","lease_ms":null,"action_format":"bincode"}"#
+            r#"{"version":3,"model":"m","preset":null,"overrides":[],"client":"c","lease_ms":null,"action_format":"bincode","model_text":null}"#
         );
     }
 

@@ -60,6 +60,12 @@ pub struct PlantSpec {
     /// time and keep going ([`sac_client::Session::failover`]); `None` ends the
     /// run with the server-gone error.
     pub failover: Option<Duration>,
+    /// A model file's text: the plant simulates it and the session sends it
+    /// inline, so the server needs no registered model of that name.
+    pub model_text: Option<String>,
+    /// Without a case: the run succeeds only if it ends within this distance
+    /// of the preset's goal (wrapped angles, Euclidean norm).
+    pub goal_tolerance: Option<f64>,
 }
 
 impl PlantSpec {
@@ -76,6 +82,8 @@ impl PlantSpec {
             step_timeout: Duration::from_secs(5),
             server: None,
             failover: Some(Duration::from_secs(5)),
+            model_text: None,
+            goal_tolerance: None,
             case: Some(case),
         }
     }
@@ -143,6 +151,9 @@ pub enum SimError {
     /// The plant's integration failed.
     #[error("plant: {0}")]
     Plant(#[from] sac_core::SacError),
+    /// The model file does not compile.
+    #[error("model file: {0}")]
+    ModelFile(#[from] sac_modelfile::ModelError),
 }
 
 /// The SDK's schedule as the control a `sac-core` plant applies.
@@ -216,12 +227,19 @@ fn percentiles(mut v: Vec<f64>) -> Percentiles {
 /// Runs one plant against a server through `client`.
 pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport, SimError> {
     let started = Instant::now();
-    let (entry, preset) = sac_models::resolve(&spec.model, spec.preset.as_deref(), &spec.overrides)?;
+    let entry = match &spec.model_text {
+        Some(text) => std::sync::Arc::new(sac_modelfile::load(text, sac_models::Origin::Inline)?),
+        None => std::sync::Arc::new(sac_models::model(&spec.model)?.clone()),
+    };
+    let preset = entry.resolve(spec.preset.as_deref(), &spec.overrides)?;
     let mut plant_preset = preset.clone();
     plant_preset.apply(&spec.plant_overrides)?;
     let mut plant = entry.plant(&plant_preset, &spec.metric)?;
 
-    let mut req = SessionRequest::new(spec.model.clone());
+    let mut req = match &spec.model_text {
+        Some(text) => SessionRequest::inline(entry.info.name.clone(), text.clone()),
+        None => SessionRequest::new(spec.model.clone()),
+    };
     if let Some(p) = &spec.preset {
         req = req.preset(p.clone());
     }
@@ -362,7 +380,21 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
     let errors = errors.max(session.error_samples());
     let (session_id, server) = (session.id().to_string(), session.server().to_string());
     let _ = session.close().await;
-    let verdict = spec.case.as_ref().map(|c| c.judge(&trace));
+    let verdict = match (&spec.case, spec.goal_tolerance) {
+        (Some(c), _) => Some(c.judge(&trace)),
+        (None, Some(tol)) => {
+            let e = sac_cases::case::final_error(&trace, &preset.goal);
+            Some(Verdict {
+                pass: e <= tol && errors == 0,
+                checks: vec![format!(
+                    "[{}] final error to the goal {e:.4} <= {tol} (angles wrapped), {errors} errors",
+                    if e <= tol && errors == 0 { "ok" } else { "FAIL" }
+                )],
+                final_error: e,
+            })
+        }
+        (None, None) => None,
+    };
     // Fresh actions answer states sampled every t_s; the longest stretch of
     // plant time without one is the failover gap (t_s when nothing failed).
     let failovers: Vec<Failover> = failovers

@@ -51,6 +51,13 @@ struct Args {
     /// List the cases and exit.
     #[arg(long)]
     list: bool,
+    /// Run the cases of the model this model file defines (docs/models.md)
+    /// from the file instead of the compiled model: the file must carry the
+    /// cases' presets (the built-ins re-expressed in models/files do). Without
+    /// --case, every single-run case of that model; the sweeps (cp-740,
+    /// slip-random) and mass-1d always use the compiled models.
+    #[arg(long, value_name = "FILE")]
+    model_file: Option<PathBuf>,
 }
 
 fn parse_value(v: &str) -> Value {
@@ -125,6 +132,40 @@ fn main() -> ExitCode {
         args.cases.clone()
     };
     wanted.dedup();
+    let file_entry = match &args.model_file {
+        None => None,
+        Some(path) => {
+            let loaded = std::fs::read_to_string(path).map_err(|e| e.to_string()).and_then(|t| {
+                sac_modelfile::load(&t, sac_models::Origin::File(path.display().to_string())).map_err(|e| e.to_string())
+            });
+            match loaded {
+                Ok(e) => Some(std::sync::Arc::new(e)),
+                Err(e) => {
+                    eprintln!("{}: {e}", path.display());
+                    return ExitCode::from(2);
+                }
+            }
+        }
+    };
+    if let Some(entry) = &file_entry {
+        let name = entry.info.name.clone();
+        let explicit = !args.cases.is_empty();
+        wanted.retain(|id| {
+            let of_model = case(id).is_some_and(|c| c.model == name);
+            if explicit && !of_model {
+                eprintln!("{id}: not a single-run case of {name:?}; skipped (--model-file)");
+            }
+            of_model
+        });
+        if wanted.is_empty() {
+            eprintln!("no single-run case uses the model {name:?}");
+            return ExitCode::from(2);
+        }
+    }
+    let with_file = |mut c: sac_cases::Case| {
+        c.model_file = file_entry.clone();
+        c
+    };
     // Refuse overrides that do not apply before running anything (the sweeps
     // would otherwise fail inside their worker threads).
     for id in &wanted {
@@ -132,7 +173,7 @@ fn main() -> ExitCode {
             "cp-740" => Some(case::ic_case(0, 0)),
             "slip-random" => Some(case::slip_trial(0)),
             "mass-1d" => None,
-            other => case(other),
+            other => case(other).map(with_file),
         };
         if let Some(mut c) = probe {
             c.overrides.extend(overrides.iter().cloned());
@@ -158,7 +199,7 @@ fn main() -> ExitCode {
         } else if id == "mass-1d" {
             Ok(run_mass_1d(&args))
         } else {
-            let Some(mut c) = case(id) else {
+            let Some(mut c) = case(id).map(with_file) else {
                 eprintln!("unknown case {id:?}; --list shows them");
                 return ExitCode::from(2);
             };

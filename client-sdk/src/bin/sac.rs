@@ -72,6 +72,10 @@ enum Command {
         #[arg(long)]
         once: bool,
     },
+    /// Model files (docs/models.md): check one, show any model's equations,
+    /// register one on a running server or remove it.
+    #[command(subcommand)]
+    Model(ModelCommand),
     /// Close a session now (the server stops computing for it). Only its
     /// owner can: give the capability its creator got (`SessionInfo.owner`).
     Close {
@@ -82,6 +86,70 @@ enum Command {
         #[arg(long, env = "SAC_OWNER")]
         owner: String,
     },
+}
+
+#[derive(Subcommand, Debug)]
+enum ModelCommand {
+    /// Compile a model file and report: its equations, the structure of the
+    /// derived Jacobian D_x f, its agreement with finite differences of f at
+    /// random states, the compile time and the time of one SAC step. Offline:
+    /// needs no server. Exit status 1 when the file does not compile.
+    Check {
+        /// The model file.
+        file: std::path::PathBuf,
+    },
+    /// Print a model's equations with its sign conventions: a built-in
+    /// model's name (its model file is compiled into this program) or a model
+    /// file. Offline.
+    Show {
+        /// A built-in model name (see `sac models`) or a model file's path.
+        model: String,
+    },
+    /// Register a model file's model on a running server (for every client of
+    /// that server); prints it as the server lists it.
+    Register {
+        /// The model file.
+        file: std::path::PathBuf,
+        /// The server (default: the least loaded).
+        #[arg(long)]
+        server: Option<String>,
+    },
+    /// Remove a model registered over the wire (sessions running on it keep it).
+    Remove {
+        /// The model's name.
+        name: String,
+        /// The server (default: the least loaded).
+        #[arg(long)]
+        server: Option<String>,
+    },
+}
+
+/// The offline model commands: no Zenoh session at all.
+fn model_offline(cmd: &ModelCommand) -> Option<anyhow::Result<String>> {
+    match cmd {
+        ModelCommand::Check { file } => Some((|| {
+            let text =
+                std::fs::read_to_string(file).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
+            let report = sac_modelfile::check::check(&text).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            Ok(report.to_string())
+        })()),
+        ModelCommand::Show { model } => Some((|| {
+            let text = match sac_modelfile::BUILTIN_FILES.iter().find(|(n, _)| n == model) {
+                Some((_, t)) => t.to_string(),
+                None if std::path::Path::new(model).is_file() => std::fs::read_to_string(model)?,
+                None => {
+                    let known: Vec<&str> = sac_modelfile::BUILTIN_FILES.iter().map(|(n, _)| *n).collect();
+                    anyhow::bail!(
+                        "{model:?} is neither a built-in model ({}) nor a file",
+                        known.join(", ")
+                    )
+                }
+            };
+            let program = sac_modelfile::compile(&text).map_err(|e| anyhow::anyhow!("{model}: {e}"))?;
+            Ok(sac_modelfile::show::equations(&program))
+        })()),
+        _ => None,
+    }
 }
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
@@ -105,6 +173,12 @@ async fn main() -> ExitCode {
 }
 
 async fn run(cli: Cli) -> anyhow::Result<()> {
+    if let Command::Model(m) = &cli.command
+        && let Some(result) = model_offline(m)
+    {
+        print!("{}", result?);
+        return Ok(());
+    }
     let client = Client::connect(ConnectConfig::from(&cli.common)).await?;
     let result = command(&client, cli.command).await;
     if let Err(e) = client.close().await {
@@ -159,6 +233,17 @@ async fn command(client: &Client, command: Command) -> anyhow::Result<()> {
             }
             let _ = writeln!(out, "closed {}", reply.session);
         }
+        Command::Model(ModelCommand::Register { file, server }) => {
+            let text =
+                std::fs::read_to_string(&file).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
+            let info = client.register_model(server.as_deref(), &text).await?;
+            out = models_table(std::slice::from_ref(&info));
+        }
+        Command::Model(ModelCommand::Remove { name, server }) => {
+            let info = client.remove_model(server.as_deref(), &name).await?;
+            let _ = writeln!(out, "removed {}", info.name);
+        }
+        Command::Model(_) => unreachable!("offline model commands return before connecting"),
         Command::Watch { interval_ms, once } => return watch(client, Duration::from_millis(interval_ms), once).await,
     }
     print!("{out}");
@@ -297,6 +382,7 @@ fn models_table(models: &[proto::ModelInfo]) -> String {
     }
     let mut t = Table::new(&[
         ("NAME", false),
+        ("ORIGIN", false),
         ("HYBRID", false),
         ("STATES", false),
         ("CONTROLS", false),
@@ -319,6 +405,7 @@ fn models_table(models: &[proto::ModelInfo]) -> String {
             .join(",");
         t.row(vec![
             m.name.clone(),
+            m.origin.clone(),
             if m.hybrid { "yes" } else { "no" }.to_owned(),
             format!("{} ({states})", m.states.len()),
             controls,

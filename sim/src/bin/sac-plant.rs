@@ -36,11 +36,21 @@ struct Args {
     /// Paper case to run.
     #[arg(long, conflicts_with = "model")]
     case: Option<String>,
+    /// A model file (docs/models.md) to simulate and control: the session
+    /// sends it inline, so the server needs no model of that name. Alone, it
+    /// runs the file's default preset (or --preset); with --case, the case runs
+    /// on the file's model (the file must carry the case's preset).
+    #[arg(long, value_name = "FILE", conflicts_with = "model")]
+    model_file: Option<PathBuf>,
     /// Registry model to run (instead of a case).
     #[arg(long)]
     model: Option<String>,
-    /// Registry preset of --model (default: the model's first).
-    #[arg(long, requires = "model")]
+    /// Without --case: succeed (exit 0) only if the run ends within this
+    /// distance of the preset's goal (Euclidean, angles wrapped).
+    #[arg(long, value_name = "TOL")]
+    goal_tolerance: Option<f64>,
+    /// Preset of --model or --model-file (default: the model's first).
+    #[arg(long)]
     preset: Option<String>,
     /// Override a preset field for controller and plant, KEY=VALUE (repeatable),
     /// e.g. `--set sac.horizon=0.3`.
@@ -131,10 +141,49 @@ async fn run(args: Args) -> Result<bool, String> {
     } else {
         Mode::RealTime
     };
-    let mut spec = match (&args.case, &args.model) {
-        (Some(id), _) => PlantSpec::for_case(sac_cases::case(id).ok_or_else(|| format!("unknown case {id:?}"))?, mode),
+    let model_text = match &args.model_file {
+        Some(p) => Some(std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?),
+        None => None,
+    };
+    // Compiled here once to fail early with the file's own error.
+    let file_entry = match &model_text {
+        Some(t) => Some(std::sync::Arc::new(
+            sac_modelfile::load(t, sac_models::Origin::Inline).map_err(|e| {
+                format!(
+                    "{}: {e}",
+                    args.model_file
+                        .as_ref()
+                        .map(|p| p.display().to_string())
+                        .unwrap_or_default()
+                )
+            })?,
+        )),
+        None => None,
+    };
+    let model_name = args
+        .model
+        .clone()
+        .or_else(|| file_entry.as_ref().map(|e| e.info.name.clone()));
+    let mut spec = match (&args.case, &model_name) {
+        (Some(id), _) => {
+            let mut case = sac_cases::case(id).ok_or_else(|| format!("unknown case {id:?}"))?;
+            if let Some(e) = &file_entry {
+                if e.info.name != case.model {
+                    return Err(format!(
+                        "case {id} is of model {:?}, the file defines {:?}",
+                        case.model, e.info.name
+                    ));
+                }
+                case.model_file = Some(e.clone());
+            }
+            let mut spec = PlantSpec::for_case(case, mode);
+            spec.model_text = model_text.clone();
+            spec
+        }
         (None, Some(m)) => PlantSpec {
             case: None,
+            goal_tolerance: args.goal_tolerance,
+            model_text: model_text.clone(),
             model: m.clone(),
             preset: args.preset.clone(),
             overrides: vec![],
@@ -146,7 +195,7 @@ async fn run(args: Args) -> Result<bool, String> {
             server: None,
             failover: None,
         },
-        (None, None) => return Err("give --case or --model (see --help)".into()),
+        (None, None) => return Err("give --case, --model or --model-file (see --help)".into()),
     };
     spec.overrides.extend(sets);
     if let Some(c) = spec.case.as_mut() {
