@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Makes a private CA and one certificate per role for deploy/secure/*.json5:
 # ca.pem/ca.key, router.pem/.key (SAN localhost, 127.0.0.1 and any extra
-# names given as arguments), sacd, plant and operator (CN = the ACL role).
+# names given as arguments), sacd, plant, operator and modeler (CN = the ACL role).
 # Writes into $SAC_CERTS (default deploy/secure/certs). Needs openssl.
 #
 #   deploy/secure/make-certs.sh                    # one machine
@@ -35,7 +35,7 @@ subjectAltName=$alt"
   rm -f "$name.csr"
 }
 leaf router "serverAuth,clientAuth" "$san"
-for role in sacd plant operator; do leaf "$role" clientAuth; done
+for role in sacd plant operator modeler; do leaf "$role" clientAuth; done
 rm -f ca.srl
 chmod 644 ./*.pem
 echo "certificates in $out: $(ls "$out" | tr '\n' ' ')"

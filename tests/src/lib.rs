@@ -463,6 +463,7 @@ pub mod raw {
                 client: None,
                 lease_ms: None,
                 action_format: None,
+                model_text: None,
             };
             self.create_with(server, &req).await
         }

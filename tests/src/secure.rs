@@ -13,7 +13,7 @@ use rcgen::{
 use crate::{Daemon, NEXT, Proc, Router, bin, free_port, workspace};
 
 /// The roles of `deploy/secure/router.json5` (a certificate's CN is its role).
-pub const ROLES: [&str; 4] = ["router", "sacd", "plant", "operator"];
+pub const ROLES: [&str; 5] = ["router", "sacd", "plant", "operator", "modeler"];
 
 /// A private PKI in a temporary folder: `ca.pem`, and `<role>.pem` /
 /// `<role>.key` for every role in [`ROLES`]; plus, under `rogue/`, a `plant`

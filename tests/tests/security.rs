@@ -143,6 +143,39 @@ async fn roles_limit_plants_and_operators_to_their_rights() {
         r => panic!("an operator's close went through: {r:?}"),
     }
 
+    // Registering models is the modeler's right alone.
+    let text = std::fs::read_to_string(sac_e2e::workspace().join("examples/models/pendulum.json5")).unwrap();
+    for (who, client) in [("plant", &plant), ("operator", &op)] {
+        match client.register_model(Some(&d.id), &text).await {
+            Err(ClientError::Timeout { .. } | ClientError::NoServer) => {}
+            r => panic!("a {who} registered a model: {r:?}"),
+        }
+    }
+    let modeler = Client::connect(connect_config(&pki, "modeler", &ep)).await.unwrap();
+    let info = modeler
+        .register_model(Some(&d.id), &text)
+        .await
+        .expect("a modeler registers");
+    assert_eq!((info.name.as_str(), info.origin.as_str()), ("pendulum", "registered"));
+    let mut s2 = plant
+        .create(SessionRequest::new("pendulum"))
+        .await
+        .expect("a plant may create a session on a registered model");
+    s2.step(1, 0.0, &[3.0, 0.0], 0, Duration::from_secs(5))
+        .await
+        .expect("and drive it");
+    match modeler
+        .create(SessionRequest::new("pendulum").server(d.id.clone()))
+        .await
+    {
+        Err(ClientError::Timeout { .. } | ClientError::NoServer) => {}
+        r => panic!("a modeler created a session: {:?}", r.map(|s| s.id().to_string())),
+    }
+    modeler
+        .remove_model(Some(&d.id), "pendulum")
+        .await
+        .expect("a modeler removes");
+
     // A plant cannot pose as a server: its queryable and token are dropped.
     let impostor = pki.session("plant", &ep).await.unwrap();
     let _q = impostor

@@ -30,6 +30,7 @@ async fn main() {
         client: Some(client),
         lease_ms: Some(600_000),
         action_format: None,
+        model_text: None,
     };
     let replies = z
         .get(keys::create(&ns, &server))
