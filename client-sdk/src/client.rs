@@ -30,6 +30,8 @@ use crate::session::Session;
 pub struct Client {
     inner: Arc<Inner>,
     timeout: Duration,
+    /// Creates go to `{ns}/srv/{id}/create/{tenant}` when set.
+    tenant: Option<Arc<str>>,
 }
 
 #[derive(Debug)]
@@ -54,6 +56,9 @@ impl Client {
     pub async fn connect(cfg: ConnectConfig) -> Result<Client> {
         let zcfg = cfg.to_zenoh_config()?;
         let id = cfg.resolve_client_id()?;
+        if let Some(t) = &cfg.tenant {
+            keys::validate_tenant(t).map_err(|e| ClientError::Config(format!("tenant {t:?}: {e}")))?;
+        }
         let zenoh = zenoh::open(zcfg)
             .await
             .map_err(|e| ClientError::zenoh(format!("open session to {:?}", cfg.endpoints), e))?;
@@ -68,6 +73,7 @@ impl Client {
                 owns_session: true,
             }),
             timeout: cfg.timeout,
+            tenant: cfg.tenant.map(Into::into),
         })
     }
 
@@ -94,6 +100,7 @@ impl Client {
                 owns_session: false,
             }),
             timeout: DEFAULT_TIMEOUT,
+            tenant: None,
         })
     }
 
@@ -101,6 +108,19 @@ impl Client {
     pub fn with_timeout(mut self, timeout: Duration) -> Client {
         self.timeout = timeout;
         self
+    }
+
+    /// The same client creating on behalf of `tenant` (see
+    /// [`ConnectConfig::tenant`]).
+    pub fn with_tenant(mut self, tenant: &str) -> Result<Client> {
+        keys::validate_tenant(tenant).map_err(|e| ClientError::Config(format!("tenant {tenant:?}: {e}")))?;
+        self.tenant = Some(tenant.into());
+        Ok(self)
+    }
+
+    /// The tenant this client creates for, if any.
+    pub fn tenant(&self) -> Option<&str> {
+        self.tenant.as_deref()
     }
 
     /// The query timeout.
@@ -288,7 +308,10 @@ impl Client {
     }
 
     pub(crate) async fn create_on(&self, server: &str, req: &SessionRequest) -> Result<SessionInfo> {
-        let key = keys::create(self.namespace(), server);
+        let key = match self.tenant() {
+            Some(t) => keys::create_as(self.namespace(), server, t),
+            None => keys::create(self.namespace(), server),
+        };
         let payload = sac_proto::encode(&req.to_create_request(self.id()), Format::Json);
         let info: SessionInfo = self
             .query_first(&key, Some(payload), None, QueryTarget::BestMatching, self.timeout)

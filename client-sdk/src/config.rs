@@ -80,6 +80,12 @@ pub struct ConnectConfig {
     pub timeout: Duration,
     /// `transport/link/tx/lease`, milliseconds. Default 1000.
     pub lease_ms: u64,
+    /// Create sessions on behalf of this tenant (1 to 24 of `A-Z a-z 0-9 -`):
+    /// on `{ns}/srv/{id}/create/{tenant}`, so their ids start with
+    /// `{tenant}_` and the server counts them against the tenant's quota.
+    /// In the secured deployment it is the plant certificate's name, the
+    /// only tenant its ACL lets it create for. Default: none.
+    pub tenant: Option<String>,
 }
 
 impl Default for ConnectConfig {
@@ -93,6 +99,7 @@ impl Default for ConnectConfig {
             zenoh_config: None,
             timeout: DEFAULT_TIMEOUT,
             lease_ms: DEFAULT_LEASE_MS,
+            tenant: None,
         }
     }
 }
@@ -248,6 +255,11 @@ pub struct CommonArgs {
     /// Timeout of each query to the servers, milliseconds.
     #[arg(long = "timeout-ms", value_name = "MS", default_value_t = 5000, global = true)]
     pub timeout_ms: u64,
+    /// Create sessions on behalf of this tenant (on `<ns>/srv/<id>/create/<tenant>`;
+    /// their ids start with `<tenant>_` and count against the server's
+    /// per-tenant quota). In the secured deployment: the plant certificate's name.
+    #[arg(long, value_name = "NAME", global = true, env = "SAC_TENANT")]
+    pub tenant: Option<String>,
 }
 
 impl From<&CommonArgs> for ConnectConfig {
@@ -268,6 +280,7 @@ impl From<&CommonArgs> for ConnectConfig {
             zenoh_config: a.zenoh_config.clone(),
             timeout: Duration::from_millis(a.timeout_ms),
             lease_ms: DEFAULT_LEASE_MS,
+            tenant: a.tenant.clone(),
         }
     }
 }

@@ -16,6 +16,7 @@
 //! |---|---|
 //! | [`models`] | `{ns}/models` |
 //! | [`create`] | `{ns}/srv/{server}/create` |
+//! | [`create_as`] | `{ns}/srv/{server}/create/{tenant}` |
 //! | [`model_admin`] | `{ns}/srv/{server}/model` |
 //! | [`sessions`] / [`all_sessions`] | `{ns}/srv/{server}/sessions` / `{ns}/srv/*/sessions` |
 //! | [`server_status`] / [`all_server_status`] | `{ns}/srv/{server}/status` / `{ns}/srv/*/status` |
@@ -119,6 +120,51 @@ pub fn model_admin(ns: &str, server: &str) -> String {
 ///   without letting them list everyone's sessions.
 pub fn create(ns: &str, server: &str) -> String {
     format!("{ns}/srv/{server}/create")
+}
+
+/// `{ns}/srv/{server}/create/{tenant}`: a create on behalf of `tenant`.
+///
+/// Like [`create`], but the session's id starts with `{tenant}_` (see
+/// [`tenant_session_prefix`]) and the server counts it against the tenant's
+/// quota (`limits.max_sessions_per_tenant`). The tenant is a chunk of the key,
+/// not a field of the payload, so a router's access control can bind it to
+/// an identity: in `deploy/secure/` a plant's certificate may create only on
+/// its own tenant key and reach only its own sessions' keys. Check a tenant
+/// received from the network with [`validate_tenant`].
+pub fn create_as(ns: &str, server: &str, tenant: &str) -> String {
+    format!("{ns}/srv/{server}/create/{tenant}")
+}
+
+/// The longest tenant name in bytes (a tenant's session id is the name, `_`
+/// and 32 hex digits, within [`MAX_ID_LEN`]).
+pub const MAX_TENANT_LEN: usize = 24;
+
+/// Checks a tenant name: 1 to [`MAX_TENANT_LEN`] characters from
+/// `[A-Za-z0-9-]`. No `_`: it separates the tenant from the rest of its
+/// session ids, so no tenant's prefix is a prefix of another's.
+pub fn validate_tenant(tenant: &str) -> Result<(), KeyError> {
+    if let Some((index, ch)) = tenant.char_indices().find(|&(_, c)| c == '_') {
+        return Err(KeyError::InvalidChar { ch, index });
+    }
+    validate_id(tenant)?;
+    if tenant.len() > MAX_TENANT_LEN {
+        return Err(KeyError::TooLong {
+            len: tenant.len(),
+            max: MAX_TENANT_LEN,
+        });
+    }
+    Ok(())
+}
+
+/// What every session id of `tenant` starts with: `{tenant}_`. Untenanted
+/// session ids are 32 hex digits and never contain `_`.
+pub fn tenant_session_prefix(tenant: &str) -> String {
+    format!("{tenant}_")
+}
+
+/// The tenant a session id belongs to, if any (`None` for an untenanted id).
+pub fn tenant_of_session(session: &str) -> Option<&str> {
+    session.split_once('_').map(|(t, _)| t)
 }
 
 /// `{ns}/srv/{server}/sessions`.
@@ -288,6 +334,7 @@ mod tests {
         let ns = "sac";
         assert_eq!(models(ns), "sac/models");
         assert_eq!(create(ns, "s1"), "sac/srv/s1/create");
+        assert_eq!(create_as(ns, "s1", "plant-1"), "sac/srv/s1/create/plant-1");
         assert_eq!(sessions(ns, "s1"), "sac/srv/s1/sessions");
         assert_eq!(all_sessions(ns), "sac/srv/*/sessions");
         assert_eq!(server_status(ns, "s1"), "sac/srv/s1/status");
@@ -356,6 +403,27 @@ mod tests {
         }
         let long = state(ns, &"z".repeat(MAX_ID_LEN + 1));
         assert_eq!(session_of_state_key(ns, &long), None);
+    }
+
+    #[test]
+    fn tenants_are_validated_and_own_a_prefix_no_other_tenant_shares() {
+        for ok in ["a", "plant-1", "Robot-42", &"x".repeat(MAX_TENANT_LEN)] {
+            assert_eq!(validate_tenant(ok), Ok(()), "{ok}");
+            let id = format!("{}{}", tenant_session_prefix(ok), "0".repeat(32));
+            assert_eq!(validate_id(&id), Ok(()), "a tenant's session id is an id");
+            assert_eq!(tenant_of_session(&id), Some(ok));
+        }
+        assert_eq!(validate_tenant(""), Err(KeyError::Empty));
+        assert_eq!(validate_tenant("a_b"), Err(KeyError::InvalidChar { ch: '_', index: 1 }));
+        assert_eq!(validate_tenant("a*"), Err(KeyError::InvalidChar { ch: '*', index: 1 }));
+        assert_eq!(validate_tenant("a/b"), Err(KeyError::InvalidChar { ch: '/', index: 1 }));
+        assert!(matches!(
+            validate_tenant(&"x".repeat(MAX_TENANT_LEN + 1)),
+            Err(KeyError::TooLong { .. })
+        ));
+        // `plant-1_` is not a prefix of `plant-10_...`'s ids.
+        assert!(!format!("{}x", tenant_session_prefix("plant-10")).starts_with(&tenant_session_prefix("plant-1")));
+        assert_eq!(tenant_of_session(&"f".repeat(32)), None);
     }
 
     #[test]

@@ -95,6 +95,8 @@ pub struct Limits {
     pub default_lease_ms: u32,
     /// Most sessions one client id may hold (too_many_sessions).
     pub max_sessions_per_client: usize,
+    /// Most sessions one tenant (`{ns}/srv/{id}/create/{tenant}`) may hold.
+    pub max_sessions_per_tenant: usize,
     /// Most full status replies to a wildcard status query.
     pub max_status_replies: usize,
     /// `unknown_session` errors per second for states of sessions not hosted,
@@ -196,6 +198,9 @@ impl ServerConfig {
         }
         if l.max_sessions_per_client == 0 {
             bail!("limits.max_sessions_per_client must be at least 1");
+        }
+        if l.max_sessions_per_tenant == 0 {
+            bail!("limits.max_sessions_per_tenant must be at least 1");
         }
         if l.unknown_session_errors_per_s.is_nan() || l.unknown_session_errors_per_s <= 0.0 {
             bail!("limits.unknown_session_errors_per_s must be positive");

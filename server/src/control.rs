@@ -109,20 +109,30 @@ pub(crate) async fn sessions(shared: &Arc<Shared>, q: Query) {
     }
 }
 
-/// `{ns}/srv/{id}/create`: a `CreateRequest` in, a `SessionInfo` out.
+/// `{ns}/srv/{id}/create` and `{ns}/srv/{id}/create/{tenant}`: a
+/// `CreateRequest` in, a `SessionInfo` out.
 pub(crate) async fn create_query(shared: &Arc<Shared>, q: Query) {
-    let own_key = keys::create(&shared.ns, &shared.id);
+    let plain = keys::create(&shared.ns, &shared.id);
+    let key = q.key_expr().as_str();
     // A create addressed through a wildcard would create one session on
-    // every server that sees it: only the exact key creates.
-    if q.key_expr().as_str() != own_key {
-        return;
-    }
+    // every server that sees it: only an exact key creates. A tenant's name
+    // has no wildcard characters (validate_tenant), so a key that passes is
+    // concrete.
+    let tenant = if key == plain {
+        None
+    } else {
+        match key.strip_prefix(plain.as_str()).and_then(|t| t.strip_prefix('/')) {
+            Some(t) if keys::validate_tenant(t).is_ok() => Some(t.to_string()),
+            _ => return,
+        }
+    };
+    let own_key = key.to_string();
     match payload(shared, &q) {
         Ok(None) => {
             let e = ErrorReply::new(ErrorCode::Malformed, "a create needs a CreateRequest payload");
             reply_err(&q, &e).await
         }
-        Ok(Some((bytes, f))) => match create(shared, &bytes, f).await {
+        Ok(Some((bytes, f))) => match create(shared, &bytes, f, tenant.as_deref()).await {
             Ok(info) => reply(&q, &own_key, &info).await,
             Err(e) => reply_err(&q, &e).await,
         },
@@ -130,7 +140,7 @@ pub(crate) async fn create_query(shared: &Arc<Shared>, q: Query) {
     }
 }
 
-async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<SessionInfo, ErrorReply> {
+async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format, tenant: Option<&str>) -> Result<SessionInfo, ErrorReply> {
     let req = request::decode_create(bytes, f)?;
     if shared.draining.load(Ordering::Acquire) {
         return Err(ErrorReply::new(ErrorCode::ShuttingDown, "the server is shutting down"));
@@ -161,6 +171,22 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
             ),
         ));
     }
+    if let Some(tenant) = tenant {
+        let held = shared
+            .all_sessions()
+            .iter()
+            .filter(|s| keys::tenant_of_session(&s.id) == Some(tenant))
+            .count();
+        if held >= limits.max_sessions_per_tenant {
+            return Err(ErrorReply::new(
+                ErrorCode::TooManySessions,
+                format!(
+                    "tenant {tenant} already holds {held} sessions, this server's maximum per tenant \
+                     (limits.max_sessions_per_tenant)"
+                ),
+            ));
+        }
+    }
     let (entry, node_ns) = if req.model_text.is_some() {
         // Compiling a model text takes up to milliseconds: off the control loop.
         let (r, sh) = (req.clone(), shared.clone());
@@ -179,7 +205,10 @@ async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<Session
     } = request::prepare_create(&req, &shared.cfg, entry)?;
     let cost = request::Cost::of(&*controller, node_ns);
     request::admit(cost, shared.memory_bytes.load(Ordering::Relaxed), &shared.cfg.budget)?;
-    let id = session_id();
+    let id = match tenant {
+        Some(t) => format!("{}{}", keys::tenant_session_prefix(t), session_id()),
+        None => session_id(),
+    };
     let format = req.action_format.unwrap_or(Format::Bincode);
     let z = |e: zenoh::Error| ErrorReply::new(ErrorCode::Internal, format!("zenoh: {e}"));
     // Drop, not Block: a stalled client must never stall a compute thread.

@@ -306,6 +306,10 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     let models_q = zenoh.declare_queryable(keys::models(&ns)).await.map_err(z)?;
     let sessions_q = zenoh.declare_queryable(keys::sessions(&ns, &id)).await.map_err(z)?;
     let create_q = zenoh.declare_queryable(keys::create(&ns, &id)).await.map_err(z)?;
+    let create_as_q = zenoh
+        .declare_queryable(keys::create_as(&ns, &id, "*"))
+        .await
+        .map_err(z)?;
     let model_q = zenoh.declare_queryable(keys::model_admin(&ns, &id)).await.map_err(z)?;
     let status_q = zenoh
         .declare_queryable(keys::server_status(&ns, &id))
@@ -364,6 +368,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
             Ok(q) = model_q.recv_async() => control::model_admin(&shared, q).await,
             Ok(q) = sessions_q.recv_async() => control::sessions(&shared, q).await,
             Ok(q) = create_q.recv_async() => control::create_query(&shared, q).await,
+            Ok(q) = create_as_q.recv_async() => control::create_query(&shared, q).await,
             Ok(q) = status_q.recv_async() => control::server_status(&shared, q).await,
             Ok(q) = ses_status_q.recv_async() => control::session_status(&shared, q).await,
             Ok(q) = control_q.recv_async() => control::control(&shared, q).await,
@@ -444,6 +449,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     shared.draining.store(true, Ordering::Release);
     drop(sessions_q);
     drop(create_q);
+    drop(create_as_q);
     drop(model_q);
     drop(state_sub);
     for s in shared.all_sessions() {

@@ -374,6 +374,8 @@ pub mod raw {
         pub z: zenoh::Session,
         /// The namespace.
         pub ns: String,
+        /// Creates go to `{ns}/srv/{id}/create/{tenant}` when set.
+        pub tenant: Option<String>,
         owners: std::sync::Arc<std::sync::Mutex<std::collections::HashMap<String, String>>>,
     }
 
@@ -396,11 +398,23 @@ pub mod raw {
     impl Raw {
         /// Connects to `endpoint`.
         pub async fn connect(endpoint: &str, ns: &str) -> Raw {
+            Self::with_session(crate::client_session(endpoint).await, ns)
+        }
+
+        /// Speaks through an open session (a secured one, say).
+        pub fn with_session(z: zenoh::Session, ns: &str) -> Raw {
             Raw {
-                z: crate::client_session(endpoint).await,
+                z,
                 ns: ns.to_string(),
+                tenant: None,
                 owners: Default::default(),
             }
+        }
+
+        /// The same client creating on behalf of `tenant`.
+        pub fn as_tenant(mut self, tenant: &str) -> Raw {
+            self.tenant = Some(tenant.to_string());
+            self
         }
 
         /// A get with an optional JSON payload; the first reply, decoded.
@@ -472,7 +486,13 @@ pub mod raw {
         pub async fn create_with(&self, server: &str, req: &CreateRequest) -> Reply<SessionInfo> {
             let payload = codec::encode(req, Format::Json);
             let r: Reply<SessionInfo> = self
-                .get(&keys::create(&self.ns, server), Some(payload))
+                .get(
+                    &match &self.tenant {
+                        Some(t) => keys::create_as(&self.ns, server, t),
+                        None => keys::create(&self.ns, server),
+                    },
+                    Some(payload),
+                )
                 .await
                 .expect("the server replies to a create");
             if let Ok(info) = &r {
@@ -602,7 +622,12 @@ pub mod healthy {
     impl Healthy {
         /// Starts it on `server`, pacing steps at least `pace` apart.
         pub async fn start(endpoint: &str, ns: &str, server: &str, pace: Duration) -> Healthy {
-            let raw = Raw::connect(endpoint, ns).await;
+            Self::start_with(Raw::connect(endpoint, ns).await, server, pace).await
+        }
+
+        /// Like [`Healthy::start`], through a client of the caller's (a
+        /// secured session, say).
+        pub async fn start_with(raw: Raw, server: &str, pace: Duration) -> Healthy {
             let (entry, preset) = sac_models::resolve("cart-pendulum-reduced", Some("paper-1khz"), &[]).unwrap();
             let over = vec![Param {
                 key: "server.adapt_t_calc".into(),
@@ -682,6 +707,11 @@ pub mod healthy {
                 Ok(report)
             });
             Healthy { stop, task, session }
+        }
+
+        /// Whether it has already stopped on its own (a missing or wrong action).
+        pub fn failed(&self) -> bool {
+            self.task.is_finished()
         }
 
         /// Stops it and returns how many actions it verified; panics if any was wrong.

@@ -12,15 +12,41 @@ use rcgen::{
 
 use crate::{Daemon, NEXT, Proc, Router, bin, free_port, workspace};
 
-/// The roles of `deploy/secure/router.json5` (a certificate's CN is its role).
-pub const ROLES: [&str; 5] = ["router", "sacd", "plant", "operator", "modeler"];
+/// The encrypted links the secured mesh can run on (both mutual TLS, the
+/// same certificates and ACL; `deploy/README.md` says why QUIC is the default).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Transport {
+    /// Zenoh's TLS-over-TCP link (`tls/`).
+    Tls,
+    /// Zenoh's QUIC link (`quic/`, TLS 1.3 inside QUIC over UDP).
+    Quic,
+}
 
-/// A private PKI in a temporary folder: `ca.pem`, and `<role>.pem` /
-/// `<role>.key` for every role in [`ROLES`]; plus, under `rogue/`, a `plant`
-/// certificate signed by a different CA.
+impl Transport {
+    /// The locator scheme.
+    pub fn scheme(self) -> &'static str {
+        match self {
+            Transport::Tls => "tls",
+            Transport::Quic => "quic",
+        }
+    }
+}
+
+/// The identities of `deploy/secure/router.json5` (a certificate's CN is its
+/// identity): the roles, and the two plants it is generated for.
+pub const IDENTITIES: [&str; 6] = ["router", "sacd", "operator", "modeler", "plant-1", "plant-2"];
+
+/// A plant with a good certificate that `router.json5` does not name (one
+/// revoked by regenerating the rules without it).
+pub const REVOKED: &str = "plant-3";
+
+/// A private PKI in a temporary folder, laid out as `make-certs.sh` lays it
+/// out: `ca/ca.pem`, and a folder per identity in [`IDENTITIES`] (and
+/// [`REVOKED`]) holding `ca.pem`, `cert.pem` and `key.pem`; plus `rogue/`, a
+/// `plant-1` certificate signed by a different CA.
 #[derive(Debug)]
 pub struct Pki {
-    /// The folder (the working directory of every process started with it).
+    /// The folder.
     pub dir: PathBuf,
 }
 
@@ -34,7 +60,7 @@ fn ca(name: &str) -> (Issuer<'static, KeyPair>, String) {
     (Issuer::new(p, key), pem)
 }
 
-fn leaf(issuer: &Issuer<'_, KeyPair>, cn: &str, dir: &Path) {
+fn leaf(issuer: &Issuer<'_, KeyPair>, ca_pem: &str, cn: &str, dir: &Path) {
     let sans = if cn == "router" {
         vec!["localhost".to_string(), "127.0.0.1".to_string()]
     } else {
@@ -46,29 +72,35 @@ fn leaf(issuer: &Issuer<'_, KeyPair>, cn: &str, dir: &Path) {
     p.extended_key_usages = vec![ExtendedKeyUsagePurpose::ServerAuth, ExtendedKeyUsagePurpose::ClientAuth];
     let key = KeyPair::generate().expect("leaf key");
     let cert = p.signed_by(&key, issuer).expect("leaf certificate");
-    std::fs::write(dir.join(format!("{cn}.pem")), cert.pem()).expect("write certificate");
-    std::fs::write(dir.join(format!("{cn}.key")), key.serialize_pem()).expect("write key");
+    std::fs::create_dir_all(dir).expect("identity dir");
+    std::fs::write(dir.join("ca.pem"), ca_pem).expect("write CA");
+    std::fs::write(dir.join("cert.pem"), cert.pem()).expect("write certificate");
+    std::fs::write(dir.join("key.pem"), key.serialize_pem()).expect("write key");
 }
 
 impl Pki {
-    /// Makes a fresh CA and the role certificates.
+    /// Makes a fresh CA and the identities' certificates.
     pub fn make() -> Pki {
         let dir = std::env::temp_dir().join(format!(
             "sac-e2e-pki-{}-{}",
             std::process::id(),
             NEXT.fetch_add(1, Ordering::Relaxed)
         ));
-        let rogue = dir.join("rogue");
-        std::fs::create_dir_all(&rogue).expect("pki dir");
+        std::fs::create_dir_all(dir.join("ca")).expect("pki dir");
         let (issuer, pem) = ca("sac-test-ca");
-        std::fs::write(dir.join("ca.pem"), pem).expect("write CA");
-        for role in ROLES {
-            leaf(&issuer, role, &dir);
+        std::fs::write(dir.join("ca/ca.pem"), &pem).expect("write CA");
+        for id in IDENTITIES.iter().chain([&REVOKED]) {
+            leaf(&issuer, &pem, id, &dir.join(id));
         }
-        let (other, pem) = ca("someone-else");
-        std::fs::write(rogue.join("ca.pem"), pem).expect("write CA");
-        leaf(&other, "plant", &rogue);
+        // The rogue trusts the real router (it only lacks a good certificate).
+        let (other, _) = ca("someone-else");
+        leaf(&other, &pem, "plant-1", &dir.join("rogue"));
         Pki { dir }
+    }
+
+    /// Wraps a folder made by `deploy/secure/make-certs.sh`.
+    pub fn at(dir: &Path) -> Pki {
+        Pki { dir: dir.to_path_buf() }
     }
 
     /// `deploy/secure/<file>`.
@@ -76,29 +108,41 @@ impl Pki {
         workspace().join("deploy/secure").join(file)
     }
 
-    /// The deployment's `zenoh-<role>.json5` with its certificate paths
-    /// resolved in this PKI's folder (for sessions in the test process, whose
-    /// working directory is not the PKI's), written next to the certificates.
-    pub fn config_for(&self, role: &str) -> PathBuf {
-        self.rewrite(role, &self.dir, &format!("{role}-abs.json5"))
+    /// The folder of an identity (or `rogue`): where its processes run.
+    pub fn folder(&self, identity: &str) -> PathBuf {
+        self.dir.join(identity)
     }
 
-    /// Like [`Pki::config_for`]`("plant")`, but presenting the rogue plant
-    /// certificate (signed by another CA).
+    /// The deployment's Zenoh file for `identity` (`zenoh-sacd.json5` for
+    /// sacd, else `zenoh-client.json5`).
+    pub fn zenoh_file(identity: &str) -> PathBuf {
+        Self::deploy_file(if identity == "sacd" { "zenoh-sacd.json5" } else { "zenoh-client.json5" })
+    }
+
+    /// The deployment's Zenoh file for `identity` with its certificate paths
+    /// made absolute in that identity's folder (for sessions in the test
+    /// process, whose working directory is not the folder), written there.
+    pub fn config_for(&self, identity: &str) -> PathBuf {
+        let folder = self.folder(identity);
+        let mut text = std::fs::read_to_string(Self::zenoh_file(identity)).expect("deploy config");
+        for f in ["ca.pem", "cert.pem", "key.pem"] {
+            text = text.replace(&format!("\"{f}\""), &format!("\"{}\"", path_str(&folder.join(f))));
+        }
+        let out = folder.join("zenoh-abs.json5");
+        std::fs::write(&out, text).expect("write config");
+        out
+    }
+
+    /// A plant configuration presenting the rogue `plant-1` certificate
+    /// (signed by another CA).
     pub fn rogue_config(&self) -> PathBuf {
-        let rogue = self.dir.join("rogue");
-        let p = self.rewrite("plant", &rogue, "rogue-abs.json5");
-        // The rogue trusts the real router (it only lacks a good certificate).
-        let text = std::fs::read_to_string(&p).expect("rogue config");
-        let text = text.replace(&path_str(&rogue.join("ca.pem")), &path_str(&self.dir.join("ca.pem")));
-        std::fs::write(&p, text).expect("rogue config");
-        p
+        self.config_for("rogue")
     }
 
     /// A plant configuration that verifies the router but presents no
     /// certificate of its own.
     pub fn no_cert_config(&self) -> PathBuf {
-        let p = self.config_for("plant");
+        let p = self.config_for("plant-1");
         let text = std::fs::read_to_string(&p).expect("config");
         let text: String = text
             .lines()
@@ -110,50 +154,86 @@ impl Pki {
         out
     }
 
-    fn rewrite(&self, role: &str, certs: &Path, name: &str) -> PathBuf {
-        let text = std::fs::read_to_string(Self::deploy_file(&format!("zenoh-{role}.json5"))).expect("deploy config");
-        let mut text = text;
-        for f in ["ca.pem", &format!("{role}.pem"), &format!("{role}.key")] {
-            text = text.replace(&format!("\"{f}\""), &format!("\"{}\"", path_str(&certs.join(f))));
-        }
-        let out = self.dir.join(name);
-        std::fs::write(&out, text).expect("write config");
-        out
+    /// Starts `sac-router -c deploy/secure/router.json5` on a free port with
+    /// the deployment's transport (QUIC), in the PKI's folder.
+    pub fn router(&self) -> Router {
+        self.router_with(Transport::Quic)
     }
 
-    /// Starts `sac-router -c deploy/secure/router.json5` on a free
-    /// `tls/localhost` port, in the PKI's folder.
-    pub fn router(&self) -> Router {
-        let endpoint = format!("tls/localhost:{}", free_port());
+    /// Like [`Pki::router`], on `transport`.
+    pub fn router_with(&self, transport: Transport) -> Router {
+        let endpoint = format!("{}/localhost:{}", transport.scheme(), free_port());
         let mut cmd = Command::new(bin("sac-router"));
         cmd.arg("-c")
             .arg(Self::deploy_file("router.json5"))
             .args(["--listen", &endpoint])
-            .current_dir(&self.dir);
+            .current_dir(self.folder("router"));
         cmd.env(
             "RUST_LOG",
             std::env::var("ROUTER_LOG").unwrap_or_else(|_| "warn".into()),
         );
-        Router::launch("sac-router-tls", cmd, &endpoint)
+        match transport {
+            Transport::Tls => Router::launch("sac-router-tls", cmd, &endpoint),
+            Transport::Quic => {
+                // UDP has no connect to poll: a client session opens once the
+                // router listens (and fails at once before).
+                let mut router = Router {
+                    proc: crate::Proc::spawn("sac-router-quic", cmd),
+                    endpoint,
+                };
+                let operator = self.config_for("operator");
+                let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+                let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+                loop {
+                    if let Ok(Some(s)) = router.proc.child.try_wait() {
+                        panic!("sac-router-quic exited with {s}:\n{}", router.proc.log_text());
+                    }
+                    let ep = router.endpoint.clone();
+                    // A thread of its own: this may be called from inside a runtime.
+                    let opened = std::thread::scope(|t| {
+                        t.spawn(|| {
+                            rt.block_on(async {
+                                let z = open(&operator, &ep).await?;
+                                z.close().await
+                            })
+                        })
+                        .join()
+                        .expect("probe")
+                    });
+                    if opened.is_ok() {
+                        break;
+                    }
+                    assert!(std::time::Instant::now() < deadline, "sac-router-quic did not listen on {}", router.endpoint);
+                    std::thread::sleep(std::time::Duration::from_millis(50));
+                }
+                router
+            }
+        }
     }
 
     /// Starts `sacd` behind `router` with `deploy/secure/zenoh-sacd.json5`
     /// (namespace `sac`, the one the ACL names) and waits until an operator
     /// sees it.
     pub async fn daemon(&self, router: &Router) -> Daemon {
+        self.daemon_with(router, &[]).await
+    }
+
+    /// Like [`Pki::daemon`], with extra arguments.
+    pub async fn daemon_with(&self, router: &Router, extra: &[&str]) -> Daemon {
         let id = format!("srv{}", NEXT.fetch_add(1, Ordering::Relaxed));
         let mut cmd = Command::new(bin("sacd"));
         cmd.args(["--namespace", "sac", "--id", &id, "--mode", "client"])
+            .args(extra)
             .args(["--connect", &router.endpoint])
             .arg("--zenoh-config")
-            .arg(Self::deploy_file("zenoh-sacd.json5"))
-            .current_dir(&self.dir);
+            .arg(Self::zenoh_file("sacd"))
+            .current_dir(self.folder("sacd"));
         cmd.env(
             "RUST_LOG",
             std::env::var("SACD_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()),
         );
         let d = Daemon {
-            proc: Proc::spawn("sacd-tls", cmd),
+            proc: Proc::spawn("sacd-secure", cmd),
             endpoint: router.endpoint.clone(),
             ns: "sac".into(),
             id,
@@ -167,10 +247,10 @@ impl Pki {
         d
     }
 
-    /// A Zenoh session in the test process with `role`'s configuration,
-    /// connected to `endpoint`.
-    pub async fn session(&self, role: &str, endpoint: &str) -> zenoh::Result<zenoh::Session> {
-        open(&self.config_for(role), endpoint).await
+    /// A Zenoh session in the test process as `identity`, connected to
+    /// `endpoint`.
+    pub async fn session(&self, identity: &str, endpoint: &str) -> zenoh::Result<zenoh::Session> {
+        open(&self.config_for(identity), endpoint).await
     }
 }
 
