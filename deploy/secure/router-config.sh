@@ -55,7 +55,11 @@ cat <<'EOF'
 // sacd (the owner capability returned to its creator only).
 {
   mode: "router",
-  listen: { endpoints: ["quic/localhost:7448"] },
+  // multistream=0: one QUIC stream per link, so messages keep their order
+  // as on TCP. Zenoh's default opens a stream per priority, and then a
+  // session's first state can overtake the declaration of sacd's subscriber
+  // for it (and an action the plant's): both are dropped.
+  listen: { endpoints: ["quic/localhost:7448?multistream=0"] },
   scouting: { multicast: { enabled: false } },
   timestamping: { enabled: { router: true, peer: false, client: false } },
   transport: {

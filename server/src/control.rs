@@ -140,7 +140,12 @@ pub(crate) async fn create_query(shared: &Arc<Shared>, q: Query) {
     }
 }
 
-async fn create(shared: &Arc<Shared>, bytes: &[u8], f: Format, tenant: Option<&str>) -> Result<SessionInfo, ErrorReply> {
+async fn create(
+    shared: &Arc<Shared>,
+    bytes: &[u8],
+    f: Format,
+    tenant: Option<&str>,
+) -> Result<SessionInfo, ErrorReply> {
     let req = request::decode_create(bytes, f)?;
     if shared.draining.load(Ordering::Acquire) {
         return Err(ErrorReply::new(ErrorCode::ShuttingDown, "the server is shutting down"));

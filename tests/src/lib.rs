@@ -353,6 +353,112 @@ pub fn client_config(endpoint: &str) -> zenoh::Config {
 pub mod load;
 pub mod secure;
 
+/// A bystander plant that tolerates lost actions: it steps a session through
+/// the SDK as fast as `pace` allows, waits at most `patience` for each
+/// action, and counts what arrived, what did not, and whether the session
+/// itself was lost (its server gone, or the session ended). For measuring a
+/// mesh under load, where a dropped action is expected and a lost session is
+/// the failure.
+pub mod bystander {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    use std::time::{Duration, Instant};
+
+    use sac_client::{Client, ClientError, SessionRequest};
+
+    /// What the bystander saw.
+    #[derive(Clone, Debug, Default)]
+    pub struct Report {
+        /// Actions received in time.
+        pub answered: usize,
+        /// States whose action did not arrive within the patience.
+        pub missed: usize,
+        /// The session was lost: why.
+        pub lost: Option<String>,
+        /// Round trips of the answered states, ms, sorted.
+        pub rtt_ms: Vec<f64>,
+    }
+
+    impl Report {
+        /// The p-th percentile (0-100) of the round trips, ms.
+        pub fn rtt(&self, p: f64) -> f64 {
+            if self.rtt_ms.is_empty() {
+                return f64::NAN;
+            }
+            self.rtt_ms[((p / 100.0) * (self.rtt_ms.len() - 1) as f64).round() as usize]
+        }
+    }
+
+    /// A running bystander.
+    #[derive(Debug)]
+    pub struct Bystander {
+        stop: Arc<AtomicBool>,
+        answered: Arc<AtomicUsize>,
+        task: tokio::task::JoinHandle<Report>,
+        /// Its session's id.
+        pub session: String,
+    }
+
+    impl Bystander {
+        /// Creates a cart-pendulum-reduced session on `server` through
+        /// `client` and starts stepping it.
+        pub async fn start(client: &Client, server: &str, pace: Duration, patience: Duration) -> Bystander {
+            let mut s = client
+                .create(
+                    SessionRequest::new("cart-pendulum-reduced")
+                        .preset("paper-1khz")
+                        .server(server),
+                )
+                .await
+                .expect("the bystander's session");
+            let session = s.id().to_string();
+            let stop = Arc::new(AtomicBool::new(false));
+            let answered = Arc::new(AtomicUsize::new(0));
+            let (flag, count) = (stop.clone(), answered.clone());
+            let task = tokio::spawn(async move {
+                let mut r = Report::default();
+                let mut seq = 1u64;
+                while !flag.load(Ordering::Relaxed) {
+                    let sent = Instant::now();
+                    match s.step(seq, seq as f64 * 1e-3, &[3.0, 0.0], 0, patience).await {
+                        Ok(_) => {
+                            r.answered += 1;
+                            count.fetch_add(1, Ordering::Relaxed);
+                            r.rtt_ms.push(sent.elapsed().as_secs_f64() * 1e3);
+                        }
+                        Err(ClientError::Timeout { .. }) => r.missed += 1,
+                        Err(e) => {
+                            r.lost = Some(e.to_string());
+                            break;
+                        }
+                    }
+                    seq += 1;
+                    tokio::time::sleep(pace).await;
+                }
+                r.rtt_ms.sort_by(f64::total_cmp);
+                r
+            });
+            Bystander {
+                stop,
+                answered,
+                task,
+                session,
+            }
+        }
+
+        /// Actions received so far.
+        pub fn answered(&self) -> usize {
+            self.answered.load(Ordering::Relaxed)
+        }
+
+        /// Stops it and returns what it saw.
+        pub async fn finish(self) -> Report {
+            self.stop.store(true, Ordering::Relaxed);
+            self.task.await.expect("bystander task")
+        }
+    }
+}
+
 /// Speaking the wire directly (no SDK), as a client in another language would.
 pub mod raw {
     use std::time::Duration;
@@ -592,6 +698,7 @@ pub mod healthy {
     #[derive(Debug)]
     pub struct Healthy {
         stop: Arc<AtomicBool>,
+        steps: Arc<std::sync::atomic::AtomicUsize>,
         task: tokio::task::JoinHandle<Result<Report, String>>,
         /// The session it drives.
         pub session: String,
@@ -640,6 +747,8 @@ pub mod healthy {
             let actions = raw.subscribe(&info.keys.action).await;
             let stop = Arc::new(AtomicBool::new(false));
             let flag = stop.clone();
+            let steps = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+            let done = steps.clone();
             let session = info.session.clone();
             let signer = sac_proto::auth::SessionKey::from_hex(&info.owner)
                 .unwrap()
@@ -700,18 +809,35 @@ pub mod healthy {
                         .advance((k + 1) as f64 * ts, &ScheduleOf(&*local))
                         .map_err(|e| e.to_string())?;
                     k += 1;
+                    done.store(k as usize, Ordering::Relaxed);
                     tokio::time::sleep(pace).await;
                 }
                 report.verified = k as usize;
                 report.rtt_ms.sort_by(f64::total_cmp);
                 Ok(report)
             });
-            Healthy { stop, task, session }
+            Healthy {
+                stop,
+                steps,
+                task,
+                session,
+            }
         }
 
         /// Whether it has already stopped on its own (a missing or wrong action).
         pub fn failed(&self) -> bool {
             self.task.is_finished()
+        }
+
+        /// Actions verified so far.
+        pub fn progress(&self) -> usize {
+            self.steps.load(Ordering::Relaxed)
+        }
+
+        /// Stops it and returns what it saw, or why it stopped on its own.
+        pub async fn finish_result(self) -> Result<Report, String> {
+            self.stop.store(true, Ordering::Relaxed);
+            self.task.await.map_err(|e| e.to_string())?
         }
 
         /// Stops it and returns how many actions it verified; panics if any was wrong.

@@ -116,7 +116,11 @@ impl Pki {
     /// The deployment's Zenoh file for `identity` (`zenoh-sacd.json5` for
     /// sacd, else `zenoh-client.json5`).
     pub fn zenoh_file(identity: &str) -> PathBuf {
-        Self::deploy_file(if identity == "sacd" { "zenoh-sacd.json5" } else { "zenoh-client.json5" })
+        Self::deploy_file(if identity == "sacd" {
+            "zenoh-sacd.json5"
+        } else {
+            "zenoh-client.json5"
+        })
     }
 
     /// The deployment's Zenoh file for `identity` with its certificate paths
@@ -163,10 +167,15 @@ impl Pki {
     /// Like [`Pki::router`], on `transport`.
     pub fn router_with(&self, transport: Transport) -> Router {
         let endpoint = format!("{}/localhost:{}", transport.scheme(), free_port());
+        // As deploy/secure/router.json5 listens (one QUIC stream per link).
+        let listen = match transport {
+            Transport::Quic => format!("{endpoint}?multistream=0"),
+            Transport::Tls => endpoint.clone(),
+        };
         let mut cmd = Command::new(bin("sac-router"));
         cmd.arg("-c")
             .arg(Self::deploy_file("router.json5"))
-            .args(["--listen", &endpoint])
+            .args(["--listen", &listen])
             .current_dir(self.folder("router"));
         cmd.env(
             "RUST_LOG",
@@ -178,20 +187,26 @@ impl Pki {
                 // UDP has no connect to poll: a client session opens once the
                 // router listens (and fails at once before).
                 let mut router = Router {
-                    proc: crate::Proc::spawn("sac-router-quic", cmd),
+                    proc: Proc::spawn("sac-router-quic", cmd),
                     endpoint,
                 };
                 let operator = self.config_for("operator");
                 let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
-                let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
                 loop {
                     if let Ok(Some(s)) = router.proc.child.try_wait() {
                         panic!("sac-router-quic exited with {s}:\n{}", router.proc.log_text());
                     }
                     let ep = router.endpoint.clone();
-                    // A thread of its own: this may be called from inside a runtime.
+                    // A thread and runtime of its own: this may be called
+                    // from inside a runtime, which may neither block nor
+                    // drop another.
                     let opened = std::thread::scope(|t| {
                         t.spawn(|| {
+                            let rt = tokio::runtime::Builder::new_multi_thread()
+                                .worker_threads(1)
+                                .enable_all()
+                                .build()
+                                .expect("runtime");
                             rt.block_on(async {
                                 let z = open(&operator, &ep).await?;
                                 z.close().await
@@ -203,7 +218,11 @@ impl Pki {
                     if opened.is_ok() {
                         break;
                     }
-                    assert!(std::time::Instant::now() < deadline, "sac-router-quic did not listen on {}", router.endpoint);
+                    assert!(
+                        std::time::Instant::now() < deadline,
+                        "sac-router-quic did not listen on {}",
+                        router.endpoint
+                    );
                     std::thread::sleep(std::time::Duration::from_millis(50));
                 }
                 router

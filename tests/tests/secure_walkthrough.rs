@@ -10,15 +10,22 @@ use sac_e2e::{Proc, bin_dir, workspace};
 
 fn walkthrough() -> String {
     let readme = std::fs::read_to_string(workspace().join("deploy/README.md")).unwrap();
-    let start = readme.find("<!-- walkthrough -->").expect("the walk-through's start marker");
-    let end = readme.find("<!-- /walkthrough -->").expect("the walk-through's end marker");
+    let start = readme
+        .find("<!-- walkthrough -->")
+        .expect("the walk-through's start marker");
+    let end = readme
+        .find("<!-- /walkthrough -->")
+        .expect("the walk-through's end marker");
     let block = &readme[start..end];
     let body = block
         .split_once("```sh\n")
         .and_then(|(_, b)| b.rsplit_once("```"))
         .map(|(b, _)| b)
         .expect("a sh block between the markers");
-    assert!(body.starts_with("cargo build --release\n"), "the walk-through builds first");
+    assert!(
+        body.starts_with("cargo build --release\n"),
+        "the walk-through builds first"
+    );
     body.trim_start_matches("cargo build --release\n").to_string()
 }
 
@@ -26,7 +33,10 @@ fn walkthrough() -> String {
 fn the_secure_walkthrough_works_as_written() {
     // It uses the fixed port of the deployment: refuse clearly if taken.
     let udp = std::net::UdpSocket::bind("127.0.0.1:7448");
-    assert!(udp.is_ok(), "UDP port 7448 (the walk-through's router) is taken: {udp:?}");
+    assert!(
+        udp.is_ok(),
+        "UDP port 7448 (the walk-through's router) is taken: {udp:?}"
+    );
     drop(udp);
     let mut script = walkthrough();
     let bins = bin_dir().display().to_string();
@@ -51,16 +61,26 @@ fn the_secure_walkthrough_works_as_written() {
     let mut p = Proc::spawn("walkthrough", cmd);
     let status = p.wait_exit(180.0);
     let log = p.log_text();
-    assert_eq!(status.and_then(|s| s.code()), Some(0), "the walk-through failed:\n{log}");
+    assert_eq!(
+        status.and_then(|s| s.code()),
+        Some(0),
+        "the walk-through failed:\n{log}"
+    );
     assert!(log.contains("on sacd-1: success"), "the plant did not swing up:\n{log}");
     assert!(log.contains("sacd-1"), "the operator did not list sacd-1:\n{log}");
-    assert!(log.contains("cart-pole"), "the modeler did not register cart-pole:\n{log}");
+    assert!(
+        log.contains("cart-pole"),
+        "the modeler did not register cart-pole:\n{log}"
+    );
     // The keys went where the README says, private.
     let certs = home.join(".config/sac/certs");
     for id in ["ca", "router", "sacd", "operator", "modeler", "plant-1", "plant-2"] {
         assert!(certs.join(id).is_dir(), "{id}/ missing in {}", certs.display());
     }
-    assert!(!workspace().join("deploy/secure/certs").exists(), "keys were written into the checkout");
+    assert!(
+        !workspace().join("deploy/secure/certs").exists(),
+        "keys were written into the checkout"
+    );
     use std::os::unix::fs::PermissionsExt;
     for f in ["ca/ca.key", "plant-1/key.pem", "sacd/key.pem"] {
         let mode = std::fs::metadata(certs.join(f)).unwrap().permissions().mode() & 0o777;
@@ -111,7 +131,10 @@ fn make_certs_never_replaces_a_ca_and_keeps_keys_private() {
     assert!(String::from_utf8_lossy(&again.stderr).contains("refusing to replace"));
     assert_eq!(std::fs::read(dir.join("ca/ca.pem")).unwrap(), ca, "the CA changed");
     assert!(run(&["plant", "robot-7"]).status.success());
-    assert!(!run(&["plant", "robot-7"]).status.success(), "a plant was re-issued over itself");
+    assert!(
+        !run(&["plant", "robot-7"]).status.success(),
+        "a plant was re-issued over itself"
+    );
     assert!(!run(&["plant", "bad_name"]).status.success());
     use std::os::unix::fs::PermissionsExt;
     let mode = |p: &str| std::fs::metadata(dir.join(p)).unwrap().permissions().mode() & 0o777;

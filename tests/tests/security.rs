@@ -17,8 +17,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use sac_client::{Client, ClientError, ConnectConfig, Mode, SessionRequest};
-use sac_e2e::healthy::Healthy;
-use sac_e2e::raw::Raw;
+use sac_e2e::bystander::Bystander;
 use sac_e2e::secure::{Pki, REVOKED, open};
 use sac_e2e::{Proc, bin};
 use sac_proto::{ActionMsg, ControlRequest, Format, keys};
@@ -243,8 +242,10 @@ async fn roles_limit_plants_and_operators_to_their_rights() {
     // dropped; plant-1 (another session of the same identity) sees sacd's.
     let watcher = pki.session("plant-1", &ep).await.unwrap();
     let seen = watcher.declare_subscriber(keys::action("sac", &id)).await.unwrap();
-    let spy_exact = impostor.declare_subscriber(keys::action("sac", &id)).await.unwrap();
-    let spy_wild = impostor.declare_subscriber("sac/ses/*/action").await.unwrap();
+    // (A session of its own: a session delivers its own puts to itself.)
+    let spy = pki.session("plant-2", &ep).await.unwrap();
+    let spy_exact = spy.declare_subscriber(keys::action("sac", &id)).await.unwrap();
+    let spy_wild = spy.declare_subscriber("sac/ses/*/action").await.unwrap();
     let decode = |s: zenoh::sample::Sample| -> ActionMsg {
         sac_proto::decode(&s.payload().to_bytes(), Format::Bincode)
             .unwrap_or_else(|e| panic!("a forged action reached a subscriber: {e}"))
@@ -299,13 +300,22 @@ async fn roles_limit_plants_and_operators_to_their_rights() {
     );
     // Nor read its status or close it, even holding the capability.
     let other = Client::connect(connect_config(&pki, "plant-2", &ep)).await.unwrap();
-    assert!(other.session_status(&id).await.is_err(), "plant-2 read plant-1's status");
+    assert!(
+        other.session_status(&id).await.is_err(),
+        "plant-2 read plant-1's status"
+    );
     match other.control(&id, &owner, &ControlRequest::Close).await {
         Err(ClientError::Timeout { .. } | ClientError::NoServer) => {}
         r => panic!("plant-2's close of plant-1's session went through: {r:?}"),
     }
     session
-        .step(seq + 1, 0.001 * (seq + 1) as f64, &[3.0, 0.0], 0, Duration::from_secs(5))
+        .step(
+            seq + 1,
+            0.001 * (seq + 1) as f64,
+            &[3.0, 0.0],
+            0,
+            Duration::from_secs(5),
+        )
         .await
         .expect("plant-1's session is still there");
     let _ = other.close().await;
@@ -314,6 +324,7 @@ async fn roles_limit_plants_and_operators_to_their_rights() {
     session.close().await.expect("the owner may close");
     let _ = impostor.close().await;
     let _ = watcher.close().await;
+    let _ = spy.close().await;
 }
 
 /// Whether a get on `key` from `z` reaches a catch-all queryable (declared
@@ -476,7 +487,9 @@ async fn each_plant_has_its_own_quota_and_a_revoked_plant_gets_nothing() {
     let router = pki.router();
     let cfg = pki.dir.join("quota.json5");
     std::fs::write(&cfg, "{ limits: { max_sessions_per_tenant: 2 } }").unwrap();
-    let d = pki.daemon_with(&router, &["--config", &cfg.display().to_string()]).await;
+    let d = pki
+        .daemon_with(&router, &["--config", &cfg.display().to_string()])
+        .await;
     let ep = router.endpoint.clone();
     let p1 = Client::connect(connect_config(&pki, "plant-1", &ep)).await.unwrap();
     let p2 = Client::connect(connect_config(&pki, "plant-2", &ep)).await.unwrap();
@@ -488,7 +501,10 @@ async fn each_plant_has_its_own_quota_and_a_revoked_plant_gets_nothing() {
     match p1.create(req()).await {
         Err(ClientError::Rejected(e)) => {
             assert_eq!(e.code, sac_proto::ErrorCode::TooManySessions, "{e}");
-            assert!(e.message.contains("plant-1") && e.message.contains("max_sessions_per_tenant"), "{e}");
+            assert!(
+                e.message.contains("plant-1") && e.message.contains("max_sessions_per_tenant"),
+                "{e}"
+            );
         }
         r => panic!("plant-1 exceeded its quota: {:?}", r.map(|s| s.id().to_string())),
     }
@@ -527,20 +543,19 @@ async fn a_query_burst_leaves_the_secured_mesh_and_its_bystander_up() {
     let ep = router.endpoint.clone();
     let op = pki.session("operator", &ep).await.unwrap();
     let tokens = op.liveliness().declare_subscriber("sac/alive/srv/*").await.unwrap();
-    let by = Healthy::start_with(
-        Raw::with_session(pki.session("plant-1", &ep).await.unwrap(), "sac").as_tenant("plant-1"),
-        &d.id,
-        Duration::from_millis(1),
-    )
-    .await;
+    let plant = Client::connect(connect_config(&pki, "plant-1", &ep)).await.unwrap();
+    let by = Bystander::start(&plant, &d.id, Duration::from_millis(1), Duration::from_millis(250)).await;
     let attacker = pki.session("plant-2", &ep).await.unwrap();
     let mut answered = 0;
+    // Mixed, large (the model list) and small replies: the burst that drops
+    // links over TLS within a round or two.
     for _round in 0..3 {
         let mut tasks = Vec::new();
-        for _ in 0..300 {
-            let g = attacker.get("sac/srv/*/status").timeout(Duration::from_secs(3));
+        for i in 0..3000 {
+            let a = attacker.clone();
+            let key = if i % 2 == 0 { "sac/models" } else { "sac/srv/*/status" };
             tasks.push(tokio::spawn(async move {
-                let replies = g.await.unwrap();
+                let replies = a.get(key).timeout(Duration::from_secs(3)).await.unwrap();
                 let mut n = 0;
                 while let Ok(r) = replies.recv_async().await {
                     n += usize::from(r.result().is_ok());
@@ -551,7 +566,12 @@ async fn a_query_burst_leaves_the_secured_mesh_and_its_bystander_up() {
         for t in tasks {
             answered += t.await.unwrap();
         }
+        // The bystander's session is still served (a missed action under
+        // load is not a lost session; a second without any is).
         tokio::time::sleep(Duration::from_millis(300)).await;
+        let before = by.answered();
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        assert!(by.answered() > before, "the bystander's session stalled after a burst");
     }
     assert!(answered > 0, "no status reply at all");
     assert!(
@@ -567,7 +587,7 @@ async fn a_query_burst_leaves_the_secured_mesh_and_its_bystander_up() {
             router.proc.log_text()
         );
     }
-    assert!(!by.failed(), "the bystander lost its session");
-    let r = by.finish_report().await;
-    assert!(r.verified > 100, "the bystander verified {} actions", r.verified);
+    let r = by.finish().await;
+    assert_eq!(r.lost, None, "the bystander lost its session");
+    assert!(r.answered > 100, "the bystander got {} actions", r.answered);
 }

@@ -57,11 +57,18 @@ async fn probe(cfg: &std::path::Path, ep: &str) -> bool {
 
 async fn run(link: Link, args: &Args) -> Outcome {
     let pki = Pki::make();
-    let router = pki.router_with(if link == Link::Quic { Transport::Quic } else { Transport::Tls });
+    let router = pki.router_with(if link == Link::Quic {
+        Transport::Quic
+    } else {
+        Transport::Tls
+    });
     let ep = router.endpoint.clone();
     let good = pki.config_for("plant-1");
     let rogue = pki.rogue_config();
-    assert!(probe(&good, &ep).await, "the router does not accept a good plant before the flood");
+    assert!(
+        probe(&good, &ep).await,
+        "the router does not accept a good plant before the flood"
+    );
     let period = Duration::from_secs_f64(1.0 / args.rate);
     let start = Instant::now();
     let flood_end = start + Duration::from_secs_f64(args.flood_s);

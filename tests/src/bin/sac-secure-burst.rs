@@ -4,13 +4,16 @@
 //!
 //! Each round starts a fresh mesh on the chosen transport: `sac-router` with
 //! `deploy/secure/router.json5` (or the plain `deploy/zenohd.json5` for
-//! `tcp`), one `sacd`, and a bystander plant session driven at ~1 kHz whose
-//! every action is checked bit for bit. A second plant then fires `--gets`
-//! concurrent gets (`sac/srv/*/status`, or with `--mixed` alternately
-//! `sac/models` and `sac/srv/*/status`: what a plant's identity may ask). The round is lost when the router
-//! dies, `sacd`'s liveliness token disappears (the router dropped its link)
-//! or the bystander misses an action. Round 0 has no burst: it is the
-//! bystander's baseline.
+//! `tcp`), one `sacd`, and a bystander plant (`plant-1`) stepping a session
+//! every millisecond, waiting at most 250 ms for each action. A second plant
+//! (`plant-2`) then fires `--gets`
+//! concurrent gets, alternately `sac/models` and `sac/srv/*/status` (what a
+//! plant's identity may ask; `--status-only` for the latter alone).
+//! The round is lost when the router dies, `sacd`'s liveliness token
+//! disappears (the router dropped its link, which ends every session it
+//! hosts) or the bystander's session goes a second without an action;
+//! actions that miss their 250 ms are counted apart. Round 0 has no burst:
+//! it is the bystander's baseline.
 //!
 //! Over `tls`, Zenoh 1.10.2's TLS link shares one rustls stream between a
 //! reading and a writing task through an `UnsafeCell` (upstream
@@ -20,8 +23,8 @@
 use std::time::{Duration, Instant};
 
 use clap::{Parser, ValueEnum};
-use sac_e2e::healthy::Healthy;
-use sac_e2e::raw::Raw;
+use sac_client::Client;
+use sac_e2e::bystander::Bystander;
 use sac_e2e::secure::{Pki, Transport};
 use sac_e2e::{Daemon, Router, client_session};
 use zenoh::sample::SampleKind;
@@ -47,11 +50,12 @@ struct Args {
     #[arg(long, default_value_t = 20)]
     rounds: usize,
     /// Concurrent gets per burst.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 3000)]
     gets: usize,
-    /// Alternate `sac/models` and `sac/srv/*/status` instead of only the latter.
+    /// Only `sac/srv/*/status` (small replies) instead of alternating it with
+    /// `sac/models` (the model list, tens of KiB).
     #[arg(long)]
-    mixed: bool,
+    status_only: bool,
     /// Print one JSON object per transport instead of the table.
     #[arg(long)]
     json: bool,
@@ -78,7 +82,11 @@ impl Mesh {
             }
             Link::Quic | Link::Tls => {
                 let pki = Pki::make();
-                let t = if link == Link::Quic { Transport::Quic } else { Transport::Tls };
+                let t = if link == Link::Quic {
+                    Transport::Quic
+                } else {
+                    Transport::Tls
+                };
                 let router = pki.router_with(t);
                 let daemon = pki.daemon(&router).await;
                 Mesh {
@@ -104,7 +112,8 @@ struct Tally {
     lost: usize,
     link_drops: usize,
     router_crashes: usize,
-    bystander_failures: usize,
+    missed: usize,
+    answered: usize,
     replies: usize,
     asked: usize,
     base_rtt: (f64, f64),
@@ -128,10 +137,16 @@ async fn round(link: Link, gets: usize, mixed: bool, t: &mut Tally) {
         .declare_subscriber("sac/alive/srv/*")
         .await
         .expect("liveliness subscriber");
-    let by = Healthy::start_with(
-        Raw::with_session(mesh.session("plant-1").await, "sac").as_tenant("plant-1"),
+    let client = Client::from_session(mesh.session("plant-1").await, "sac", "bystander")
+        .await
+        .expect("bystander client")
+        .with_tenant("plant-1")
+        .expect("tenant");
+    let by = Bystander::start(
+        &client,
         &mesh.daemon.id,
         Duration::from_millis(1),
+        Duration::from_millis(250),
     )
     .await;
     tokio::time::sleep(Duration::from_millis(300)).await;
@@ -144,9 +159,11 @@ async fn round(link: Link, gets: usize, mixed: bool, t: &mut Tally) {
             (true, 0) => "sac/models",
             (true, _) => "sac/srv/*/status",
         };
-        let g = attacker.get(key).timeout(Duration::from_secs(3));
+        let a = attacker.clone();
         tasks.push(tokio::spawn(async move {
-            let Ok(replies) = g.await else { return 0 };
+            let Ok(replies) = a.get(key).timeout(Duration::from_secs(3)).await else {
+                return 0;
+            };
             let mut n = 0;
             while let Ok(r) = replies.recv_async().await {
                 n += usize::from(r.result().is_ok());
@@ -161,35 +178,37 @@ async fn round(link: Link, gets: usize, mixed: bool, t: &mut Tally) {
     if gets > 0 {
         t.burst_s.push(begun.elapsed().as_secs_f64());
     }
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    // The session must still be served: a second with no action at all is a
+    // lost one (a single missed action is load, counted apart).
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let before = by.answered();
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let stalled = by.answered() == before;
     let mut drops = 0;
     while let Ok(Some(s)) = tokens.try_recv() {
         drops += usize::from(s.kind() == SampleKind::Delete);
     }
     let crashed = !matches!(mesh.router.proc.child.try_wait(), Ok(None));
-    let failed = by.failed();
-    if !failed {
-        let r = by.finish_report().await;
-        if gets == 0 {
-            t.base_rtt = (r.rtt(50.0), r.rtt(99.0));
-        } else {
-            t.burst_rtt.extend(r.rtt_ms);
-        }
-    }
-    if gets > 0 {
+    let r = by.finish().await;
+    let lost = drops > 0 || crashed || stalled || r.lost.is_some();
+    if gets == 0 {
+        t.base_rtt = (r.rtt(50.0), r.rtt(99.0));
+    } else {
+        t.burst_rtt.extend(&r.rtt_ms);
         t.rounds += 1;
         t.link_drops += usize::from(drops > 0);
         t.router_crashes += usize::from(crashed);
-        t.bystander_failures += usize::from(failed);
-        t.lost += usize::from(drops > 0 || crashed || failed);
+        t.lost += usize::from(lost);
+        t.missed += r.missed;
+        t.answered += r.answered;
     }
-    if crashed || drops > 0 || failed {
+    if lost {
         let log = mesh.router.proc.log_text();
         let last = log.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
         eprintln!(
-            "  lost: router {}, sacd token dropped {drops}x, bystander {}; router's last line: {last}",
+            "\n  lost: router {}, sacd's token dropped {drops}x, bystander {}; router's last line: {last}",
             if crashed { "died" } else { "up" },
-            if failed { "failed" } else { "ok" }
+            r.lost.as_deref().unwrap_or(if stalled { "stalled" } else { "served" })
         );
     }
     let _ = op.close().await;
@@ -201,7 +220,11 @@ async fn round(link: Link, gets: usize, mixed: bool, t: &mut Tally) {
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() {
     let args = Args::parse();
-    let what = if args.mixed { "sac/models + sac/srv/*/status" } else { "sac/srv/*/status" };
+    let what = if !args.status_only {
+        "sac/models + sac/srv/*/status"
+    } else {
+        "sac/srv/*/status"
+    };
     if !args.json {
         println!(
             "{} rounds of {} concurrent gets of {what} from a plant, fresh mesh per round, bystander at ~1 kHz\n",
@@ -209,17 +232,26 @@ async fn main() {
         );
         println!(
             "{:<6} {:>6} {:>5} {:>10} {:>8} {:>10} {:>8} {:>14} {:>14} {:>9}",
-            "link", "rounds", "lost", "link drops", "crashes", "bystander", "replies", "base p50/p99", "burst p50/p99", "burst s"
+            "link",
+            "rounds",
+            "lost",
+            "link drops",
+            "crashes",
+            "missed",
+            "replies",
+            "base p50/p99",
+            "burst p50/p99",
+            "burst s"
         );
     }
     for &link in &args.transports {
         let mut t = Tally::default();
-        round(link, 0, args.mixed, &mut t).await;
+        round(link, 0, !args.status_only, &mut t).await;
         for k in 0..args.rounds {
             if !args.json {
                 eprint!("\r{link:?}: round {}/{}", k + 1, args.rounds);
             }
-            round(link, args.gets, args.mixed, &mut t).await;
+            round(link, args.gets, !args.status_only, &mut t).await;
         }
         if !args.json {
             eprint!("\r");
@@ -232,7 +264,7 @@ async fn main() {
                 "{}",
                 serde_json::json!({
                     "transport": name, "rounds": t.rounds, "lost": t.lost, "link_drops": t.link_drops,
-                    "router_crashes": t.router_crashes, "bystander_failures": t.bystander_failures,
+                    "router_crashes": t.router_crashes, "bystander_missed": t.missed, "bystander_answered": t.answered,
                     "replies": t.replies, "asked": t.asked,
                     "bystander_rtt_ms": {"base_p50": t.base_rtt.0, "base_p99": t.base_rtt.1,
                         "burst_p50": pct(&t.burst_rtt, 50.0), "burst_p99": pct(&t.burst_rtt, 99.0)},
@@ -247,7 +279,7 @@ async fn main() {
                 t.lost,
                 t.link_drops,
                 t.router_crashes,
-                t.bystander_failures,
+                format!("{}/{}", t.missed, t.missed + t.answered),
                 format!("{}/{}", t.replies, t.asked),
                 format!("{:.2}/{:.2}", t.base_rtt.0, t.base_rtt.1),
                 format!("{:.2}/{:.2}", pct(&t.burst_rtt, 50.0), pct(&t.burst_rtt, 99.0)),
@@ -257,8 +289,10 @@ async fn main() {
     }
     if !args.json {
         println!(
-            "\nlost = the router died, dropped sacd's link (its liveliness token went) or the bystander missed an \
-             action; replies = status replies received / gets sent; round trips in ms (state put to action)"
+            "\nlost = rounds where the bystander's session was lost: the router died, dropped sacd's link (its \
+             liveliness token went) or the session went a second without an action; missed = the bystander's states \
+             whose action did not come within 250 ms / all its states in burst rounds; replies = replies received / \
+             gets sent (3 s timeout); round trips in ms (state put to action)"
         );
     }
 }
