@@ -42,6 +42,7 @@ struct Outcome {
     attempts: usize,
     probes_during: usize,
     joined_during: usize,
+    slowest_join_s: f64,
     refused_after_s: Option<f64>,
 }
 
@@ -90,10 +91,14 @@ async fn run(link: Link, args: &Args) -> Outcome {
             n
         })
     };
-    let (mut probes_during, mut joined_during) = (0, 0);
+    let (mut probes_during, mut joined_during, mut slowest_join_s) = (0, 0, 0.0f64);
     while Instant::now() < flood_end {
         probes_during += 1;
+        let t = Instant::now();
         joined_during += usize::from(probe(&good, &ep).await);
+        // Opening a session may block past its timeout: the probe's own time
+        // is what a joining plant waits.
+        slowest_join_s = slowest_join_s.max(t.elapsed().as_secs_f64());
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
     let attempts = flood.await.unwrap_or(0);
@@ -110,6 +115,7 @@ async fn run(link: Link, args: &Args) -> Outcome {
         attempts,
         probes_during,
         joined_during,
+        slowest_join_s,
         refused_after_s,
     }
 }
@@ -122,16 +128,17 @@ async fn main() {
         args.rate, args.flood_s
     );
     println!(
-        "{:<6} {:>9} {:>22} {:>28}",
-        "link", "attempts", "joins during flood", "joins refused after flood"
+        "{:<6} {:>9} {:>22} {:>14} {:>28}",
+        "link", "attempts", "joins during flood", "slowest probe", "joins refused after flood"
     );
     for &link in &args.transports {
         let o = run(link, &args).await;
         println!(
-            "{:<6} {:>9} {:>22} {:>28}",
+            "{:<6} {:>9} {:>22} {:>14} {:>28}",
             format!("{link:?}").to_lowercase(),
             o.attempts,
             format!("{}/{}", o.joined_during, o.probes_during),
+            format!("{:.2} s", o.slowest_join_s),
             match o.refused_after_s {
                 Some(s) => format!("{s:.1} s"),
                 None => format!("> {:.0} s (gave up)", args.give_up_s),

@@ -20,6 +20,7 @@ use std::path::PathBuf;
 use clap::Parser;
 use sac_client::Client;
 use sac_e2e::load::{self, Run, Window};
+use sac_e2e::secure::{Pki, Transport};
 use sac_e2e::{Daemon, Router, unique_ns};
 
 /// Sessions sustained by sacd behind a router (one daemon or a mesh), and a
@@ -58,6 +59,17 @@ struct Args {
     /// Where soak.csv and soak.svg go.
     #[arg(long, default_value = "out/loadbench")]
     out: PathBuf,
+    /// Run through the secured mesh instead (deploy/secure/: mutual TLS on
+    /// this link, its rules; the plants connect as the sacd identity, which
+    /// may hold any number of untenanted sessions) to compare with plain TCP.
+    #[arg(long, value_enum)]
+    secure: Option<SecureLink>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum SecureLink {
+    Quic,
+    Tls,
 }
 
 fn mib(kib: u64) -> f64 {
@@ -144,21 +156,43 @@ fn soak_files(out: &std::path::Path, run: &Run) -> Result<(), String> {
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() {
     let args = Args::parse();
-    let ns = unique_ns("loadbench");
-    let router = Router::deployed();
-    let mut daemons = Vec::new();
     let config = args
         .sacd_config
         .clone()
         .unwrap_or_else(|| sac_e2e::deploy_file("mesh/sacd.json5"));
     let config = config.display().to_string();
-    for _ in 0..args.daemons.max(1) {
-        daemons.push(Daemon::behind(&ns, &router.endpoint, &["--config", &config]).await);
-    }
+    let mut daemons = Vec::new();
+    let (router, client, _pki) = match args.secure {
+        None => {
+            let ns = unique_ns("loadbench");
+            let router = Router::deployed();
+            for _ in 0..args.daemons.max(1) {
+                daemons.push(Daemon::behind(&ns, &router.endpoint, &["--config", &config]).await);
+            }
+            let client = Client::connect(router.client_config(&ns))
+                .await
+                .expect("connect through the router");
+            (router, client, None)
+        }
+        Some(link) => {
+            let pki = Pki::make();
+            let router = pki.router_with(match link {
+                SecureLink::Quic => Transport::Quic,
+                SecureLink::Tls => Transport::Tls,
+            });
+            for _ in 0..args.daemons.max(1) {
+                daemons.push(pki.daemon_with(&router, &["--config", &config]).await);
+            }
+            let z = pki
+                .session("sacd", &router.endpoint)
+                .await
+                .expect("connect through the router");
+            let client = Client::from_session(z, "sac", "loadbench").await.expect("client");
+            println!("secured mesh on {link:?}: {}", router.endpoint);
+            (router, client, Some(pki))
+        }
+    };
     let pids: Vec<u32> = daemons.iter().map(|d| d.proc.pid()).collect();
-    let client = Client::connect(router.client_config(&ns))
-        .await
-        .expect("connect through the router");
     println!(
         "sac-loadbench: {} sacd ({config}) behind sac-router (pid {}) on loopback; plants in this process (pid {})",
         daemons.len(),
