@@ -592,6 +592,9 @@ impl Session {
         convert::action_into(&mut core.action, p.seq, p.t, &core.outcome, core.t_calc, compute_us);
         codec::encode_into(&core.action, self.format, &mut core.buf);
         let tag = self.action_sig.tag(&core.buf);
+        // Counted before it goes out: a status read right after the client
+        // got the action must include it (taken back if the put fails).
+        self.count.actions.fetch_add(1, Ordering::Relaxed);
         let put = self
             .action_pub
             .put(core.buf.clone())
@@ -601,10 +604,10 @@ impl Session {
             .wait();
         let latency = p.arrived.elapsed();
         if let Err(e) = put {
+            self.count.actions.fetch_sub(1, Ordering::Relaxed);
             tracing::warn!(session = %self.id, "cannot publish action: {e}");
             return false;
         }
-        self.count.actions.fetch_add(1, Ordering::Relaxed);
         if !core.outcome.status.applied() {
             self.count.no_action.fetch_add(1, Ordering::Relaxed);
         }
