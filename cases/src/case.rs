@@ -1,4 +1,4 @@
-//! The paper's cases (PAPER-CASES.md): what to run and what each must show.
+//! The paper's cases (its section III): what to run and what each must show.
 //!
 //! The parameters live in the registry presets (so a user of the server gets the
 //! same result); a case adds the duration, the metric it reports, and the
@@ -462,7 +462,7 @@ fn judge_slip(case: &Case, trace: &Trace) -> Vec<(bool, String)> {
     ]
 }
 
-/// Number of seeded random SLIP trials (PAPER-CASES.md).
+/// Number of seeded random SLIP trials.
 pub const SLIP_TRIALS: usize = 25;
 
 /// A uniform draw in [-1, 1) from a SplitMix64 stream (seeded, portable).

@@ -1,6 +1,6 @@
 //! # sac-cases: the paper's cases, run and judged
 //!
-//! Each case of PAPER-CASES.md is a registry preset plus a duration, a metric
+//! Each case of the paper's evaluation (its section III) is a registry preset plus a duration, a metric
 //! and a criterion ([`case`]). [`run`] closes the loop in process, [`trace`]
 //! holds what a run records, and the `paper-cases` program prints the table,
 //! JSON, CSVs and plots.

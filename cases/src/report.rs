@@ -18,7 +18,7 @@ pub struct Row {
     pub id: String,
     /// What it reproduces.
     pub title: String,
-    /// Whether it shows what PAPER-CASES.md says it must.
+    /// Whether it shows what the case says it must (case.rs).
     pub pass: bool,
     /// The run's cost (the case's metric; J_pend for cp-1khz).
     pub cost: f64,

@@ -142,7 +142,7 @@ pub struct SlipTrial {
     pub path: Vec<(f64, f64)>,
 }
 
-/// Runs SLIP trials `0..n` (PAPER-CASES.md's seeded random starts and goals).
+/// Runs SLIP trials `0..n` (the seeded random starts and goals of case.rs).
 pub fn slip_trials(
     n: usize,
     overrides: &[(String, sac_models::Value)],

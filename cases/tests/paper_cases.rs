@@ -1,4 +1,4 @@
-//! Every case of PAPER-CASES.md must show what it must (run in release, as the
+//! Every case of the paper's evaluation must show what it must (run in release, as the
 //! README's test command does), cp-740 on a fixed 40-point subsample spread over
 //! the whole grid, and a rerun must reproduce every action bit for bit.
 

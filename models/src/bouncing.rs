@@ -290,7 +290,7 @@ pub(crate) fn ball_down_preset() -> Preset {
     p
 }
 
-/// The authors' own ball variant (SAC-NOTES): floor z = 0.3 cos 8x, T = 0.75 s,
+/// The authors' own ball variant (from their published C++ code): floor z = 0.3 cos 8x, T = 0.75 s,
 /// goal (0.8, 1).
 pub(crate) fn ball_wavy_preset() -> Preset {
     let mut p = ball_up_preset();

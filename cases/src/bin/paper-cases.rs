@@ -12,7 +12,7 @@ use sac_cases::report::{self, Row};
 use sac_cases::{case, cases, plot, sweep};
 use sac_models::Value;
 
-/// Run the paper's cases (PAPER-CASES.md) and report pass/fail, cost and compute.
+/// Run the paper's cases (its section III) and report pass/fail, cost and compute.
 ///
 /// Cases: cp-10hz, cp-1khz, cp-740 (the 740-point initial-condition sweep),
 /// pendubot, acrobot, mass-1d, ball-up, ball-down (each also with the smooth
