@@ -1,9 +1,16 @@
 //! A SAC step on a model file's model against the same step on the compiled
 //! model, measured in the same run: each case's own closed-loop states
 //! (its SAC phase) replayed in order through both controllers. After
-//! criterion's output a table prints file / compiled per model, and the
-//! compile time (parse + derive; then the whole load with every preset built)
-//! of every re-expressed built-in.
+//! criterion's output a table prints file / compiled per model; then the
+//! same ratio from alternating rounds of each (the median of their ratios,
+//! which a shared machine's drifting speed does not skew as it does two
+//! separate criterion runs); then the compile time (parse + derive; then the
+//! whole load with every preset built) of every re-expressed built-in, and
+//! for the default tiered bind the time until it can step (tapes) and until
+//! its native code is in use.
+//!
+//! `cargo bench -p sac-cases --bench file_vs_compiled`; `-- alternating`
+//! runs only the alternating rounds and the compile times.
 
 use std::hint::black_box;
 use std::sync::Arc;
@@ -27,6 +34,10 @@ const CASES: [&str; 10] = [
     "walker",
     "cp-740",
 ];
+
+/// Rounds and steps per round of the alternating measurement.
+const ROUNDS: usize = 21;
+const ROUND_STEPS: usize = 200;
 
 struct Replay {
     states: Vec<(f64, Vec<f64>, u16)>,
@@ -126,9 +137,66 @@ fn best_ms(n: usize, mut f: impl FnMut()) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// Steps `ctl` through `states[k..k + n]` (wrapping, with a fresh controller
+/// at each wrap as the criterion loop does), returning the seconds taken.
+fn run_steps(r: &Replay, ctl: &mut Box<dyn DynController>, k: &mut usize, n: usize) -> f64 {
+    let mut out = DynOutcome::default();
+    let t = Instant::now();
+    for _ in 0..n {
+        if *k == r.states.len() {
+            *k = 0;
+            *ctl = (r.fresh)();
+        }
+        let (t0, x, q) = &r.states[*k];
+        let _ = ctl.step(*t0, x, *q, &mut out);
+        black_box(out.j_pred);
+        *k += 1;
+    }
+    t.elapsed().as_secs_f64()
+}
+
+/// The file model's step time over the compiled one's, robust to a machine
+/// whose speed drifts (a shared VM): rounds of the same number of steps on
+/// each, alternating, and the median of the rounds' ratios.
+fn interleaved_ratio(replays: &[(&'static str, Replay)], label: &str, rounds: usize, steps: usize) -> Option<f64> {
+    let a = &replays.iter().find(|(l, _)| *l == "compiled")?.1;
+    let b = &replays.iter().find(|(l, _)| *l == label)?.1;
+    let (mut ca, mut cb) = ((a.fresh)(), (b.fresh)());
+    let (mut ka, mut kb) = (0, 0);
+    // Warm both (caches, branch predictors, the first wrap).
+    run_steps(a, &mut ca, &mut ka, steps);
+    run_steps(b, &mut cb, &mut kb, steps);
+    let mut ratios: Vec<f64> = (0..rounds)
+        .map(|_| {
+            let ta = run_steps(a, &mut ca, &mut ka, steps);
+            let tb = run_steps(b, &mut cb, &mut kb, steps);
+            tb / ta
+        })
+        .collect();
+    ratios.sort_by(f64::total_cmp);
+    Some(ratios[rounds / 2])
+}
+
 fn main() {
     steps();
     Criterion::default().configure_from_args().final_summary();
+    // Alternating rounds: without a criterion filter, or with the filter
+    // `alternating` (which no criterion benchmark matches, so only these
+    // run). Another filter (`-- file-slip`) wants criterion's figures only.
+    let filter = std::env::args().skip(1).find(|a| !a.starts_with('-'));
+    if filter.is_none() || filter.as_deref() == Some("alternating") {
+        println!(
+            "\nalternating rounds, file / compiled step time (median of {ROUNDS} rounds of {ROUND_STEPS} steps each):"
+        );
+        println!("{:<11} {:>8} {:>8}", "case", "tape", "jit");
+        for id in CASES {
+            let r = replays(id);
+            let cell = |label: &str| {
+                interleaved_ratio(&r, label, ROUNDS, ROUND_STEPS).map_or("-".to_string(), |v| format!("{v:.2}"))
+            };
+            println!("{id:<11} {:>8} {:>8}", cell("tape"), cell("jit"));
+        }
+    }
     println!(
         "\n{:<11} {:>12} {:>12} {:>8} {:>12} {:>8}",
         "case", "compiled us", "tape us", "ratio", "jit us", "ratio"
@@ -147,8 +215,8 @@ fn main() {
         println!("{id:<11} {:>12.2} {t:>12} {tr:>8} {j:>12} {jr:>8}", a * 1e-3);
     }
     println!(
-        "\n{:<22} {:>12} {:>14} {:>14} {:>20}",
-        "model file", "compile ms", "bind tape ms", "bind jit ms", "load (all presets) ms"
+        "\n{:<22} {:>11} {:>13} {:>12} {:>15} {:>16} {:>12}",
+        "model file", "compile ms", "bind tape ms", "bind jit ms", "tiered: ready", "native after ms", "load all ms"
     );
     for (name, text) in sac_modelfile::BUILTIN_FILES {
         // Parse, resolve, derive.
@@ -167,10 +235,20 @@ fn main() {
                 black_box(sac_modelfile::model::Bound::with_backend(&program, &params, b).unwrap());
             })
         };
-        let (bt, bj) = (bind(Backend::Tape), bind(Backend::Jit));
+        let (bt, bj, bti) = (bind(Backend::Tape), bind(Backend::Jit), bind(Backend::Tiered));
+        // Tiered: from the bind's start until its native code is in use.
+        let native = {
+            let program = sac_modelfile::compile(text).unwrap();
+            let e = sac_modelfile::load(text, Origin::BuiltIn).unwrap();
+            let params = sac_modelfile::model::param_values(&program, &e.default_preset()).unwrap();
+            best_ms(5, || {
+                let b = sac_modelfile::model::Bound::with_backend(&program, &params, Backend::Tiered).unwrap();
+                assert!(b.wait_native(std::time::Duration::from_secs(5)));
+            })
+        };
         let l = best_ms(5, || {
             black_box(sac_modelfile::load(text, Origin::BuiltIn).unwrap());
         });
-        println!("{name:<22} {c:>12.2} {bt:>14.2} {bj:>14.2} {l:>20.2}");
+        println!("{name:<22} {c:>11.2} {bt:>13.2} {bj:>12.2} {bti:>15.2} {native:>16.2} {l:>12.2}");
     }
 }

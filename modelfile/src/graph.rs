@@ -13,8 +13,6 @@
 //! order: every pass here is a forward sweep, never a recursion, and a deep
 //! chain of definitions cannot overflow the stack.
 
-use std::collections::HashMap;
-
 /// A node's index in its graph.
 pub type Id = u32;
 
@@ -111,7 +109,7 @@ pub struct TooLarge;
 #[derive(Clone, Debug, Default)]
 pub struct Graph {
     nodes: Vec<Node>,
-    index: HashMap<Node, Id>,
+    index: foldhash::HashMap<Node, Id>,
     limit: usize,
 }
 
@@ -188,7 +186,7 @@ impl Graph {
     pub fn with_limit(limit: usize) -> Self {
         Graph {
             nodes: Vec::new(),
-            index: HashMap::new(),
+            index: foldhash::HashMap::default(),
             limit,
         }
     }

@@ -59,6 +59,7 @@ use cranelift_frontend::{FunctionBuilder, FunctionBuilderContext};
 use cranelift_jit::{JITBuilder, JITModule};
 use cranelift_module::{FuncId, Linkage, Module, ModuleError, default_libcall_names};
 
+use crate::eval::{Job, Layout};
 use crate::graph::{Bin, Graph, Id, Node, Un, apply_bin, apply_un, small_int};
 
 /// Outputs (and, when the caller passes too few, inputs) up to this count go
@@ -101,8 +102,14 @@ impl From<ModuleError> for JitError {
     }
 }
 
-/// The generated function: reads `inputs[..inputs]`, writes `out[..outputs]`.
-type Entry = unsafe extern "C" fn(*const f64, *mut f64);
+/// The generated function: reads `x[..layout.x]`, `u[..layout.u]` and `t`,
+/// and writes each output part `p` to `out_p[..parts[p]]`. The model calls
+/// it with pointers straight into its vectors and matrices, so nothing is
+/// gathered into an input array or copied out of a buffer.
+type Entry = unsafe extern "C" fn(*const f64, *const f64, f64, *mut f64, *mut f64, *mut f64);
+
+/// Most output parts one function writes (g, h and D_x f).
+pub const MAX_PARTS: usize = 3;
 
 type Fn1 = extern "C" fn(f64) -> f64;
 type Fn2 = extern "C" fn(f64, f64) -> f64;
@@ -137,12 +144,26 @@ calls! {
     }
 }
 
-/// The code and what keeps it alive.
+/// sin and cos of one argument from one call, as the compiled models'
+/// `sin_cos` (one `sincos` in libm): the same bits as `sin` and `cos` apart.
+#[repr(C)]
+struct SinCos {
+    sin: f64,
+    cos: f64,
+}
+
+extern "C" fn sac_jit_sincos(a: f64) -> SinCos {
+    let (sin, cos) = a.sin_cos();
+    SinCos { sin, cos }
+}
+
+/// Import slot of `sac_jit_sincos`, after the unary and binary ones.
+const SINCOS_SLOT: usize = UN_CALLS.len() + BIN_CALLS.len();
+
+/// The code of one module and what keeps it alive.
 struct Code {
-    /// Owns the executable memory `entry` points into; taken only in `drop`.
+    /// Owns the executable memory the entries point into; taken only in `drop`.
     module: ManuallyDrop<JITModule>,
-    entry: Entry,
-    bytes: usize,
 }
 
 impl Drop for Code {
@@ -151,22 +172,22 @@ impl Drop for Code {
         // again.
         let module = unsafe { ManuallyDrop::take(&mut self.module) };
         // SAFETY: `free_memory` requires that no function of the module runs
-        // or is called afterwards. `entry` is private to this `Code`, is called
-        // only through `&Code` (held by an `Arc`), and is dropped with it; a
-        // `&mut` to it here means no call is in progress on any thread.
+        // or is called afterwards. Its entries are held only by `JitTape`s,
+        // each holding an `Arc` of this `Code`, and called only through
+        // `&JitTape`; the last `Arc` going means no tape is left to call one.
         unsafe { module.free_memory() };
     }
 }
 
-// SAFETY: after `compile` returns, the module is never accessed again except
-// to be freed in `drop` (which has exclusive access), so sharing `&Code`
-// between threads shares only the plain function pointer and the byte count;
-// the function is re-entrant (it touches only its arguments, its own stack and
-// read-only constants). Moving the module to another thread to free it there
-// is fine: it holds memory maps, raw pointers into them, and `Send` closures,
-// none tied to the thread that created them.
+// SAFETY: after `compile_batch` returns, the module is never accessed again
+// except to be freed in `drop` (which has exclusive access), so sharing
+// `&Code` between threads shares nothing that is used; the functions are
+// re-entrant (they touch only their arguments, their own stack and read-only
+// constants). Moving the module to another thread to free it there is fine:
+// it holds memory maps, raw pointers into them, and `Send` closures, none tied
+// to the thread that created them.
 unsafe impl Send for Code {}
-// SAFETY: see `Send` above: no method reachable through `&Code` touches the
+// SAFETY: see `Send` above: nothing reachable through `&Code` touches the
 // module (its `RefCell` is never borrowed after construction).
 unsafe impl Sync for Code {}
 
@@ -174,17 +195,23 @@ unsafe impl Sync for Code {}
 /// [`Tape`](crate::tape::Tape).
 #[derive(Clone)]
 pub struct JitTape {
-    code: Arc<Code>,
-    inputs: usize,
+    /// Keeps `entry`'s module alive (shared by the functions of one batch):
+    /// held, never read.
+    _code: Arc<Code>,
+    entry: Entry,
+    bytes: usize,
+    layout: Layout,
+    parts: [usize; MAX_PARTS],
     outputs: usize,
 }
 
 impl fmt::Debug for JitTape {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("JitTape")
-            .field("inputs", &self.inputs)
+            .field("layout", &self.layout)
             .field("outputs", &self.outputs)
-            .field("code_bytes", &self.code.bytes)
+            .field("parts", &self.parts)
+            .field("code_bytes", &self.bytes)
             .finish()
     }
 }
@@ -213,7 +240,12 @@ fn host_isa() -> Result<OwnedTargetIsa, JitError> {
         let mut flags = settings::builder();
         let verify = if cfg!(debug_assertions) { "true" } else { "false" };
         for (k, v) in [
+            // Measured on the built-ins (`file_vs_compiled`): "none" binds
+            // SLIP ~10% faster but steps up to 15% slower; the single-pass
+            // register allocator binds in half the time but steps up to 25%
+            // slower. Binds are tiered (the tape runs meanwhile), so speed.
             ("opt_level", "speed"),
+            ("regalloc_algorithm", "backtracking"),
             // cranelift-jit's requirements.
             ("is_pic", "false"),
             ("use_colocated_libcalls", "false"),
@@ -343,6 +375,31 @@ impl Emitter<'_, '_> {
             .ok_or_else(|| JitError::Codegen("a call without a result".into()))
     }
 
+    /// sin and cos of `a` from one call of `sac_jit_sincos`.
+    fn sincos(&mut self, a: Value) -> Result<(Value, Value), JitError> {
+        let f = match self.imports.get(SINCOS_SLOT).copied().flatten() {
+            Some(f) => f,
+            None => {
+                let mut sig = self.module.make_signature();
+                sig.params.push(AbiParam::new(F64));
+                // A `#[repr(C)]` pair of f64 comes back in xmm0 and xmm1,
+                // where the host's convention puts two F64 results.
+                sig.returns.extend([AbiParam::new(F64), AbiParam::new(F64)]);
+                let id = self.module.declare_function("sac_jit_sincos", Linkage::Import, &sig)?;
+                let f = self.module.declare_func_in_func(id, self.b.func);
+                if let Some(s) = self.imports.get_mut(SINCOS_SLOT) {
+                    *s = Some(f);
+                }
+                f
+            }
+        };
+        let inst = self.b.ins().call(f, &[a]);
+        match *self.b.inst_results(inst) {
+            [s, c] => Ok((s, c)),
+            _ => Err(JitError::Codegen("sincos without two results".into())),
+        }
+    }
+
     /// 1 where `cc` holds, else 0.
     fn flag(&mut self, cc: FloatCC, a: Value, b: Value) -> Value {
         let c = self.b.ins().fcmp(cc, a, b);
@@ -451,128 +508,251 @@ struct Pending {
     select: Id,
 }
 
-/// One region being emitted.
+/// One region being emitted, with the nodes computed in it (whose values
+/// do not dominate the code after it: forgotten when it ends, so a node
+/// computed in several regions is computed again in the next).
 struct Frame {
     region: usize,
     at: usize,
     pending: Option<Pending>,
+    computed: Vec<Id>,
 }
 
 /// Deepest nesting of lazy selects; deeper ones evaluate both branches.
 const MAX_LAZY_DEPTH: usize = 16;
 
+/// Most regions one node is computed in (beyond, it is computed once, in
+/// their common ancestor).
+const MAX_PLACES: usize = 4;
+
 /// Which nodes run unconditionally and which only under one branch of a
 /// select: region 0 is unconditional, each lazy select has two child
-/// regions, and a node lives in the deepest region that contains every use
-/// of it (the lowest common ancestor of its uses' regions). So an `if(c, a,
-/// b)` computes only the nodes that the chosen side alone needs, as the
+/// regions, and a node is computed in the regions of its uses, or once in
+/// an ancestor of them all when one use is unconditional there. So an
+/// `if(c, a, b)` computes only the nodes that the chosen side needs, as the
 /// compiled models do with their early-outs, and the results are the tape's.
+///
+/// A node used under two different selects (a stair's logistic, under the
+/// select of the terrain's height and under the one of its slope, which
+/// test the same condition) is computed in each branch that uses it: hoisting
+/// it to their common ancestor would run it always, where the compiled
+/// model runs it only when one of the branches is taken. Such copies are
+/// bounded (at most [`MAX_PLACES`] per node, in all no more than the live
+/// nodes); past that, and for a node used on both sides of one select (one
+/// of them always runs), the node is hoisted.
 struct Plan {
-    region: Vec<usize>,
+    /// The regions each live node is computed in (one, or a few none of
+    /// which contains another).
+    places: Vec<Vec<usize>>,
     /// Per lazy select: its then and else regions.
     branches: Vec<Option<(usize, usize)>>,
     /// Live nodes of each region, in node order.
     members: Vec<Vec<Id>>,
 }
 
+/// The region tree: each region's parent and depth (region 0 the root).
+struct Regions {
+    parent: Vec<usize>,
+    depth: Vec<usize>,
+}
+
+impl Regions {
+    fn lca(&self, mut a: usize, mut b: usize) -> usize {
+        while self.depth[a] > self.depth[b] {
+            a = self.parent[a];
+        }
+        while self.depth[b] > self.depth[a] {
+            b = self.parent[b];
+        }
+        while a != b {
+            a = self.parent[a];
+            b = self.parent[b];
+        }
+        a
+    }
+
+    /// Whether `a` is `b` or one of its ancestors.
+    fn contains(&self, a: usize, mut b: usize) -> bool {
+        while self.depth[b] > self.depth[a] {
+            b = self.parent[b];
+        }
+        a == b
+    }
+
+    /// Adds region `at` to a node's needs: dropped when a region already
+    /// there contains it, replacing the ones it contains.
+    fn require(&self, need: &mut Vec<usize>, at: usize) {
+        if need.iter().any(|&q| self.contains(q, at)) {
+            return;
+        }
+        need.retain(|&q| !self.contains(at, q));
+        need.push(at);
+    }
+}
+
 impl Plan {
     fn new(graph: &Graph, live: &[bool], outputs: &[Id]) -> Plan {
         let n = graph.len();
-        let mut parent = vec![0usize];
-        let mut depth = vec![0usize];
-        fn lca(parent: &[usize], depth: &[usize], mut a: usize, mut b: usize) -> usize {
-            while depth[a] > depth[b] {
-                a = parent[a];
-            }
-            while depth[b] > depth[a] {
-                b = parent[b];
-            }
-            while a != b {
-                a = parent[a];
-                b = parent[b];
-            }
-            a
-        }
-        fn require(need: &mut [Option<usize>], parent: &[usize], depth: &[usize], x: Id, at: usize) {
-            if let Some(slot) = need.get_mut(x as usize) {
-                *slot = Some(match *slot {
-                    None => at,
-                    Some(q) => lca(parent, depth, q, at),
-                });
-            }
-        }
-        let mut need: Vec<Option<usize>> = vec![None; n];
+        let mut t = Regions {
+            parent: vec![0],
+            depth: vec![0],
+        };
+        let mut need: Vec<Vec<usize>> = vec![Vec::new(); n];
         for &o in outputs {
             if let Some(slot) = need.get_mut(o as usize) {
-                *slot = Some(0);
+                *slot = vec![0];
             }
         }
-        let mut region = vec![0usize; n];
+        let mut copies_left = live.iter().filter(|&&l| l).count();
+        // Then/else region pairs, to tell a node used on both sides of one
+        // select (hoist it: one side always runs).
+        let mut sibling: Vec<usize> = vec![usize::MAX];
+        let mut places: Vec<Vec<usize>> = vec![Vec::new(); n];
         let mut branches = vec![None; n];
+        let req = |need: &mut Vec<Vec<usize>>, t: &Regions, x: Id, at: &[usize]| {
+            if let Some(slot) = need.get_mut(x as usize) {
+                for &r in at {
+                    t.require(slot, r);
+                }
+            }
+        };
         for i in (0..n).rev() {
             if !live[i] {
                 continue;
             }
-            let r = need[i].unwrap_or(0);
-            region[i] = r;
+            let mut at = std::mem::take(&mut need[i]);
+            if at.is_empty() {
+                at.push(0);
+            }
+            let is_select = matches!(graph.node(i as Id), Node::Select(..));
+            let both_sides = at.len() == 2 && sibling.get(at[0]) == Some(&at[1]);
+            if at.len() > 1 && (is_select || both_sides || at.len() > MAX_PLACES || copies_left < at.len() - 1) {
+                // One place: the common ancestor. (A select keeps one place
+                // so that its branch regions have one parent.)
+                let r = at.iter().copied().reduce(|a, b| t.lca(a, b)).unwrap_or(0);
+                at = vec![r];
+            } else {
+                copies_left -= at.len() - 1;
+            }
             match graph.node(i as Id) {
-                Node::Un(_, a) => require(&mut need, &parent, &depth, a, r),
+                Node::Un(_, a) => req(&mut need, &t, a, &at),
                 Node::Bin(_, a, b) => {
-                    require(&mut need, &parent, &depth, a, r);
-                    require(&mut need, &parent, &depth, b, r);
+                    req(&mut need, &t, a, &at);
+                    req(&mut need, &t, b, &at);
                 }
                 Node::Select(c, a, b) => {
-                    require(&mut need, &parent, &depth, c, r);
-                    if depth[r] < MAX_LAZY_DEPTH {
-                        let (ra, rb) = (parent.len(), parent.len() + 1);
-                        let d = depth[r] + 1;
-                        parent.extend([r, r]);
-                        depth.extend([d, d]);
+                    let r = at[0];
+                    req(&mut need, &t, c, &at);
+                    if t.depth[r] < MAX_LAZY_DEPTH {
+                        let (ra, rb) = (t.parent.len(), t.parent.len() + 1);
+                        let d = t.depth[r] + 1;
+                        t.parent.extend([r, r]);
+                        t.depth.extend([d, d]);
+                        sibling.extend([rb, ra]);
                         branches[i] = Some((ra, rb));
-                        require(&mut need, &parent, &depth, a, ra);
-                        require(&mut need, &parent, &depth, b, rb);
+                        req(&mut need, &t, a, &[ra]);
+                        req(&mut need, &t, b, &[rb]);
                     } else {
-                        require(&mut need, &parent, &depth, a, r);
-                        require(&mut need, &parent, &depth, b, r);
+                        req(&mut need, &t, a, &at);
+                        req(&mut need, &t, b, &at);
                     }
                 }
                 _ => {}
             }
+            places[i] = at;
         }
-        let mut members = vec![Vec::new(); parent.len()];
+        let mut members = vec![Vec::new(); t.parent.len()];
         for i in 0..n {
             if live[i] {
-                members[region[i]].push(i as Id);
+                for &r in &places[i] {
+                    members[r].push(i as Id);
+                }
             }
         }
         Plan {
-            region,
+            places,
             branches,
             members,
         }
     }
+
+    /// Whether node `i` is computed unconditionally (so outputs are stored).
+    fn unconditional(&self, i: Id) -> bool {
+        self.places.get(i as usize).is_some_and(|p| p.as_slice() == [0])
+    }
 }
 
-/// Builds the function into `module`.
-fn emit(module: &mut JITModule, graph: &Graph, live: &[bool], outputs: &[Id]) -> Result<(FuncId, usize), JitError> {
+/// No partner: the node is not half of a sin/cos pair.
+const NO_PARTNER: Id = Id::MAX;
+
+/// For each live sin(a) whose cos(a) is live in the same region (and the
+/// reverse), the other's id: both come from one `sincos` call, emitted at
+/// the first of the two (the region guarantees it dominates the second).
+fn sincos_pairs(graph: &Graph, live: &[bool], plan: &Plan) -> Vec<Id> {
+    let n = graph.len();
+    let mut partner = vec![NO_PARTNER; n];
+    // Per argument: the live sin of it, then the live cos of it.
+    let mut sin_of: std::collections::HashMap<Id, Id> = std::collections::HashMap::new();
+    for i in 0..n {
+        if live[i]
+            && let Node::Un(Un::Sin, a) = graph.node(i as Id)
+        {
+            sin_of.insert(a, i as Id);
+        }
+    }
+    for i in 0..n {
+        if live[i]
+            && let Node::Un(Un::Cos, a) = graph.node(i as Id)
+            && let Some(&s) = sin_of.get(&a)
+            && plan.places[s as usize] == plan.places[i]
+        {
+            partner[s as usize] = i as Id;
+            partner[i] = s;
+        }
+    }
+    partner
+}
+
+/// Builds one function into `module` (its context and builder context reused
+/// across a batch).
+fn emit(
+    module: &mut JITModule,
+    ctx: &mut cranelift_codegen::Context,
+    fctx: &mut FunctionBuilderContext,
+    graph: &Graph,
+    live: &[bool],
+    job: &Job<'_>,
+    layout: Layout,
+) -> Result<(FuncId, usize), JitError> {
+    let outputs = job.outputs;
     let ptr = module.target_config().pointer_type();
-    let mut ctx = module.make_context();
-    ctx.func.signature.params.push(AbiParam::new(ptr));
-    ctx.func.signature.params.push(AbiParam::new(ptr));
+    module.clear_context(ctx);
+    let sig = &mut ctx.func.signature;
+    sig.params
+        .extend([AbiParam::new(ptr), AbiParam::new(ptr), AbiParam::new(F64)]);
+    sig.params.extend([AbiParam::new(ptr); MAX_PARTS]);
     let id = module.declare_anonymous_function(&ctx.func.signature)?;
     // Output slots in node order, so that each is stored right after its
-    // node is computed (nothing stays live to the end just to be stored).
-    let mut stores: Vec<(Id, usize)> = outputs.iter().enumerate().map(|(k, &o)| (o, k)).collect();
+    // node is computed (nothing stays live to the end just to be stored);
+    // each with its part and its offset in that part.
+    let mut stores: Vec<(Id, usize, usize)> = Vec::with_capacity(outputs.len());
+    let mut k = 0;
+    for (p, &len) in job.parts.iter().enumerate() {
+        for off in 0..len {
+            let o = *outputs.get(k).ok_or(JitError::TooLarge)?;
+            stores.push((o, p, off));
+            k += 1;
+        }
+    }
     stores.sort_unstable();
-    let mut fctx = FunctionBuilderContext::new();
     {
-        let mut b = FunctionBuilder::new(&mut ctx.func, &mut fctx);
+        let mut b = FunctionBuilder::new(&mut ctx.func, fctx);
         let block = b.create_block();
         b.append_block_params_for_function_params(block);
         b.switch_to_block(block);
         b.seal_block(block);
-        let (inp, out) = match *b.block_params(block) {
-            [i, o] => (i, o),
+        let (xp, up, t, out) = match *b.block_params(block) {
+            [x, u, t, o0, o1, o2] => (x, u, t, [o0, o1, o2]),
             _ => return Err(JitError::Codegen("unexpected entry parameters".into())),
         };
         // Aligned, in bounds (see `JitTape::run`): neither load nor store traps.
@@ -580,7 +760,7 @@ fn emit(module: &mut JITModule, graph: &Graph, live: &[bool], outputs: &[Id]) ->
         let mut e = Emitter {
             b: &mut b,
             module,
-            imports: vec![None; UN_CALLS.len() + BIN_CALLS.len()],
+            imports: vec![None; SINCOS_SLOT + 1],
             zero: None,
             one: None,
             minus_one: None,
@@ -591,6 +771,7 @@ fn emit(module: &mut JITModule, graph: &Graph, live: &[bool], outputs: &[Id]) ->
         e.one();
         e.minus_one();
         let plan = Plan::new(graph, live, outputs);
+        let partner = sincos_pairs(graph, live, &plan);
         let mut val: Vec<Option<Value>> = vec![None; graph.len()];
         let mut next = stores.iter().peekable();
         // Regions are emitted depth first with an explicit stack of
@@ -599,6 +780,7 @@ fn emit(module: &mut JITModule, graph: &Graph, live: &[bool], outputs: &[Id]) ->
             region: 0,
             at: 0,
             pending: None,
+            computed: Vec::new(),
         }];
         while let Some(top) = stack.last_mut() {
             let members = &plan.members[top.region];
@@ -608,9 +790,13 @@ fn emit(module: &mut JITModule, graph: &Graph, live: &[bool], outputs: &[Id]) ->
                     region: 0,
                     at: 0,
                     pending: None,
+                    computed: Vec::new(),
                 });
                 let Some(p) = done.pending else { continue };
                 let v = val[p.value as usize].ok_or(JitError::Malformed(p.value))?;
+                for &c in &done.computed {
+                    val[c as usize] = None;
+                }
                 e.b.ins().jump(p.merge, &[v.into()]);
                 if let Some((else_block, else_region, else_value)) = p.then_else {
                     e.b.switch_to_block(else_block);
@@ -624,6 +810,7 @@ fn emit(module: &mut JITModule, graph: &Graph, live: &[bool], outputs: &[Id]) ->
                             then_else: None,
                             select: p.select,
                         }),
+                        computed: Vec::new(),
                     });
                 } else {
                     e.b.switch_to_block(p.merge);
@@ -631,9 +818,12 @@ fn emit(module: &mut JITModule, graph: &Graph, live: &[bool], outputs: &[Id]) ->
                     let id = p.select;
                     let v = e.b.block_params(p.merge)[0];
                     val[id as usize] = Some(v);
-                    if plan.region[id as usize] == 0 {
-                        while let Some(&(_, k)) = next.next_if(|&&(o, _)| o == id) {
-                            e.b.ins().store(flags, v, out, offset(k)?);
+                    if let Some(f) = stack.last_mut() {
+                        f.computed.push(id);
+                    }
+                    if plan.unconditional(id) {
+                        while let Some(&(_, p, k)) = next.next_if(|&&(o, ..)| o == id) {
+                            e.b.ins().store(flags, v, out[p], offset(k)?);
                         }
                     }
                 }
@@ -643,8 +833,22 @@ fn emit(module: &mut JITModule, graph: &Graph, live: &[bool], outputs: &[Id]) ->
             top.at += 1;
             let get = |x: Id| val.get(x as usize).copied().flatten().ok_or(JitError::Malformed(id));
             let v = match graph.node(id) {
+                // The second of a sin/cos pair: computed with the first.
+                _ if val[id as usize].is_some() => val[id as usize].ok_or(JitError::Malformed(id))?,
+                Node::Un(op @ (Un::Sin | Un::Cos), a) if partner[id as usize] != NO_PARTNER => {
+                    let (sin, cos) = e.sincos(get(a)?)?;
+                    let other = partner[id as usize];
+                    val[other as usize] = Some(if op == Un::Sin { cos } else { sin });
+                    top.computed.push(other);
+                    if op == Un::Sin { sin } else { cos }
+                }
                 Node::Const(bits) => e.konst(bits),
-                Node::Var(slot) => e.b.ins().load(F64, flags, inp, offset(slot as usize)?),
+                Node::Var(slot) => match slot as usize {
+                    s if s < layout.x => e.b.ins().load(F64, flags, xp, offset(s)?),
+                    s if s < layout.x + layout.u => e.b.ins().load(F64, flags, up, offset(s - layout.x)?),
+                    // `live_nodes` admits only slots below `layout.inputs()`.
+                    _ => t,
+                },
                 Node::Param(_) => return Err(JitError::Param(id)),
                 Node::Un(op, a) => e.un(op, get(a)?)?,
                 Node::Bin(Bin::Pow, a, x) if graph.value(x).and_then(small_int).is_some() => {
@@ -673,6 +877,7 @@ fn emit(module: &mut JITModule, graph: &Graph, live: &[bool], outputs: &[Id]) ->
                                 then_else: Some((else_block, rb, x)),
                                 select: id,
                             }),
+                            computed: Vec::new(),
                         });
                         continue;
                     }
@@ -685,9 +890,12 @@ fn emit(module: &mut JITModule, graph: &Graph, live: &[bool], outputs: &[Id]) ->
                 },
             };
             val[id as usize] = Some(v);
-            if plan.region[id as usize] == 0 {
-                while let Some(&(_, k)) = next.next_if(|&&(o, _)| o == id) {
-                    e.b.ins().store(flags, v, out, offset(k)?);
+            if let Some(f) = stack.last_mut() {
+                f.computed.push(id);
+            }
+            if plan.unconditional(id) {
+                while let Some(&(_, p, k)) = next.next_if(|&&(o, ..)| o == id) {
+                    e.b.ins().store(flags, v, out[p], offset(k)?);
                 }
             }
         }
@@ -698,22 +906,40 @@ fn emit(module: &mut JITModule, graph: &Graph, live: &[bool], outputs: &[Id]) ->
         b.ins().return_(&[]);
         b.finalize(module.target_config());
     }
-    module.define_function(id, &mut ctx)?;
+    module.define_function(id, ctx)?;
     let bytes = ctx.compiled_code().map_or(0, |c| c.code_info().total_size as usize);
-    module.clear_context(&mut ctx);
     Ok((id, bytes))
 }
 
 impl JitTape {
     /// Compiles `outputs` of `graph` (which must hold no parameters: see
-    /// [`Graph::specialize`]) for `inputs` input slots.
+    /// [`Graph::specialize`]) for `inputs` input slots read from one array.
     pub fn compile(graph: &Graph, outputs: &[Id], inputs: usize) -> Result<JitTape, JitError> {
-        let live = live_nodes(graph, outputs, inputs)?;
+        let job = Job {
+            outputs,
+            parts: &[outputs.len()],
+        };
+        let mut v = Self::compile_batch(graph, &[job], Layout::flat(inputs))?;
+        v.pop().ok_or_else(|| JitError::Codegen("no function compiled".into()))
+    }
+
+    /// Compiles every job of `graph` into one module: one code generator
+    /// set-up and one finalization (one set of pages) for a model's dozens
+    /// of functions, which is most of the cost of compiling small ones.
+    pub fn compile_batch(graph: &Graph, jobs: &[Job<'_>], layout: Layout) -> Result<Vec<JitTape>, JitError> {
+        let inputs = layout.inputs();
         // Every slot must be addressable with a 32-bit offset.
         offset(inputs)?;
-        offset(outputs.len())?;
+        let mut lives = Vec::with_capacity(jobs.len());
+        for job in jobs {
+            if job.parts.len() > MAX_PARTS || job.parts.iter().sum::<usize>() != job.outputs.len() {
+                return Err(JitError::TooLarge);
+            }
+            offset(job.outputs.len())?;
+            lives.push(live_nodes(graph, job.outputs, inputs)?);
+        }
         let isa = host_isa()?;
-        let build = || -> Result<JitTape, JitError> {
+        let build = || -> Result<Vec<JitTape>, JitError> {
             let mut jb = JITBuilder::with_isa(isa, default_libcall_names());
             for &(_, name, f) in UN_CALLS {
                 jb.symbol(name, f as *const u8);
@@ -721,10 +947,16 @@ impl JitTape {
             for &(_, name, f) in BIN_CALLS {
                 jb.symbol(name, f as *const u8);
             }
+            jb.symbol("sac_jit_sincos", sac_jit_sincos as *const u8);
             let mut module = JITModule::new(jb);
-            let (id, bytes) = match emit(&mut module, graph, &live, outputs)
-                .and_then(|r| module.finalize_definitions().map(|()| r).map_err(JitError::from))
-            {
+            let mut ctx = module.make_context();
+            let mut fctx = FunctionBuilderContext::new();
+            let emitted: Result<Vec<(FuncId, usize)>, JitError> = jobs
+                .iter()
+                .zip(&lives)
+                .map(|(job, live)| emit(&mut module, &mut ctx, &mut fctx, graph, live, job, layout))
+                .collect();
+            let ids = match emitted.and_then(|r| module.finalize_definitions().map(|()| r).map_err(JitError::from)) {
                 Ok(r) => r,
                 Err(e) => {
                     // SAFETY: no pointer to the module's code was taken.
@@ -732,21 +964,38 @@ impl JitTape {
                     return Err(e);
                 }
             };
-            let ptr = module.get_finalized_function(id);
-            // SAFETY: `ptr` is the finalized (executable) code of a function
-            // declared with two pointer parameters, no results and the host's
-            // default calling convention, which is `extern "C"`'s. It stays
-            // valid while `module` lives, which `Code` ties to `entry`.
-            let entry = unsafe { std::mem::transmute::<*const u8, Entry>(ptr) };
-            Ok(JitTape {
-                code: Arc::new(Code {
-                    module: ManuallyDrop::new(module),
-                    entry,
-                    bytes,
-                }),
-                inputs,
-                outputs: outputs.len(),
-            })
+            let entries: Vec<(Entry, usize)> = ids
+                .into_iter()
+                .map(|(id, bytes)| {
+                    let ptr = module.get_finalized_function(id);
+                    // SAFETY: `ptr` is the finalized (executable) code of a
+                    // function declared with the parameters of `Entry` (two
+                    // pointers, an f64, MAX_PARTS pointers), no results and
+                    // the host's default calling convention, which is
+                    // `extern "C"`'s. It stays valid while `module` lives,
+                    // which each tape's `Arc<Code>` ensures.
+                    (unsafe { std::mem::transmute::<*const u8, Entry>(ptr) }, bytes)
+                })
+                .collect();
+            let code = Arc::new(Code {
+                module: ManuallyDrop::new(module),
+            });
+            Ok(jobs
+                .iter()
+                .zip(entries)
+                .map(|(job, (entry, bytes))| {
+                    let mut parts = [0; MAX_PARTS];
+                    parts[..job.parts.len()].copy_from_slice(job.parts);
+                    JitTape {
+                        _code: code.clone(),
+                        entry,
+                        bytes,
+                        layout,
+                        parts,
+                        outputs: job.outputs.len(),
+                    }
+                })
+                .collect())
         };
         // Cranelift reports errors as values, but a panic in it must not take
         // the controller down: the caller falls back to the interpreter. (A
@@ -759,10 +1008,15 @@ impl JitTape {
         self.outputs
     }
 
+    /// The compiled input layout.
+    pub fn layout(&self) -> Layout {
+        self.layout
+    }
+
     /// Size of the generated machine code in bytes (for diagnostics; the
     /// counterpart of [`Tape::len`](crate::tape::Tape::len)).
     pub fn code_bytes(&self) -> usize {
-        self.code.bytes
+        self.bytes
     }
 
     /// Makes sure this thread's scratch buffer fits the outputs (so that the
@@ -797,7 +1051,7 @@ impl JitTape {
     }
 
     /// Like [`JitTape::eval`], the outputs written across `parts` in order
-    /// (g then h then D_x f, say), so they land in their matrices directly.
+    /// (g then h then D_x f, say).
     #[inline]
     pub fn eval_parts(&self, inputs: &[f64], parts: &mut [&mut [f64]]) {
         if let [only] = parts {
@@ -810,6 +1064,51 @@ impl JitTape {
                 v = &v[k..];
             }
         });
+    }
+
+    /// Evaluates with the state, control and time apart, each output part
+    /// written straight into its slice of `parts`: the model's path, with
+    /// no input array gathered and no output copied when `x`, `u` and the
+    /// parts have the compiled sizes (else through [`JitTape::eval_parts`]).
+    #[inline(always)]
+    pub fn eval_xut(&self, x: &[f64], u: &[f64], t: f64, parts: &mut [&mut [f64]]) {
+        let l = self.layout;
+        let fits = x.len() >= l.x
+            && u.len() >= l.u
+            && parts.len() <= MAX_PARTS
+            && parts.iter().zip(&self.parts).all(|(p, &n)| p.len() >= n)
+            && self.parts[parts.len()..].iter().all(|&n| n == 0);
+        if !fits {
+            return self.gather_xut(x, u, t, parts);
+        }
+        let mut out = [std::ptr::null_mut(); MAX_PARTS];
+        for (o, p) in out.iter_mut().zip(parts.iter_mut()) {
+            *o = p.as_mut_ptr();
+        }
+        // SAFETY: the code reads `x[..l.x]` and `u[..l.u]` (in bounds, just
+        // checked) and writes `out[p][..self.parts[p]]` for each part with a
+        // non-zero size, each a distinct `&mut` slice long enough (just
+        // checked); parts of size 0 (null here) are never written.
+        unsafe { (self.entry)(x.as_ptr(), u.as_ptr(), t, out[0], out[1], out[2]) }
+    }
+
+    /// [`JitTape::eval_xut`] for sizes other than the compiled ones: gathers
+    /// the inputs (missing ones NaN) and goes through `eval_parts`.
+    #[cold]
+    #[inline(never)]
+    fn gather_xut(&self, x: &[f64], u: &[f64], t: f64, parts: &mut [&mut [f64]]) {
+        let l = self.layout;
+        let mut inputs = vec![f64::NAN; l.inputs()];
+        for (i, v) in x.iter().take(l.x).enumerate() {
+            inputs[i] = *v;
+        }
+        for (i, v) in u.iter().take(l.u).enumerate() {
+            inputs[l.x + i] = *v;
+        }
+        if l.t {
+            inputs[l.x + l.u] = t;
+        }
+        self.eval_parts(&inputs, parts);
     }
 
     /// Runs the code into a scratch buffer and hands `f` the outputs.
@@ -838,7 +1137,8 @@ impl JitTape {
         }
     }
 
-    /// Calls the code, padding short `inputs` with NaN.
+    /// Calls the code on one input array laid out as x, u, t, writing the
+    /// parts one after another from `out`; short `inputs` are padded with NaN.
     ///
     /// # Safety
     ///
@@ -846,25 +1146,31 @@ impl JitTape {
     /// overlap `inputs`.
     #[inline]
     unsafe fn run(&self, inputs: &[f64], out: *mut f64) {
-        let n = self.inputs;
+        let n = self.layout.inputs();
+        let call = |inp: *const f64| {
+            let l = self.layout;
+            let [a, b, _] = self.parts;
+            // SAFETY: `inp` holds `n` inputs (below), so `x` = inp[..l.x], `u` =
+            // inp[l.x..][..l.u] and t = inp[l.x + l.u] (read only when
+            // `l.t`, then in bounds) are in bounds; the parts are consecutive
+            // ranges of `out[..self.outputs]`, valid by the caller's promise.
+            unsafe {
+                let t = if l.t { *inp.add(l.x + l.u) } else { 0.0 };
+                (self.entry)(inp, inp.add(l.x), t, out, out.add(a), out.add(a + b))
+            }
+        };
         if inputs.len() >= n {
-            // SAFETY: the code reads `inputs[slot]` only for slots below
-            // `self.inputs` (checked by `live_nodes`), all in bounds here, and
-            // writes `out[..self.outputs]`, valid by the caller's promise; it
-            // touches nothing else but its own stack and constants.
-            unsafe { (self.code.entry)(inputs.as_ptr(), out) }
+            call(inputs.as_ptr());
         } else if n <= STACK_SLOTS {
             let mut buf = [f64::NAN; STACK_SLOTS];
             buf[..inputs.len()].copy_from_slice(inputs);
-            // SAFETY: as above, with `buf` holding `n` inputs.
-            unsafe { (self.code.entry)(buf.as_ptr(), out) }
+            call(buf.as_ptr());
         } else {
             let mut buf = take_scratch(&IN_SCRATCH);
             buf.clear();
             buf.extend_from_slice(inputs);
             buf.resize(n, f64::NAN);
-            // SAFETY: as above, with `buf` holding `n` inputs.
-            unsafe { (self.code.entry)(buf.as_ptr(), out) }
+            call(buf.as_ptr());
             put_scratch(&IN_SCRATCH, buf);
         }
     }
@@ -1011,6 +1317,56 @@ mod tests {
                 assert!(same(want[k], all[k]), "eval_parts output {k}");
             }
         }
+        // The model's path: the inputs split into x, u and t, the outputs
+        // into parts, two functions in one module (the second the outputs
+        // reversed), written straight into the parts.
+        if inputs == 0 {
+            return;
+        }
+        let xs = rng.below(inputs);
+        let us = inputs - 1 - xs;
+        let layout = Layout { x: xs, u: us, t: true };
+        let cut1 = rng.below(n + 1);
+        let cut2 = cut1 + rng.below(n + 1 - cut1);
+        let parts = [cut1, cut2 - cut1, n - cut2];
+        let reversed: Vec<Id> = outputs.iter().rev().copied().collect();
+        let jobs = [
+            Job { outputs, parts: &parts },
+            Job {
+                outputs: &reversed,
+                parts: &[n],
+            },
+        ];
+        let batch = JitTape::compile_batch(g, &jobs, layout).unwrap();
+        assert_eq!(batch.len(), 2);
+        assert!(Arc::ptr_eq(&batch[0]._code, &batch[1]._code), "one module per batch");
+        for _ in 0..points.min(8) {
+            for v in &mut x {
+                *v = if finite { rng.finite() } else { rng.value() };
+            }
+            tape.eval(&x, &mut want);
+            let (mut p0, mut p1, mut p2) = (vec![-7.0; parts[0]], vec![-7.0; parts[1]], vec![-7.0; parts[2]]);
+            let (xv, uv, t) = (&x[..xs], &x[xs..xs + us], x[inputs - 1]);
+            batch[0].eval_xut(xv, uv, t, &mut [&mut p0, &mut p1, &mut p2]);
+            let all: Vec<f64> = p0.iter().chain(&p1).chain(&p2).copied().collect();
+            let mut rev = vec![-7.0; n];
+            batch[1].eval_xut(xv, uv, t, &mut [&mut rev]);
+            for k in 0..n {
+                assert!(same(want[k], all[k]), "eval_xut output {k}");
+                assert!(same(want[k], rev[n - 1 - k]), "eval_xut (second function) output {k}");
+            }
+            // Too short an x: through the gathering path, the same values.
+            if xs > 0 {
+                let mut again = vec![-7.0; n];
+                batch[1].eval_xut(&xv[..xs - 1], uv, t, &mut [&mut again]);
+                let mut padded = x.clone();
+                padded[xs - 1] = f64::NAN;
+                tape.eval(&padded, &mut want);
+                for k in 0..n {
+                    assert!(same(want[k], again[n - 1 - k]), "short eval_xut output {k}");
+                }
+            }
+        }
     }
 
     /// A random graph of about `size` nodes over `inputs` inputs, with its
@@ -1068,6 +1424,75 @@ mod tests {
         let roots: Vec<Id> = outputs.clone();
         outputs.extend(roots.iter().map(|&r| d[r as usize]));
         (g, outputs)
+    }
+
+    #[test]
+    fn a_node_under_two_selects_is_computed_only_in_their_branches() {
+        // exp(y) under the then-branches of two selects on one condition (a
+        // value and its derivative, say): computed in each branch, not
+        // hoisted to run always; a node on both sides of one select, and
+        // a node also used unconditionally, are computed once.
+        let mut g = Graph::with_limit(1000);
+        let x = g.var(0).unwrap();
+        let y = g.var(1).unwrap();
+        let zero = g.konst(0.0).unwrap();
+        let two = g.konst(2.0).unwrap();
+        let c = g.bin(Bin::Gt, x, zero).unwrap();
+        let e = g.un(Un::Exp, y).unwrap();
+        let e2 = g.bin(Bin::Mul, e, two).unwrap();
+        let s1 = g.select(c, e, zero).unwrap();
+        let s2 = g.select(c, e2, two).unwrap();
+        let l = g.un(Un::Ln, y).unwrap();
+        let s3 = g.select(c, l, l).unwrap();
+        let outputs = [s1, s2, s3];
+        let live = live_nodes(&g, &outputs, 2).unwrap();
+        let plan = Plan::new(&g, &live, &outputs);
+        let (t1, _) = plan.branches[s1 as usize].unwrap();
+        let (t2, _) = plan.branches[s2 as usize].unwrap();
+        let mut places = plan.places[e as usize].clone();
+        places.sort_unstable();
+        let mut want = vec![t1, t2];
+        want.sort_unstable();
+        assert_eq!(places, want, "exp(y) in both then-branches");
+        assert_eq!(
+            plan.places[l as usize],
+            vec![0],
+            "ln(y) on both sides of one select: hoisted"
+        );
+        // An unconditional use wins.
+        let out2 = [s1, s2, e];
+        let live = live_nodes(&g, &out2, 2).unwrap();
+        let plan = Plan::new(&g, &live, &out2);
+        assert_eq!(plan.places[e as usize], vec![0]);
+        // And the values are the tape's, on both sides of the condition.
+        let mut rng = Rng(5);
+        check(&g, &outputs, 2, &mut rng, 500, false);
+    }
+
+    #[test]
+    fn sin_and_cos_of_one_argument_share_a_call_and_keep_their_bits() {
+        // sin and cos of the same node (fused into one sincos call), of
+        // different nodes (two calls), and only under one branch of a select
+        // with its partner outside it (not fused).
+        let mut g = Graph::with_limit(1000);
+        let x = g.var(0).unwrap();
+        let y = g.var(1).unwrap();
+        let s = g.un(Un::Sin, x).unwrap();
+        let c = g.un(Un::Cos, x).unwrap();
+        let cy = g.un(Un::Cos, y).unwrap();
+        let xy = g.bin(Bin::Mul, x, y).unwrap();
+        let sxy = g.un(Un::Sin, xy).unwrap();
+        let cxy = g.un(Un::Cos, xy).unwrap();
+        let lazy = g.select(y, cxy, s).unwrap();
+        let outputs = [c, s, cy, sxy, lazy];
+        let mut rng = Rng(11);
+        check(&g, &outputs, 2, &mut rng, 2000, false);
+        let jit = JitTape::compile(&g, &outputs, 2).unwrap();
+        let mut o = [0.0; 5];
+        for a in [0.0, -0.0, 1e300, -1e-310, f64::INFINITY, f64::NAN, 0.5, 1e22] {
+            jit.eval(&[a, 0.25], &mut o);
+            assert!(same(o[0], a.cos()) && same(o[1], a.sin()), "{a}: {o:?}");
+        }
     }
 
     #[test]

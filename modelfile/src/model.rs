@@ -7,7 +7,7 @@
 //! time, so [`entry`] dispatches to one instantiation per supported pair
 //! (n = 1..=12, m = 1..=4).
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use sac_core::{Location, Matrix, Model, Penalty, Reference, Vector};
 use sac_models::{
@@ -17,12 +17,13 @@ use sac_models::{
 
 use crate::compile::Program;
 use crate::error::ModelError;
-use crate::eval::{Backend, Program as Code};
+use crate::eval::{Backend, Job, Layout, Program as Code};
 use crate::format::PathKind;
 use crate::graph::{Graph, Id, TooLarge};
 
-/// Largest n + m + 1 (the tapes' input count).
-const MAX_INPUTS: usize = 17;
+/// The control of functions that do not take one (g and h, guards, resets):
+/// zeros, as many as any model has, read by no node.
+const NO_U: &[f64] = &[0.0; crate::compile::MAX_CONTROLS];
 
 /// One location's tapes.
 #[derive(Debug)]
@@ -56,10 +57,114 @@ type Cached = (Backend, Vec<u64>, Arc<Bound>);
 /// How many parameter sets a program keeps compiled.
 const BOUND_CACHE: usize = 8;
 
-/// A program specialized to parameter values: its tapes.
+/// A program specialized to parameter values: its programs.
+///
+/// With [`Backend::Tiered`] (the default when the JIT is built) the tapes
+/// are built at once, so a session can step within a millisecond or so of its
+/// create, and native code is compiled on a background thread and swapped
+/// in when ready. Both compute the same bits (the JIT's tests compare them
+/// on every built-in), so the switch changes no action, only the speed.
 #[derive(Debug)]
 pub struct Bound {
-    locations: Vec<LocationTapes>,
+    /// The programs built before `Bound` returned.
+    first: Vec<LocationTapes>,
+    /// Native code that replaced them (tiered only; set once, by the
+    /// thread that compiled it).
+    native: Arc<OnceLock<Vec<LocationTapes>>>,
+}
+
+/// What the programs are built from: the specialized graph, where each
+/// function's outputs are in it, and the guards' targets.
+#[derive(Debug)]
+struct Specialized {
+    graph: Graph,
+    map: Vec<Id>,
+    n: usize,
+    m: usize,
+    /// Per location, per guard: its default target and branch targets.
+    guards: Vec<Vec<(u16, Vec<u16>)>>,
+}
+
+impl Specialized {
+    /// Every program of every location with `backend` (`Jit`: one native
+    /// module for them all; `Tape`: tapes).
+    fn build(&self, backend: Backend) -> Vec<LocationTapes> {
+        let (n, m, map) = (self.n, self.m, &self.map);
+        let layout = Layout::model(n, m);
+        // `map` in the order `with_backend` filled its roots: per location
+        // f, g, h, D_x f (so g, h, D_x f are one contiguous run), then per
+        // guard φ, ∇φ, Ω, the branch conditions, D_x Ω.
+        let mut jobs: Vec<(usize, usize, Vec<usize>)> = Vec::new();
+        let mut at = 0;
+        for guards in &self.guards {
+            let (f, g, jac) = (at, at + n, at + 2 * n + n * m);
+            at = jac + n * n;
+            jobs.push((f, n, vec![n]));
+            jobs.push((g, n + n * m, vec![n, n * m]));
+            jobs.push((jac, n * n, vec![n * n]));
+            jobs.push((g, n + n * m + n * n, vec![n, n * m, n * n]));
+            for (_, branches) in guards {
+                let nb = branches.len();
+                jobs.push((at, 1, vec![1]));
+                jobs.push((at + 1, n, vec![n]));
+                jobs.push((at + 1 + n, n + nb, vec![n, nb]));
+                jobs.push((at + 1 + 2 * n + nb, n * n, vec![n * n]));
+                at += 1 + 2 * n + nb + n * n;
+            }
+        }
+        let job_list: Vec<Job<'_>> = jobs
+            .iter()
+            .map(|(start, len, parts)| Job {
+                outputs: &map[*start..start + len],
+                parts,
+            })
+            .collect();
+        // One program per job, in the jobs' order.
+        let mut p = Code::compile_batch(&self.graph, &job_list, layout, backend).into_iter();
+        let mut next = move || p.next();
+        let mut locations = Vec::new();
+        for guards in &self.guards {
+            let (Some(dynamics), Some(affine), Some(jacobian), Some(affine_jacobian)) =
+                (next(), next(), next(), next())
+            else {
+                break;
+            };
+            let mut tapes = Vec::new();
+            for (to, branches) in guards {
+                let (Some(phi), Some(grad), Some(reset), Some(reset_jac)) = (next(), next(), next(), next()) else {
+                    break;
+                };
+                tapes.push(GuardTapes {
+                    phi,
+                    grad,
+                    reset,
+                    reset_jac,
+                    to: *to,
+                    branches: branches.clone(),
+                });
+            }
+            locations.push(LocationTapes {
+                dynamics,
+                affine,
+                jacobian,
+                affine_jacobian,
+                guards: tapes,
+            });
+        }
+        for l in &locations {
+            reserve(l);
+        }
+        locations
+    }
+}
+
+/// Makes the first evaluations on this thread allocation-free.
+fn reserve(l: &LocationTapes) {
+    l.affine_jacobian.reserve();
+    for g in &l.guards {
+        g.reset.reserve();
+        g.reset_jac.reserve();
+    }
 }
 
 impl Bound {
@@ -88,8 +193,8 @@ impl Bound {
 
     /// [`Bound::new`] with a chosen backend (the bench compares them).
     pub fn with_backend(program: &Program, params: &[f64], backend: Backend) -> Result<Bound, TooLarge> {
-        let compile = |s: &Graph, ids: &[Id], inputs: usize| Code::compile(s, ids, inputs, backend);
         let mut roots: Vec<Id> = Vec::new();
+        let mut guards = Vec::new();
         for l in &program.locations {
             roots.extend(&l.f);
             roots.extend(&l.g);
@@ -99,66 +204,73 @@ impl Bound {
                 roots.push(g.phi);
                 roots.extend(&g.grad);
                 roots.extend(&g.reset);
-                roots.extend(&g.reset_jac);
                 roots.extend(g.branches.iter().map(|b| b.0));
+                roots.extend(&g.reset_jac);
             }
+            guards.push(
+                l.guards
+                    .iter()
+                    .map(|g| (g.to, g.branches.iter().map(|b| b.1).collect()))
+                    .collect(),
+            );
         }
-        let mut s = Graph::with_limit(crate::compile::MAX_NODES);
-        let map = program.graph.specialize(&roots, params, &mut s)?;
-        // Walk `map` in the order `roots` was filled.
-        let mut it = map.into_iter();
-        let mut take = |k: usize| -> Vec<Id> { it.by_ref().take(k).collect() };
-        let inputs = program.n + program.m + 1;
-        let (n, m) = (program.n, program.m);
-        let mut locations = Vec::new();
-        for l in &program.locations {
-            let f = take(n);
-            let g = take(n);
-            let h = take(n * m);
-            let jac = take(n * n);
-            let cat = |parts: &[&[Id]]| parts.concat();
-            let mut guards = Vec::new();
-            for gp in &l.guards {
-                let phi = take(1);
-                let grad = take(n);
-                let reset = take(n);
-                let reset_jac = take(n * n);
-                let conds = take(gp.branches.len());
-                guards.push(GuardTapes {
-                    phi: compile(&s, &phi, inputs),
-                    grad: compile(&s, &grad, inputs),
-                    reset: compile(&s, &cat(&[&reset, &conds]), inputs),
-                    reset_jac: compile(&s, &reset_jac, inputs),
-                    to: gp.to,
-                    branches: gp.branches.iter().map(|b| b.1).collect(),
-                });
-            }
-            locations.push(LocationTapes {
-                dynamics: compile(&s, &f, inputs),
-                affine: compile(&s, &cat(&[&g, &h]), inputs),
-                jacobian: compile(&s, &jac, inputs),
-                affine_jacobian: compile(&s, &cat(&[&g, &h, &jac]), inputs),
-                guards,
+        let mut graph = Graph::with_limit(crate::compile::MAX_NODES);
+        let map = program.graph.specialize(&roots, params, &mut graph)?;
+        let spec = Specialized {
+            graph,
+            map,
+            n: program.n,
+            m: program.m,
+            guards,
+        };
+        let first = spec.build(if backend == Backend::Jit {
+            Backend::Jit
+        } else {
+            Backend::Tape
+        });
+        let native = Arc::new(OnceLock::new());
+        if backend == Backend::Tiered {
+            // Compiled off the caller's thread, so a create returns in the
+            // tapes' time; set when done (the Bound may be gone by then: the
+            // code is then dropped with this thread's handle).
+            let slot = native.clone();
+            let spawned = std::thread::Builder::new().name("sac-jit".into()).spawn(move || {
+                let code = spec.build(Backend::Jit);
+                if code.first().is_some_and(|l| l.dynamics.is_native()) {
+                    let _ = slot.set(code);
+                }
             });
+            // No thread (resource limits): the tapes stay, which is correct.
+            drop(spawned);
         }
-        let bound = Bound { locations };
-        bound.reserve();
-        Ok(bound)
+        Ok(Bound { first, native })
     }
 
-    fn reserve(&self) {
-        for l in &self.locations {
-            l.affine_jacobian.reserve();
-            for g in &l.guards {
-                g.reset.reserve();
-                g.reset_jac.reserve();
-            }
+    /// The programs in use: the native ones once they are ready.
+    #[inline(always)]
+    fn locations(&self) -> &[LocationTapes] {
+        self.native.get().unwrap_or(&self.first)
+    }
+
+    /// Whether native code is in use (tiered: once the background compile
+    /// finished; `Jit`: from the start, where Cranelift compiled it).
+    pub fn is_native(&self) -> bool {
+        self.locations().first().is_some_and(|l| l.dynamics.is_native())
+    }
+
+    /// Waits up to `limit` for a tiered bind's native code (for tests and
+    /// benchmarks that measure it); whether it is in use.
+    pub fn wait_native(&self, limit: std::time::Duration) -> bool {
+        let start = std::time::Instant::now();
+        while !self.is_native() && start.elapsed() < limit {
+            std::thread::sleep(std::time::Duration::from_micros(200));
         }
+        self.is_native()
     }
 
     /// Size of location `q`'s g, h and D_x f program, and its unit (for `sac model check`).
     pub fn flow_size(&self, q: usize) -> (usize, &'static str) {
-        self.locations.get(q).map_or((0, ""), |l| l.affine_jacobian.size())
+        self.locations().get(q).map_or((0, ""), |l| l.affine_jacobian.size())
     }
 }
 
@@ -209,7 +321,7 @@ impl<const N: usize, const M: usize, const H: bool> FileModel<N, M, H> {
         debug_assert!(program.n == N && program.m == M);
         let params = param_values(program, preset)?;
         let bound = Bound::cached(program, &params, backend).map_err(too_large("params"))?;
-        bound.reserve();
+        bound.locations().iter().for_each(reserve);
         Ok(FileModel {
             program: program.clone(),
             params,
@@ -217,22 +329,17 @@ impl<const N: usize, const M: usize, const H: bool> FileModel<N, M, H> {
         })
     }
 
-    #[inline(always)]
-    fn location(&self, q: Location) -> &LocationTapes {
-        // Locations are checked where they enter (q0, resets); clamp rather than panic.
-        let l = &self.bound.locations;
-        &l[(q as usize).min(l.len() - 1)]
+    /// The specialized programs this model runs (to wait for a tiered
+    /// bind's native code, or ask whether it is in use).
+    pub fn bound(&self) -> &Bound {
+        &self.bound
     }
 
     #[inline(always)]
-    fn inputs(t: f64, x: &Vector<N>, u: Option<&Vector<M>>) -> [f64; MAX_INPUTS] {
-        let mut i = [0.0; MAX_INPUTS];
-        i[..N].copy_from_slice(x.as_slice());
-        if let Some(u) = u {
-            i[N..N + M].copy_from_slice(u.as_slice());
-        }
-        i[N + M] = t;
-        i
+    fn location(&self, q: Location) -> &LocationTapes {
+        // Locations are checked where they enter (q0, resets); clamp rather than panic.
+        let l = self.bound.locations();
+        &l[(q as usize).min(l.len() - 1)]
     }
 }
 
@@ -242,26 +349,26 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
     // smooth models; hybrid files get H = true.
     const HYBRID: bool = H;
 
-    #[inline]
+    #[inline(always)]
     fn affine(&self, t: f64, q: Location, x: &Vector<N>) -> (Vector<N>, Matrix<N, M>) {
         let mut g = Vector::<N>::zeros();
         let mut h = Matrix::<N, M>::zeros();
         self.location(q)
             .affine
-            .eval_parts(&Self::inputs(t, x, None), &mut [g.as_mut_slice(), h.as_mut_slice()]);
+            .eval_xut(x.as_slice(), NO_U, t, &mut [g.as_mut_slice(), h.as_mut_slice()]);
         (g, h)
     }
 
-    #[inline]
+    #[inline(always)]
     fn jacobian(&self, t: f64, q: Location, x: &Vector<N>, u: &Vector<M>) -> Matrix<N, N> {
         let mut a = Matrix::<N, N>::zeros();
         self.location(q)
             .jacobian
-            .eval(&Self::inputs(t, x, Some(u)), a.as_mut_slice());
+            .eval_xut(x.as_slice(), u.as_slice(), t, &mut [a.as_mut_slice()]);
         a
     }
 
-    #[inline]
+    #[inline(always)]
     fn affine_jacobian(
         &self,
         t: f64,
@@ -272,19 +379,21 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
         let mut g = Vector::<N>::zeros();
         let mut h = Matrix::<N, M>::zeros();
         let mut a = Matrix::<N, N>::zeros();
-        self.location(q).affine_jacobian.eval_parts(
-            &Self::inputs(t, x, Some(u)),
+        self.location(q).affine_jacobian.eval_xut(
+            x.as_slice(),
+            u.as_slice(),
+            t,
             &mut [g.as_mut_slice(), h.as_mut_slice(), a.as_mut_slice()],
         );
         (g, h, a)
     }
 
-    #[inline]
+    #[inline(always)]
     fn dynamics(&self, t: f64, q: Location, x: &Vector<N>, u: &Vector<M>) -> Vector<N> {
         let mut f = Vector::<N>::zeros();
         self.location(q)
             .dynamics
-            .eval(&Self::inputs(t, x, Some(u)), f.as_mut_slice());
+            .eval_xut(x.as_slice(), u.as_slice(), t, &mut [f.as_mut_slice()]);
         f
     }
 
@@ -301,7 +410,7 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
     }
 
     fn locations(&self) -> usize {
-        self.bound.locations.len()
+        self.bound.locations().len()
     }
 
     #[inline]
@@ -309,20 +418,20 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
         self.location(q).guards.len()
     }
 
-    #[inline]
+    #[inline(always)]
     fn guard(&self, t: f64, q: Location, k: usize, x: &Vector<N>) -> f64 {
         let Some(g) = self.location(q).guards.get(k) else {
             return f64::INFINITY;
         };
         let mut v = [0.0];
-        g.phi.eval(&Self::inputs(t, x, None), &mut v);
+        g.phi.eval_xut(x.as_slice(), NO_U, t, &mut [&mut v]);
         v[0]
     }
 
     fn guard_gradient(&self, t: f64, q: Location, k: usize, x: &Vector<N>) -> Vector<N> {
         let mut d = Vector::<N>::zeros();
         if let Some(g) = self.location(q).guards.get(k) {
-            g.grad.eval(&Self::inputs(t, x, None), d.as_mut_slice());
+            g.grad.eval_xut(x.as_slice(), NO_U, t, &mut [d.as_mut_slice()]);
         }
         d
     }
@@ -336,7 +445,7 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
         let mut conds = [0.0; crate::compile::MAX_BRANCHES];
         let nb = g.branches.len().min(crate::compile::MAX_BRANCHES);
         g.reset
-            .eval_parts(&Self::inputs(t, x, None), &mut [next.as_mut_slice(), &mut conds[..nb]]);
+            .eval_xut(x.as_slice(), NO_U, t, &mut [next.as_mut_slice(), &mut conds[..nb]]);
         let to = (0..nb).find(|&b| conds[b] > 0.0).map_or(g.to, |b| g.branches[b]);
         (to, next)
     }
@@ -344,7 +453,7 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
     fn reset_jacobian(&self, t: f64, q: Location, k: usize, x: &Vector<N>) -> Matrix<N, N> {
         let mut d = Matrix::<N, N>::identity();
         if let Some(g) = self.location(q).guards.get(k) {
-            g.reset_jac.eval(&Self::inputs(t, x, None), d.as_mut_slice());
+            g.reset_jac.eval_xut(x.as_slice(), NO_U, t, &mut [d.as_mut_slice()]);
         }
         d
     }
@@ -352,7 +461,7 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
 
 impl<const N: usize, const M: usize, const H: bool> FileModel<N, M, H> {
     /// A tape of `roots` with the model's parameters and `extra` after them.
-    fn extra_tape(&self, key: &str, roots: &[Id], extra: &[f64]) -> Result<Code, PresetError> {
+    fn extra_tape(&self, key: &str, roots: &[Id], extra: &[f64], parts: &[usize]) -> Result<Code, PresetError> {
         let mut values = self.params.clone();
         values.extend_from_slice(extra);
         let mut s = Graph::with_limit(crate::compile::MAX_NODES);
@@ -361,7 +470,10 @@ impl<const N: usize, const M: usize, const H: bool> FileModel<N, M, H> {
             .graph
             .specialize(roots, &values, &mut s)
             .map_err(too_large(key))?;
-        let tape = Code::compile(&s, &ids, N + M + 1, Backend::default_for_build());
+        let job = Job { outputs: &ids, parts };
+        let tape = Code::compile_batch(&s, &[job], Layout::model(N, M), Backend::default_for_build())
+            .pop()
+            .ok_or_else(|| bad(key, "no program compiled".into()))?;
         tape.reserve();
         Ok(tape)
     }
@@ -392,11 +504,11 @@ impl<const N: usize, const M: usize, const H: bool> RegistryModel<N, M> for File
         };
         check_count("cost.penalty_params", &p.params, params)?;
         let roots: Vec<Id> = std::iter::once(p.value).chain(p.grad.iter().copied()).collect();
-        let tape = self.extra_tape("cost.penalty", &roots, params)?;
+        let tape = self.extra_tape("cost.penalty", &roots, params, &[1, N])?;
         Ok(Penalty(Arc::new(move |x: &Vector<N>| {
             let mut v = [0.0];
             let mut g = Vector::<N>::zeros();
-            tape.eval_parts(&Self::inputs(0.0, x, None), &mut [&mut v, g.as_mut_slice()]);
+            tape.eval_xut(x.as_slice(), NO_U, 0.0, &mut [&mut v, g.as_mut_slice()]);
             (v[0], g)
         })))
     }
@@ -411,15 +523,15 @@ impl<const N: usize, const M: usize, const H: bool> RegistryModel<N, M> for File
         };
         check_count("reference.params", &p.params, params)?;
         // A path of time alone has no Jacobian to compute.
-        let roots: Vec<Id> = match p.kind {
-            PathKind::Time => p.x.clone(),
-            PathKind::State | PathKind::Held => p.x.iter().chain(&p.jac).copied().collect(),
+        let (roots, parts): (Vec<Id>, &[usize]) = match p.kind {
+            PathKind::Time => (p.x.clone(), &[N]),
+            PathKind::State | PathKind::Held => (p.x.iter().chain(&p.jac).copied().collect(), &[N, N * N]),
         };
-        let tape = self.extra_tape("reference", &roots, params)?;
+        let tape = self.extra_tape("reference", &roots, params, parts)?;
         let eval = move |t: f64, x: &Vector<N>| {
             let mut xd = Vector::<N>::zeros();
             let mut d = Matrix::<N, N>::zeros();
-            tape.eval_parts(&Self::inputs(t, x, None), &mut [xd.as_mut_slice(), d.as_mut_slice()]);
+            tape.eval_xut(x.as_slice(), NO_U, t, &mut [xd.as_mut_slice(), d.as_mut_slice()]);
             (xd, d)
         };
         Ok(match p.kind {

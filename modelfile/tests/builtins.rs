@@ -362,3 +362,72 @@ fn structural_parameters_agree() {
         }
     }
 }
+
+/// A tiered bind (the default) computes the tape's bits before its native
+/// code lands and the same bits after: the switch changes no action.
+fn tiered_matches_the_tape<const N: usize, const M: usize, const H: bool>(name: &str) {
+    use sac_core::{Matrix, Model, Vector};
+    use sac_modelfile::eval::Backend;
+    use sac_modelfile::model::FileModel;
+    use std::sync::Arc;
+    let program = Arc::new(sac_modelfile::compile(file_of(name)).unwrap());
+    let entry = sac_modelfile::load(file_of(name), Origin::BuiltIn).unwrap();
+    let preset = entry.default_preset();
+    let tape = FileModel::<N, M, H>::bind_with(&program, &preset, Backend::Tape).unwrap();
+    // A program of its own, so the tiered bind is not the tape's cached one.
+    let program2 = Arc::new(sac_modelfile::compile(file_of(name)).unwrap());
+    let tiered = FileModel::<N, M, H>::bind_with(&program2, &preset, Backend::Tiered).unwrap();
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let mut rng = Lcg(0x71e);
+    let mut compare = |stage: &str| {
+        for _ in 0..100 {
+            let x = Vector::<N>::from_column_slice(&rng.vec(N, 2.0));
+            let u = Vector::<M>::from_column_slice(&rng.vec(M, 3.0));
+            let t = rng.next().abs();
+            for q in 0..tape.locations() as u16 {
+                let ctx = format!("{name} {stage} q={q}");
+                let same = |a: &[f64], b: &[f64], what: &str| assert_eq!(bits(a), bits(b), "{what} {ctx}");
+                same(
+                    tape.dynamics(t, q, &x, &u).as_slice(),
+                    tiered.dynamics(t, q, &x, &u).as_slice(),
+                    "f",
+                );
+                let (a, b) = (tape.affine_jacobian(t, q, &x, &u), tiered.affine_jacobian(t, q, &x, &u));
+                same(a.0.as_slice(), b.0.as_slice(), "g");
+                same(a.1.as_slice(), b.1.as_slice(), "h");
+                same(a.2.as_slice(), b.2.as_slice(), "D_x f");
+                let (ja, jb): (Matrix<N, N>, Matrix<N, N>) =
+                    (tape.jacobian(t, q, &x, &u), tiered.jacobian(t, q, &x, &u));
+                same(ja.as_slice(), jb.as_slice(), "jacobian");
+                for k in 0..tape.guard_count(q) {
+                    same(&[tape.guard(t, q, k, &x)], &[tiered.guard(t, q, k, &x)], "guard");
+                    let (ra, rb) = (tape.reset(t, q, k, &x), tiered.reset(t, q, k, &x));
+                    assert_eq!(ra.0, rb.0, "reset target {ctx}");
+                    same(ra.1.as_slice(), rb.1.as_slice(), "reset");
+                    same(
+                        tape.reset_jacobian(t, q, k, &x).as_slice(),
+                        tiered.reset_jacobian(t, q, k, &x).as_slice(),
+                        "reset jacobian",
+                    );
+                }
+            }
+        }
+    };
+    compare("before the switch");
+    if sac_modelfile::eval::JIT_AVAILABLE {
+        assert!(
+            tiered.bound().wait_native(std::time::Duration::from_secs(30)),
+            "{name}: the native code never landed"
+        );
+    }
+    assert!(!tape.bound().is_native(), "{name}: the tape backend stays on the tape");
+    compare("after the switch");
+}
+
+#[test]
+fn a_tiered_bind_gives_the_tapes_bits_before_and_after_its_native_code_lands() {
+    tiered_matches_the_tape::<8, 3, true>("slip");
+    tiered_matches_the_tape::<4, 2, true>("bouncing-ball");
+    tiered_matches_the_tape::<3, 2, false>("diff-drive");
+    tiered_matches_the_tape::<4, 1, false>("pendubot");
+}

@@ -61,7 +61,9 @@ fn file_model_steps_do_not_allocate() {
     }
     let mut backends = vec![Backend::Tape];
     if sac_modelfile::eval::JIT_AVAILABLE {
-        backends.push(Backend::Jit);
+        // Tiered: the native code lands part-way (on another thread, whose
+        // allocations are not counted): the steps across the switch too.
+        backends.extend([Backend::Jit, Backend::Tiered]);
     }
     for backend in backends {
         for (name, text) in &texts {
