@@ -11,7 +11,8 @@ use sac_models::Origin;
 
 use crate::compile::compile;
 use crate::error::ModelError;
-use crate::model::{Bound, entry, param_values};
+use crate::eval::Backend;
+use crate::model::{Bound, entry_with, param_values};
 
 /// The findings on one model file.
 #[derive(Clone, Debug)]
@@ -49,9 +50,16 @@ impl Lcg {
 
 /// Checks a model file: compiles it, then measures.
 pub fn check(text: &str) -> Result<Report, ModelError> {
+    // Native code before the bind returns (not tiered), so that the step
+    // timed below is the native one whatever the model's size.
+    let backend = if crate::eval::JIT_AVAILABLE {
+        Backend::Jit
+    } else {
+        Backend::Tape
+    };
     let tic = Instant::now();
     let program = Arc::new(compile(text)?);
-    let e = entry(program.clone(), Origin::Inline)?;
+    let e = entry_with(program.clone(), Origin::Inline, backend)?;
     let compile_us = tic.elapsed().as_secs_f64() * 1e6;
     let (n, m) = (program.n, program.m);
     let sparsity = program
@@ -70,9 +78,10 @@ pub fn check(text: &str) -> Result<Report, ModelError> {
         .collect();
     let presets = e.presets();
     let default = presets[0].clone();
-    let bound = Bound::new(
+    let bound = Bound::with_backend(
         &program,
         &param_values(&program, &default).map_err(|error| preset_err(&default.name, error))?,
+        backend,
     )
     .map_err(|_| ModelError::TooLarge {
         at: crate::error::At {

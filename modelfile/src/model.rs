@@ -349,7 +349,7 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
     // smooth models; hybrid files get H = true.
     const HYBRID: bool = H;
 
-    #[inline(always)]
+    #[inline]
     fn affine(&self, t: f64, q: Location, x: &Vector<N>) -> (Vector<N>, Matrix<N, M>) {
         let mut g = Vector::<N>::zeros();
         let mut h = Matrix::<N, M>::zeros();
@@ -359,7 +359,7 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
         (g, h)
     }
 
-    #[inline(always)]
+    #[inline]
     fn jacobian(&self, t: f64, q: Location, x: &Vector<N>, u: &Vector<M>) -> Matrix<N, N> {
         let mut a = Matrix::<N, N>::zeros();
         self.location(q)
@@ -368,7 +368,7 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
         a
     }
 
-    #[inline(always)]
+    #[inline]
     fn affine_jacobian(
         &self,
         t: f64,
@@ -388,7 +388,7 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
         (g, h, a)
     }
 
-    #[inline(always)]
+    #[inline]
     fn dynamics(&self, t: f64, q: Location, x: &Vector<N>, u: &Vector<M>) -> Vector<N> {
         let mut f = Vector::<N>::zeros();
         self.location(q)
@@ -418,7 +418,7 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
         self.location(q).guards.len()
     }
 
-    #[inline(always)]
+    #[inline]
     fn guard(&self, t: f64, q: Location, k: usize, x: &Vector<N>) -> f64 {
         let Some(g) = self.location(q).guards.get(k) else {
             return f64::INFINITY;
