@@ -1,7 +1,7 @@
 //! The `sac-plant` binary's command line on its own (no server needed): it
 //! explains itself, refuses what it cannot run with exit code 2 and a clear
 //! message, and gives up on an unreachable router instead of hanging. (Its
-//! runs against a real `sacd` are in `tests/tests/plants.rs`.)
+//! runs against a real `sacd` are in `tests/tests/e2e/plants.rs`.)
 
 use std::process::Command;
 use std::time::{Duration, Instant};
