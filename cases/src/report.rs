@@ -36,6 +36,10 @@ pub struct Row {
     pub step_p99_us: f64,
     /// Each check with its measured value.
     pub checks: Vec<String>,
+    /// [`Trace::actions_digest`] of a single run, as 16 hex digits: another
+    /// implementation of the same loop (the Python package, a networked
+    /// plant) compares its actions with it bit for bit. `None` for sweeps.
+    pub actions_digest: Option<String>,
     /// The paper's own figures.
     pub paper: String,
     /// Where the trajectory CSV went.
@@ -59,6 +63,7 @@ impl Row {
             step_p50_us: trace.step_percentile_us(50.0),
             step_p99_us: trace.step_percentile_us(99.0),
             checks: verdict.checks.clone(),
+            actions_digest: Some(format!("{:016x}", trace.actions_digest())),
             paper: case.paper.to_string(),
             csv: None,
             plot: None,

@@ -24,7 +24,7 @@ async fn main() -> anyhow::Result<()> {
     client.wait_for_server(Duration::from_secs(10)).await?;
 
     let req = SessionRequest::new("cart-pendulum-reduced").preset("paper-1khz");
-    let mut session = client.create(req).await?;
+    let session = client.create(req).await?;
     println!(
         "session {} on {}: states {:?}, controls {:?}",
         session.id(),

@@ -104,7 +104,7 @@ impl From<ErrorReply> for ClientError {
 
 /// Whether an error sample on a session's error key means the session is over
 /// (`unknown_session`: closed, lease expired, owner gone; `shutting_down`).
-pub(crate) fn ends_session(code: ErrorCode) -> bool {
+pub fn ends_session(code: ErrorCode) -> bool {
     matches!(code, ErrorCode::UnknownSession | ErrorCode::ShuttingDown)
 }
 

@@ -54,7 +54,7 @@
 //!         .preset("paper-10hz")
 //!         .set("sac.horizon", 1.5)
 //!         .set("cost.q", vec![200.0, 0.0, 0.0, 50.0]);
-//!     let mut session = client.create(req).await?;
+//!     let session = client.create(req).await?;
 //!     let nu = session.info().nu as usize;
 //!     let mut schedule = ActionSchedule::new(nu);
 //!     let mut u = vec![0.0; nu];
@@ -100,7 +100,7 @@ pub use config::{
     CommonArgs, ConnectConfig, DEFAULT_ENDPOINT, DEFAULT_LEASE_MS, DEFAULT_TIMEOUT, Mode, default_client_id,
     sanitize_id,
 };
-pub use error::{ClientError, Result};
+pub use error::{ClientError, Result, ends_session};
 pub use schedule::{ActionSchedule, Insertion, Window};
 pub use session::{Event, LATENCY_WINDOW, Session};
 

@@ -2,6 +2,7 @@
 //! and its control requests.
 
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use sac_proto::auth::{SessionKey, Signer};
@@ -54,6 +55,11 @@ pub enum Event {
 /// Dropping it undeclares them all; the server ends the session when its
 /// lease expires or the client's token disappears. [`Session::close`] ends it
 /// at once.
+///
+/// Receiving ([`next_event`](Self::next_event), [`next_action`](Self::next_action),
+/// [`step`](Self::step)) takes `&self`: share the session through an `Arc` to
+/// publish from one task while another waits for actions. Run one receiver at
+/// a time; two would split the actions between them.
 pub struct Session {
     client: Client,
     info: SessionInfo,
@@ -71,10 +77,12 @@ pub struct Session {
     state_sig: Signer,
     action_sig: Signer,
     error_sig: Signer,
-    gone: bool,
-    error_samples: u64,
-    forged: u64,
-    latency: LatencyRing,
+    // Atomics and a lock, not plain fields: receiving takes `&self`, so one
+    // task (or a Python thread) can wait for actions while another publishes.
+    gone: AtomicBool,
+    error_samples: AtomicU64,
+    forged: AtomicU64,
+    latency: Mutex<LatencyRing>,
     /// What created it, with every later update appended: what a failover
     /// re-creates.
     request: Mutex<SessionRequest>,
@@ -154,7 +162,7 @@ impl Session {
             state_sig: key.signer(&k.state),
             action_sig: key.signer(&k.action),
             error_sig: key.signer(&k.error),
-            forged: 0,
+            forged: AtomicU64::new(0),
             info,
             publisher,
             state_format,
@@ -164,9 +172,9 @@ impl Session {
             errors,
             alive,
             scratch,
-            gone: false,
-            error_samples: 0,
-            latency: LatencyRing::new(LATENCY_WINDOW),
+            gone: AtomicBool::new(false),
+            error_samples: AtomicU64::new(0),
+            latency: Mutex::new(LatencyRing::new(LATENCY_WINDOW)),
             request: Mutex::new(request),
             failovers: 0,
         })
@@ -206,9 +214,10 @@ impl Session {
                     Ok(info) => {
                         let fresh = Session::open(self.client.clone(), info, self.state_format, req.clone()).await?;
                         let old = std::mem::replace(self, fresh);
-                        self.latency = old.latency.clone();
-                        self.error_samples = old.error_samples;
-                        self.forged = old.forged;
+                        *self.latency.get_mut().unwrap_or_else(|e| e.into_inner()) =
+                            old.latency.lock().unwrap_or_else(|e| e.into_inner()).clone();
+                        *self.error_samples.get_mut() = old.error_samples.load(Ordering::Relaxed);
+                        *self.forged.get_mut() = old.forged.load(Ordering::Relaxed);
                         self.failovers = old.failovers + 1;
                         tracing::info!(from = %gone, to = %self.info.server, session = %self.info.session, "failed over");
                         // The old server is gone: only the local declarations remain.
@@ -254,20 +263,20 @@ impl Session {
     /// Whether the server is known to be gone (its token disappeared, or it
     /// reported `unknown_session` / `shutting_down`).
     pub fn is_server_gone(&self) -> bool {
-        self.gone
+        self.gone.load(Ordering::Acquire)
     }
 
     /// Error samples received on the session's error key so far (including
     /// those [`Session::next_action`] skipped).
     pub fn error_samples(&self) -> u64 {
-        self.error_samples
+        self.error_samples.load(Ordering::Relaxed)
     }
 
     /// Action and error samples dropped because they did not carry the
     /// server's tag under this session's key: someone else published them
     /// (or an older server without this session's key, e.g. one restarted).
     pub fn forged_samples(&self) -> u64 {
-        self.forged
+        self.forged.load(Ordering::Relaxed)
     }
 
     /// Puts one state: `seq` (strictly increasing), plant time `t`, state `x`
@@ -302,7 +311,7 @@ impl Session {
     /// is deleted or it reports `unknown_session` / `shutting_down` (actions
     /// already received are delivered first), and [`ClientError::Closed`] if
     /// the Zenoh session ended.
-    pub async fn next_action(&mut self) -> Result<ActionMsg> {
+    pub async fn next_action(&self) -> Result<ActionMsg> {
         loop {
             match self.next_event().await? {
                 Event::Action(a) => return Ok(a),
@@ -317,20 +326,22 @@ impl Session {
     ///
     /// Once the server is gone, every call returns the actions still queued,
     /// then [`Event::ServerGone`] at once.
-    pub async fn next_event(&mut self) -> Result<Event> {
+    pub async fn next_event(&self) -> Result<Event> {
         enum Raw {
             Action(Sample),
             Error(Sample),
             Alive(Sample),
         }
         loop {
-            if self.gone {
+            if self.gone.load(Ordering::Acquire) {
                 return loop {
                     match self.actions.try_recv() {
                         Ok(Some(s)) if tagged(&self.action_sig, &s) => {
                             break Ok(Event::Action(self.decode_action(&s)?));
                         }
-                        Ok(Some(_)) => self.forged += 1,
+                        Ok(Some(_)) => {
+                            self.forged.fetch_add(1, Ordering::Relaxed);
+                        }
                         _ => break Ok(Event::ServerGone),
                     }
                 };
@@ -347,25 +358,25 @@ impl Session {
                 Raw::Error(s) if !tagged(&self.error_sig, &s) => self.dropped(&s),
                 Raw::Action(s) => return Ok(Event::Action(self.decode_action(&s)?)),
                 Raw::Error(s) => {
-                    self.error_samples += 1;
+                    self.error_samples.fetch_add(1, Ordering::Relaxed);
                     let e: ErrorReply = decode_sample(s.encoding(), &s.payload().to_bytes())?;
                     if ends_session(e.code) {
                         tracing::debug!(session = %self.info.session, error = %e, "session ended by the server");
-                        self.gone = true;
+                        self.gone.store(true, Ordering::Release);
                     }
                     return Ok(Event::Error(e));
                 }
                 Raw::Alive(s) if s.kind() == SampleKind::Delete => {
                     tracing::debug!(server = %self.info.server, "server liveliness token deleted");
-                    self.gone = true;
+                    self.gone.store(true, Ordering::Release);
                 }
                 Raw::Alive(_) => {}
             }
         }
     }
 
-    fn dropped(&mut self, s: &Sample) {
-        self.forged += 1;
+    fn dropped(&self, s: &Sample) {
+        self.forged.fetch_add(1, Ordering::Relaxed);
         tracing::debug!(session = %self.info.session, key = %s.key_expr(), "dropped a sample without the server's tag");
     }
 
@@ -394,7 +405,7 @@ impl Session {
     /// [`ClientError::Timeout`] after `timeout`, [`ClientError::ServerGone`].
     /// The publish-to-action time is recorded for
     /// [`Session::latency_stats`].
-    pub async fn step(&mut self, seq: u64, t: f64, x: &[f64], q: u16, timeout: Duration) -> Result<ActionMsg> {
+    pub async fn step(&self, seq: u64, t: f64, x: &[f64], q: u16, timeout: Duration) -> Result<ActionMsg> {
         let sent = Instant::now();
         self.publish(seq, t, x, q).await?;
         let deadline = tokio::time::Instant::from_std(sent) + timeout;
@@ -404,7 +415,10 @@ impl Session {
                 .map_err(|_| ClientError::timeout(format!("the action answering seq {seq} on {}", self.id())))??;
             match ev {
                 Event::Action(a) if a.seq == seq => {
-                    self.latency.push(sent.elapsed());
+                    self.latency
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .push(sent.elapsed());
                     return Ok(a);
                 }
                 Event::Action(a) => {
@@ -427,7 +441,7 @@ impl Session {
     /// publishing the state to receiving its action), in microseconds, over
     /// the last [`LATENCY_WINDOW`] steps; `count` is the number summarised.
     pub fn latency_stats(&self) -> Percentiles {
-        self.latency.stats()
+        self.latency.lock().unwrap_or_else(|e| e.into_inner()).stats()
     }
 
     /// Changes parameters from the next state on (`update` on the control
@@ -464,7 +478,7 @@ impl Session {
     /// local part is done. The first error is returned, after everything was
     /// attempted.
     pub async fn close(self) -> Result<()> {
-        let mut result = if self.gone {
+        let mut result = if self.gone.load(Ordering::Acquire) {
             Ok(())
         } else {
             self.client
@@ -723,7 +737,7 @@ mod wire_tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn actions_errors_and_server_loss() {
-        let (mut rig, mut s) = bounded(setup(Format::Bincode)).await;
+        let (mut rig, s) = bounded(setup(Format::Bincode)).await;
         assert_eq!((s.id(), s.server()), (SESSION, SERVER));
 
         // States go out in bincode with the SAC encoding.
@@ -805,7 +819,7 @@ mod wire_tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn json_states_and_unknown_session() {
-        let (rig, mut s) = bounded(setup(Format::Json)).await;
+        let (rig, s) = bounded(setup(Format::Json)).await;
         s.publish(7, 0.5, &[1.0, f64::INFINITY], 0).await.unwrap();
         let smp = bounded(rig.states.recv_async()).await.unwrap();
         assert_eq!(smp.encoding().to_string(), sac_proto::JSON_ENCODING);
@@ -824,7 +838,7 @@ mod wire_tests {
         assert_eq!(bounded(s.next_event()).await.unwrap(), Event::ServerGone);
 
         // A malformed action is a decode error, not a hang.
-        let (rig, mut s) = bounded(setup(Format::Bincode)).await;
+        let (rig, s) = bounded(setup(Format::Bincode)).await;
         // Untagged samples (a forger's) are dropped and counted, never decoded.
         rig.net
             .put(

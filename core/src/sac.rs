@@ -167,6 +167,20 @@ pub enum StepStatus {
 }
 
 impl StepStatus {
+    /// The snake_case name: the wire's action status names (`"applied"`,
+    /// `"deferred"`, `"no_improvement"`, `"no_descent"`, `"terminal"`), and
+    /// `"timeout"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            StepStatus::Applied => "applied",
+            StepStatus::Deferred => "deferred",
+            StepStatus::NoImprovement => "no_improvement",
+            StepStatus::NoDescent => "no_descent",
+            StepStatus::Terminal => "terminal",
+            StepStatus::Timeout => "timeout",
+        }
+    }
+
     /// Whether this step put a new action in the schedule (never for
     /// [`StepStatus::Timeout`]).
     pub fn applied(self) -> bool {

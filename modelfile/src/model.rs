@@ -674,6 +674,7 @@ fn typed_entry<const N: usize, const M: usize, const H: bool>(
     ))
 }
 
+#[cfg(not(test))]
 macro_rules! dispatch {
     ($n:expr, $m:expr, $f:ident($($arg:expr),*)) => {
         match ($n, $m) {
@@ -728,6 +729,23 @@ macro_rules! dispatch {
             (n, m) => Err(ModelError::TooLarge {
                 at: crate::error::At { path: "states".into(), pos: None },
                 message: format!("{n} states and {m} controls: supported are 1 to 12 states and 1 to 4 controls"),
+            }),
+        }
+    };
+}
+
+// The crate's own unit tests (expr, graph, tape, jit) never build a model, and
+// the 96 instantiations above are most of this crate's compile time: their test
+// harness gets one. Everything that builds models (tests/, the other crates)
+// links the full library.
+#[cfg(test)]
+macro_rules! dispatch {
+    ($n:expr, $m:expr, $f:ident($($arg:expr),*)) => {
+        match ($n, $m) {
+            (2, 1) => $f::<2, 1>($($arg),*),
+            (n, m) => Err(ModelError::TooLarge {
+                at: crate::error::At { path: "states".into(), pos: None },
+                message: format!("{n} states and {m} controls: this unit-test build has (2, 1) only"),
             }),
         }
     };

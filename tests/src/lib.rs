@@ -403,7 +403,7 @@ pub mod bystander {
         /// Creates a cart-pendulum-reduced session on `server` through
         /// `client` and starts stepping it.
         pub async fn start(client: &Client, server: &str, pace: Duration, patience: Duration) -> Bystander {
-            let mut s = client
+            let s = client
                 .create(
                     SessionRequest::new("cart-pendulum-reduced")
                         .preset("paper-1khz")

@@ -143,7 +143,7 @@ pub async fn run(
     let start = tokio::time::Instant::now() + Duration::from_millis(200);
     let end = start + Duration::from_secs_f64(seconds);
     let mut tasks = vec![];
-    for (i, mut s) in sessions.into_iter().enumerate() {
+    for (i, s) in sessions.into_iter().enumerate() {
         let (c, lat, xs) = (counters.clone(), lat.clone(), xs.clone());
         tasks.push(tokio::spawn(async move {
             // Spread the plants over the period, as independent plants would be.

@@ -77,7 +77,7 @@ async fn latency(client: &Client, ns: &str, n: usize) {
     let req = SessionRequest::new("cart-pendulum-reduced")
         .preset("paper-1khz")
         .set("server.adapt_t_calc", false);
-    let mut session = client.create(req).await.unwrap();
+    let session = client.create(req).await.unwrap();
     let mut rtt = Vec::with_capacity(n);
     let warm = 1000;
     for k in 0..warm + n {

@@ -21,7 +21,7 @@ async fn another_client_can_neither_drive_nor_update_nor_close_a_session() {
     })
     .await
     .unwrap();
-    let mut session = owner
+    let session = owner
         .create(SessionRequest::new("cart-pendulum-reduced").preset("paper-1khz"))
         .await
         .unwrap();

@@ -113,7 +113,7 @@ async fn roles_limit_plants_and_operators_to_their_rights() {
 
     // A plant creates its session as its own tenant and drives it.
     let plant = Client::connect(connect_config(&pki, "plant-1", &ep)).await.unwrap();
-    let mut session = plant
+    let session = plant
         .create(SessionRequest::new("cart-pendulum-reduced").preset("paper-1khz"))
         .await
         .expect("a plant may create");
@@ -185,7 +185,7 @@ async fn roles_limit_plants_and_operators_to_their_rights() {
         .await
         .expect("a modeler registers");
     assert_eq!((info.name.as_str(), info.origin.as_str()), ("pendulum", "registered"));
-    let mut s2 = plant
+    let s2 = plant
         .create(SessionRequest::new("pendulum"))
         .await
         .expect("a plant may create a session on a registered model");
