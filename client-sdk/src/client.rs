@@ -203,7 +203,8 @@ impl Client {
     /// before `sacd` waits for it (in peer mode the Zenoh session keeps trying
     /// to connect in the background).
     ///
-    /// [`ClientError::Timeout`] if none answered within `timeout`.
+    /// [`ClientError::NoServer`] if none answered within `timeout` (not a
+    /// `Timeout`: nothing was lost in transit, nobody is there).
     pub async fn wait_for_server(&self, timeout: Duration) -> Result<ServerStatus> {
         let deadline = Instant::now() + timeout;
         loop {
@@ -214,11 +215,8 @@ impl Client {
             }
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
-                return Err(ClientError::timeout(format!(
-                    "a sacd server in namespace {:?} ({} ms)",
-                    self.namespace(),
-                    timeout.as_millis()
-                )));
+                tracing::debug!(ns = %self.namespace(), ms = timeout.as_millis(), "no server answered");
+                return Err(ClientError::NoServer);
             }
             tokio::time::sleep(left.min(Duration::from_millis(200))).await;
         }

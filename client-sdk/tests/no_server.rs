@@ -103,7 +103,7 @@ async fn queries_without_a_server_end_quickly() {
         let t = Instant::now();
         assert!(matches!(
             c.wait_for_server(Duration::from_millis(300)).await,
-            Err(ClientError::Timeout { .. })
+            Err(ClientError::NoServer)
         ));
         assert!(
             t.elapsed() < Duration::from_secs(3),

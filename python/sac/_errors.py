@@ -89,3 +89,8 @@ __all__ = [
     "ServerGone",
     "ClientError",
 ]
+
+# Shown as sac.ParameterError and so on, where users meet them.
+for _name in __all__:
+    globals()[_name].__module__ = "sac"
+del _name

@@ -134,7 +134,11 @@ class Plant:
         metric_r: Optional[Sequence[float]] = None,
     ) -> None: ...
     def advance(
-        self, t_end: float, controller: Optional[Controller] = None, u: Optional[ArrayLike] = None
+        self,
+        t_end: float,
+        controller: Optional[Controller] = None,
+        u: Optional[ArrayLike] = None,
+        schedule: Optional[ActionSchedule] = None,
     ) -> npt.NDArray[np.float64]: ...
     def set_state(self, t: float, x: ArrayLike, q: int = 0) -> None: ...
     def last_nodes(

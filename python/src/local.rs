@@ -432,6 +432,18 @@ impl ControlSource for Hold<'_> {
     fn switches(&self, _a: f64, _b: f64, _f: &mut dyn FnMut(f64)) {}
 }
 
+/// The SDK's schedule as the control a plant applies (as `sac-plant` does).
+struct Windows<'a>(&'a sac_client::ActionSchedule);
+
+impl ControlSource for Windows<'_> {
+    fn control(&self, t: f64, u: &mut [f64]) {
+        self.0.control(t, u);
+    }
+    fn switches(&self, a: f64, b: f64, f: &mut dyn FnMut(f64)) {
+        self.0.switch_times(a, b, f);
+    }
+}
+
 /// A simulated plant of a model: the same integrator (fixed-step RK4 at the
 /// preset's `plant.dt`, guards located and resets applied for hybrid models)
 /// that `paper-cases` and `sac-plant` use.
@@ -479,27 +491,44 @@ impl Plant {
         })
     }
 
-    /// Integrates to `t_end` under `controller`'s schedule, or under the
-    /// constant control `u` (zeros if neither is given). Returns the state.
+    /// Integrates to `t_end` under `controller`'s schedule, the actions of an
+    /// `ActionSchedule` (a remote controller's, with the protocol's window
+    /// arithmetic), or the constant control `u` (zeros if none is given), with
+    /// every control switch on an integration node. Returns the state.
     ///
     /// Raises `StepError` if the integration diverges.
-    #[pyo3(signature = (t_end, controller=None, u=None))]
+    #[pyo3(signature = (t_end, controller=None, u=None, schedule=None))]
     fn advance<'py>(
         &mut self,
         py: Python<'py>,
         t_end: f64,
         controller: Option<PyRef<'py, Controller>>,
         u: Option<&Bound<'py, PyAny>>,
+        schedule: Option<PyRef<'py, crate::remote::ActionSchedule>>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         if !t_end.is_finite() {
             return Err(errors::step(&sac_core::SacError::NonFiniteTime));
         }
-        match (controller, u) {
-            (Some(_), Some(_)) => {
-                return Err(pyo3::exceptions::PyTypeError::new_err(
-                    "advance: give a controller or a constant u, not both",
-                ));
+        let given = controller.is_some() as u8 + u.is_some() as u8 + schedule.is_some() as u8;
+        if given > 1 {
+            return Err(pyo3::exceptions::PyTypeError::new_err(
+                "advance: give one of controller, u and schedule",
+            ));
+        }
+        if let Some(s) = schedule {
+            let plant = self.plant.get_mut().unwrap_or_else(|e| e.into_inner());
+            if s.inner.nu() != plant.control_dim() {
+                return Err(errors::dimension(format!(
+                    "the schedule has nu={}, the plant nu={}",
+                    s.inner.nu(),
+                    plant.control_dim()
+                )));
             }
+            plant.advance(t_end, &Windows(&s.inner)).map_err(|e| errors::step(&e))?;
+            return Ok(values::array(py, plant.state()));
+        }
+        match (controller, u) {
+            (Some(_), Some(_)) => unreachable!("checked above"),
             (Some(c), None) => {
                 let ctl = c.ctl();
                 let mut plant = self.plant();

@@ -55,7 +55,7 @@ where
                 .min(Duration::from_millis(100)),
             None => Duration::from_millis(100),
         };
-        let r = py.detach(|| rt.block_on(tokio::time::timeout(slice, &mut fut)));
+        let r = py.detach(|| rt.block_on(async { tokio::time::timeout(slice, &mut fut).await }));
         match r {
             Ok(v) => return Ok(v),
             Err(_) => {
@@ -660,7 +660,7 @@ impl ActionIterator {
 /// arrives, `control(t)` at every integration step.
 #[pyclass(module = "sac", name = "ActionSchedule")]
 pub struct ActionSchedule {
-    inner: sac_client::ActionSchedule,
+    pub(crate) inner: sac_client::ActionSchedule,
 }
 
 #[pymethods]

@@ -1,0 +1,193 @@
+"""A client of a real sacd child process over Zenoh on loopback."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import sac
+from conftest import REPO, Daemon, actions_digest, free_port, paper_case, wait_until
+
+
+def test_lockstep_through_sacd_gives_the_rust_runs_actions_bit_for_bit(daemon):
+    row = paper_case("cp-1khz")
+    with daemon.client() as client:
+        # Lockstep sessions must not adapt t_calc to the measured latency.
+        s = client.create("cart-pendulum-reduced", "paper-1khz", {"server.adapt_t_calc": False})
+        assert s.nx == 2 and s.nu == 1 and s.server == daemon.id
+        assert s.parameters["sac.sample_time"] == 0.001
+        plant = sac.Plant("cart-pendulum-reduced", "paper-1khz", metric_q=[1000.0, 10.0], metric_r=[0.3])
+        schedule = sac.ActionSchedule(s.nu)
+        ts, actions = 0.001, []
+        for k in range(10000):
+            t = k * ts
+            a = s.step(t, plant.x, plant.q)
+            assert a.seq == k + 1 and a.t0 == t
+            schedule.insert(a, t)
+            actions.append(a)
+            plant.advance((k + 1) * ts, schedule=schedule)
+            schedule.prune_before(t)
+        assert actions_digest(actions) == row["actions_digest"]
+        assert plant.metric == pytest.approx(row["cost"], rel=1e-12)
+        lat = s.latency()
+        assert lat["count"] > 0 and lat["p50"] > 0
+        st = s.status()
+        assert st["session"] == s.id and st["counters"]["states"] >= 10000
+        s.close()
+        s.close()  # closing twice does nothing
+
+
+def test_models_servers_sessions_update_and_status_read_as_dicts(daemon):
+    with daemon.client() as client:
+        names = [m["name"] for m in client.models()]
+        assert "cart-pendulum" in names
+        (server,) = client.servers()
+        assert server["server"] == daemon.id
+        with client.create("cart-pendulum", "paper-10hz") as s:
+            listing = client.sessions()
+            assert any(x["session"] == s.id for srv in listing for x in srv["sessions"])
+            p = s.update({"sac.horizon": 1.1})
+            assert p["sac.horizon"] == 1.1
+            assert client.session_status(s.id)["session"] == s.id
+
+
+def test_each_refusal_raises_its_own_class(daemon):
+    with daemon.client() as client:
+        with pytest.raises(sac.UnknownModel) as e:
+            client.create("no-such-model")
+        assert e.value.code == "unknown_model"
+        with pytest.raises(sac.UnknownPreset):
+            client.create("cart-pendulum", "no-such-preset")
+        with pytest.raises(sac.ParameterError) as e:
+            client.create("cart-pendulum", overrides={"cost.q": [1.0]})
+        assert e.value.code == "invalid_params" and e.value.field == "cost.q"
+        with pytest.raises(sac.ModelFileError) as e:
+            client.create("broken", model_text='{ name: "broken" ')
+        assert e.value.code == "bad_model"
+        s = client.create("cart-pendulum")
+        with pytest.raises(sac.DimensionError):
+            s.step(0.0, [0.0])
+        with pytest.raises(sac.NonFiniteState):
+            s.step(0.0, [float("nan"), 0.0, 0.0, 0.0])
+        with pytest.raises(sac.Timeout):
+            s.next_action(timeout=0.2)
+        with pytest.raises(sac.ParameterError):
+            s.update({"sac.horizon": -1.0})
+        # After all that the session still answers.
+        assert s.step(0.0, [3.0, 0.0, 0.0, 0.0]).seq is not None
+        s.close()
+        with pytest.raises(sac.ClientError):
+            s.step(0.0, [3.0, 0.0, 0.0, 0.0])
+
+
+def test_no_server_is_a_clear_error():
+    port = free_port()
+    with sac.Client(f"tcp/127.0.0.1:{port}", namespace="py-nobody") as client:
+        t0 = time.monotonic()
+        with pytest.raises(sac.NoServer):
+            client.wait_for_server(timeout=0.5)
+        assert time.monotonic() - t0 < 5.0
+    with pytest.raises(sac.ParameterError):
+        sac.Client(mode="router")
+
+
+def test_a_model_file_sent_inline_swings_up_through_sacd(daemon):
+    text = (REPO / "examples" / "models" / "pendulum.json5").read_text()
+    with daemon.client() as client:
+        s = client.create("pendulum", "swing-up", {"server.adapt_t_calc": False}, model_text=text)
+        local = sac.Controller(sac.load_model(text), "swing-up")
+        plant = sac.Plant(sac.load_model(text), "swing-up")
+        for k in range(50):
+            t = k * 0.02
+            remote = s.step(t, plant.x)
+            mine = local.step(t, plant.x)
+            assert remote.status == mine.status
+            if mine.u is not None:
+                assert remote.u[0] == mine.u[0] and remote.tau == mine.tau
+            plant.advance((k + 1) * 0.02, local)
+        s.close()
+
+
+def test_streaming_with_an_iterator_and_a_callback(daemon):
+    with daemon.client() as client:
+        # A callback, called from the package's thread: one state at a time
+        # (states faster than the sample time would be skipped, newest wins).
+        s = client.create("cart-pendulum", "paper-10hz")
+        got = []
+        listener = s.on_action(got.append)
+        seqs = []
+        for k in range(5):
+            seqs.append(s.publish(0.1 * k, [3.0, 0.0, 0.0, 0.0]))
+            wait_until(lambda: len(got) > k, 10.0, f"the action answering state {k}")
+        listener.stop()
+        assert not listener.running and listener.error is None
+        assert [a.seq for a in got] == seqs
+        s.close()
+        # An iterator, while another thread publishes.
+        s = client.create("cart-pendulum", "paper-10hz")
+        it = s.actions(timeout=5.0)
+
+        def publish():
+            for k in range(3):
+                s.publish(0.1 * k, [3.0, 0.0, 0.0, 0.0])
+                time.sleep(0.15)
+
+        pub = threading.Thread(target=publish)
+        pub.start()
+        seen = [next(it).seq for _ in range(3)]
+        pub.join()
+        assert seen == [1, 2, 3]
+        s.close()
+
+
+def test_a_daemon_killed_under_streaming_clients_raises_within_a_bounded_time():
+    d = Daemon()
+    try:
+        client = d.client()
+        iterated = client.create("cart-pendulum", "paper-10hz")
+        listened = client.create("cart-pendulum", "paper-10hz")
+        errors = []
+        listener = listened.on_action(lambda a: None, on_error=errors.append)
+        it = iterated.actions(timeout=30.0)
+        iterated.publish(0.0, [3.0, 0.0, 0.0, 0.0])
+        assert next(it).seq == 1
+        d.kill()
+        t0 = time.monotonic()
+        with pytest.raises(sac.ServerGone):
+            for k in range(1000):
+                iterated.publish(0.1 * (k + 1), [3.0, 0.0, 0.0, 0.0])
+                next(it)
+        waited = time.monotonic() - t0
+        # The Zenoh lease is 1 s: a few of them at most, never the 30 s timeout.
+        assert waited < 10.0, waited
+        wait_until(lambda: not listener.running, 10.0, "the listener to end")
+        assert len(errors) == 1 and isinstance(errors[0], sac.ServerGone)
+        assert isinstance(listener.error, sac.ServerGone)
+        with pytest.raises(sac.ServerGone):
+            iterated.step(9.0, [3.0, 0.0, 0.0, 0.0], timeout=1.0)
+        client.close()
+    finally:
+        d.kill()
+
+
+def test_an_action_schedule_answers_what_control_applies_when(daemon):
+    with daemon.client() as client:
+        s = client.create("cart-pendulum", "paper-10hz", {"server.adapt_t_calc": False})
+        sched = sac.ActionSchedule(s.nu)
+        a = s.step(0.0, [3.0, 0.0, 0.0, 0.0])
+        assert sched.insert(a, 0.0) == ("applied" if a.u is not None else "empty")
+        if a.u is not None:
+            mid = 0.5 * (a.start + a.end)
+            assert sched.control(mid)[0] == a.u[0]
+            assert sched.window_at(mid) == (a.start, a.end, a.seq)
+            assert sched.control(a.end + 1.0)[0] == 0.0
+        assert sched.insert(a, 1e6) == ("late" if a.u is not None else "empty")
+        with pytest.raises(TypeError):
+            sched.insert(sac.Controller("cart-pendulum").step(0.0, [3.0, 0.0, 0.0, 0.0]), 0.0)
+        with pytest.raises(sac.ParameterError):
+            sac.ActionSchedule(0)
+        s.close()
+        assert isinstance(np.zeros(1), np.ndarray)
