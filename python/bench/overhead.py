@@ -11,7 +11,8 @@ For cp-1khz (the reduced cart-pendulum at 1 kHz, the paper's case III-A2):
 3. as a baseline from outside Python, in the same run: `paper-cases --case
    cp-1khz`'s own per-step compute;
 4. steps the same replay from 1, 2 (and more, up to the cores) threads at
-   once, one controller each, and prints the total rate.
+   once, one controller each, and prints the total rate; the same for the
+   SLIP on stairs, a step about ten times heavier.
 
 Run from the repository root after `pip install ./python` and a release
 build: python3 python/bench/overhead.py [--rounds 5]
@@ -34,12 +35,12 @@ REPO = Path(__file__).resolve().parents[2]
 MODEL, PRESET = "cart-pendulum-reduced", "paper-1khz"
 
 
-def record_states():
-    ctl = sac.Controller(MODEL, PRESET)
-    plant = sac.Plant(MODEL, PRESET)
-    run = sac.simulate(ctl, plant, 10.0)
+def record_states(model=MODEL, preset=PRESET, seconds=10.0):
+    ctl = sac.Controller(model, preset)
+    plant = sac.Plant(model, preset)
+    run = sac.simulate(ctl, plant, seconds)
     ts = ctl.sample_time
-    return [(k * ts, run.x[k].copy()) for k in range(len(run.actions))]
+    return [(k * ts, run.x[k].copy(), 0) for k in range(len(run.actions))]
 
 
 def replay(states):
@@ -47,7 +48,7 @@ def replay(states):
     step = ctl.step
     wall = 0
     rust = 0.0
-    for t, x in states:
+    for t, x, _ in states:
         t0 = time.perf_counter_ns()
         a = step(t, x)
         wall += time.perf_counter_ns() - t0
@@ -56,13 +57,13 @@ def replay(states):
     return wall / n / 1e3, rust / n
 
 
-def threaded(states, k: int) -> float:
+def threaded(model, preset, states, k: int) -> float:
     barrier = threading.Barrier(k + 1)
 
     def work():
-        ctl = sac.Controller(MODEL, PRESET)
+        ctl = sac.Controller(model, preset)
         barrier.wait()
-        for t, x in states:
+        for t, x, _ in states:
             ctl.step(t, x)
 
     threads = [threading.Thread(target=work) for _ in range(k)]
@@ -101,11 +102,16 @@ def main() -> None:
     print(f"{'Python call minus the baseline':<44}{py - baseline:>10.2f}")
     print()
     cores = os.cpu_count() or 1
-    single = median(threaded(states, 1) for _ in range(args.rounds))
-    print(f"{'threads':<10}{'steps/s':>12}{'speed-up':>10}")
-    for k in range(1, max(2, cores) + 1):
-        rate = single if k == 1 else median(threaded(states, k) for _ in range(args.rounds))
-        print(f"{k:<10}{rate:>12.0f}{rate / single:>10.2f}")
+    # A light step (cp-1khz) and a heavy one (the hybrid SLIP on stairs): the
+    # GIL is held between steps, so the lighter the step, the more the
+    # threads queue for it.
+    print(f"{'model':<34}{'threads':>8}{'steps/s':>12}{'speed-up':>10}{'us/step':>10}")
+    for model, preset, seconds, st in [(MODEL, PRESET, 10.0, states), ("slip", "stairs", 3.0, None)]:
+        st = st or record_states(model, preset, seconds)
+        single = median(threaded(model, preset, st, 1) for _ in range(args.rounds))
+        for k in range(1, max(2, cores) + 1):
+            rate = single if k == 1 else median(threaded(model, preset, st, k) for _ in range(args.rounds))
+            print(f"{model + '/' + preset:<34}{k:>8}{rate:>12.0f}{rate / single:>10.2f}{1e6 / single:>10.1f}")
 
 
 if __name__ == "__main__":

@@ -44,7 +44,7 @@ def main() -> None:
     print(f"steps by status: {statuses}")
     print(f"final state: theta {theta[-1]:+.4f} rad, cart {run.x[-1, 2]:+.3f} m; "
           f"cart within [{run.x[:, 2].min():+.2f}, {run.x[:, 2].max():+.2f}] m")
-    print(f"inverted (|theta| < 0.1 rad) from t = {since} s to the end" if since is not None else "not inverted")
+    print(f"inverted (|theta| < 0.1 rad) from t = {since:.2f} s to the end" if since is not None else "not inverted")
 
     if args.no_plot:
         return

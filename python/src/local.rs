@@ -412,12 +412,14 @@ impl Controller {
     }
 
     fn __repr__(&self) -> String {
+        // One guard: the mutex is not reentrant.
+        let ctl = self.ctl();
         format!(
             "Controller({:?}, preset={:?}, nx={}, nu={})",
             self.entry.info.name,
             self.preset.name,
-            self.ctl().state_dim(),
-            self.ctl().control_dim()
+            ctl.state_dim(),
+            ctl.control_dim()
         )
     }
 }

@@ -190,3 +190,10 @@ def test_help_explains_the_arguments():
     assert "schedule" in sac.Plant.advance.__doc__
     assert Path(sac.__file__).with_name("_sac.pyi").exists()
     assert Path(sac.__file__).with_name("py.typed").exists()
+
+
+def test_reprs_show_what_they_hold():
+    ctl = sac.Controller("cart-pendulum")
+    assert repr(ctl) == 'Controller("cart-pendulum", preset="paper-10hz", nx=4, nu=1)'
+    assert repr(sac.Plant("cart-pendulum")).startswith("Plant(t=0")
+    assert "status=" in repr(ctl.step(0.0, ctl.x0))
