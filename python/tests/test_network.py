@@ -191,3 +191,28 @@ def test_an_action_schedule_answers_what_control_applies_when(daemon):
             sac.ActionSchedule(0)
         s.close()
         assert isinstance(np.zeros(1), np.ndarray)
+
+
+def test_a_refusal_without_a_class_of_its_own_is_rejected_with_its_code():
+    d = Daemon(extra=("--max-sessions", "1"))
+    try:
+        with d.client() as client:
+            first = client.create("cart-pendulum")
+            with pytest.raises(sac.Rejected) as e:
+                client.create("cart-pendulum")
+            assert e.value.code == "too_many_sessions"
+            first.close()
+    finally:
+        d.stop()
+
+
+def test_a_zenoh_configuration_file_connects_like_an_endpoint(daemon, tmp_path):
+    cfg = tmp_path / "zenoh.json5"
+    cfg.write_text(
+        "{ mode: 'peer', connect: { endpoints: ['%s'] }, listen: { endpoints: [] },"
+        " scouting: { multicast: { enabled: false } } }" % daemon.endpoint
+    )
+    with sac.Client(config=cfg, namespace=daemon.namespace) as client:
+        assert client.wait_for_server(timeout=15.0)["server"] == daemon.id
+    with pytest.raises(sac.ClientError):
+        sac.Client(config=tmp_path / "missing.json5", namespace=daemon.namespace)
