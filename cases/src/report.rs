@@ -5,7 +5,6 @@ use std::fs;
 use std::io;
 use std::path::{Path, PathBuf};
 
-use sac_core::StepStatus;
 use serde::Serialize;
 
 use crate::case::{Case, Verdict};
@@ -116,18 +115,6 @@ pub fn details(rows: &[Row]) -> String {
     s
 }
 
-/// The wire name of a step status (as in the CSV and on the wire).
-pub fn status_name(s: StepStatus) -> &'static str {
-    match s {
-        StepStatus::Applied => "applied",
-        StepStatus::Deferred => "deferred",
-        StepStatus::NoImprovement => "no_improvement",
-        StepStatus::NoDescent => "no_descent",
-        StepStatus::Terminal => "terminal",
-        StepStatus::Timeout => "timeout",
-    }
-}
-
 /// Writes `<dir>/<id>.csv` (the plant at integration resolution) and
 /// `<dir>/<id>-steps.csv` (every controller step); returns the first path.
 pub fn write_csv(dir: &Path, id: &str, trace: &Trace) -> io::Result<PathBuf> {
@@ -153,7 +140,7 @@ pub fn write_csv(dir: &Path, id: &str, trace: &Trace) -> io::Result<PathBuf> {
     }
     s.push_str(",tau,lambda,j_init,j_pred,dj_dlambda,iterations,compute_us\n");
     for st in &trace.steps {
-        let _ = write!(s, "{},{}", st.t0, status_name(st.status));
+        let _ = write!(s, "{},{}", st.t0, st.status.name());
         match &st.action {
             Some((u, tau, lambda)) => {
                 for v in u {

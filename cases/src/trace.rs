@@ -88,8 +88,13 @@ pub struct Trace {
 }
 
 impl Trace {
-    /// Appends the plant's last advance (skipping the first node, which repeats
-    /// the previous advance's last one).
+    /// Appends the plant's last advance. Its first node is the previous
+    /// advance's last one (same time, same state): it is not repeated, but its
+    /// control is taken from this advance, since a row's control is the one
+    /// integrated from its instant on, and only this advance (under the
+    /// schedule the step just committed) applied it. Reading it from the
+    /// previous advance gave the control before the step, wrong in about a
+    /// quarter of cp-1khz's rows.
     pub fn record_plant(&mut self, plant: &dyn DynPlant) {
         let first = self.plant.is_empty();
         let mut i = 0;
@@ -101,6 +106,9 @@ impl Trace {
                     x: x.to_vec(),
                     u: u.to_vec(),
                 });
+            } else if let Some(last) = self.plant.last_mut() {
+                last.u.clear();
+                last.u.extend_from_slice(u);
             }
             i += 1;
         });

@@ -82,6 +82,41 @@ fn the_same_case_run_twice_gives_bit_identical_actions() {
     }
 }
 
+#[test]
+fn the_exported_csv_rescores_to_the_reported_cost() {
+    // Each row's control must be the one the plant integrated from that row
+    // on: score the CSV the way a user would (trapezoid in the state,
+    // piecewise constant in u) and get the cost the run reported. With each
+    // segment's last row carrying the control from before the next step,
+    // cp-1khz scored 2214.02 instead of 2220.62; now it agrees to 1e-8.
+    let c = case("cp-1khz").unwrap();
+    let setup = c.setup();
+    let trace = run_in_process(&setup).unwrap();
+    let dir = std::env::temp_dir().join(format!("sac-csv-{}", std::process::id()));
+    let path = sac_cases::report::write_csv(&dir, "cp-1khz", &trace).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let (q, r, goal) = (&setup.metric.q, &setup.metric.r, &setup.preset.goal);
+    let state_cost = |row: &[f64]| {
+        let e0 = sac_core::wrap_angle(row[2] - goal[0]);
+        let e1 = row[3] - goal[1];
+        0.5 * (q[0] * e0 * e0 + q[1] * e1 * e1)
+    };
+    let mut j = 0.0;
+    for w in rows.windows(2) {
+        let dt = w[1][0] - w[0][0];
+        let u = w[0][4];
+        j += dt * 0.5 * (state_cost(&w[0]) + state_cost(&w[1])) + dt * 0.5 * r[0] * u * u;
+    }
+    let rel = (j - trace.metric).abs() / trace.metric;
+    assert!(rel < 1e-6, "the CSV scores {j}, the run reported {}", trace.metric);
+}
+
 // ---- Part II: hybrid impulsive systems ----
 
 #[test]

@@ -205,11 +205,35 @@ impl EndReason {
     }
 }
 
-const ERROR_SLOTS: usize = ErrorCode::ALL.len() + 1;
-
 /// Error samples per code per session at most this often (a flood of bad
 /// states must not become a flood of errors).
 const ERROR_INTERVAL: Duration = Duration::from_millis(100);
+
+/// When each error code was last reported: one slot per code of
+/// [`ErrorCode::ALL`], indexed by its number (1 to 20).
+#[derive(Debug)]
+pub struct ErrorThrottle(Mutex<[Option<Instant>; ErrorCode::ALL.len() + 1]>);
+
+impl Default for ErrorThrottle {
+    fn default() -> Self {
+        ErrorThrottle(Mutex::new([None; ErrorCode::ALL.len() + 1]))
+    }
+}
+
+impl ErrorThrottle {
+    /// Whether an error of `code` may be reported at `now`, recording it if so.
+    pub fn may_report(&self, code: ErrorCode, now: Instant) -> bool {
+        let mut last = lock(&self.0);
+        let slot = &mut last[code.code() as usize];
+        match slot {
+            Some(t) if now.saturating_duration_since(*t) < ERROR_INTERVAL => false,
+            _ => {
+                *slot = Some(now);
+                true
+            }
+        }
+    }
+}
 
 /// One session.
 pub struct Session {
@@ -263,7 +287,7 @@ pub struct Session {
     pub count: Count,
     /// Recent steps.
     pub recent: Mutex<Recent>,
-    errors: Mutex<[Option<Instant>; ERROR_SLOTS]>,
+    errors: ErrorThrottle,
     /// Publisher of actions.
     pub action_pub: Publisher<'static>,
     /// Publisher of errors.
@@ -397,7 +421,7 @@ impl Session {
             }),
             count: Count::default(),
             recent: Mutex::new(Recent::default()),
-            errors: Mutex::new([None; ERROR_SLOTS]),
+            errors: ErrorThrottle::default(),
             action_pub,
             error_pub,
             state_sub: Mutex::new(None),
@@ -480,15 +504,7 @@ impl Session {
 
     /// Whether an error of this code may be published now (throttling), recording it.
     pub fn may_report(&self, code: ErrorCode, now: Instant) -> bool {
-        let mut last = lock(&self.errors);
-        let slot = &mut last[(code.code() as usize).min(17)];
-        match slot {
-            Some(t) if now.saturating_duration_since(*t) < ERROR_INTERVAL => false,
-            _ => {
-                *slot = Some(now);
-                true
-            }
-        }
+        self.errors.may_report(code, now)
     }
 
     /// Publishes an error sample on the session's error key (throttled). Safe to
@@ -697,3 +713,26 @@ impl Session {
 
 /// A shared session.
 pub type SessionRef = Arc<Session>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_error_code_is_throttled_on_its_own() {
+        // The slots were once clamped to 18, so `timeout` (17) silenced
+        // `over_budget`, `bad_model` and `model_exists` for 100 ms.
+        let t = ErrorThrottle::default();
+        let now = Instant::now();
+        for code in ErrorCode::ALL {
+            assert!(t.may_report(code, now), "{code:?} was silenced by another code");
+        }
+        for code in ErrorCode::ALL {
+            assert!(!t.may_report(code, now + ERROR_INTERVAL / 2), "{code:?} not throttled");
+            assert!(
+                t.may_report(code, now + ERROR_INTERVAL),
+                "{code:?} throttled past the interval"
+            );
+        }
+    }
+}

@@ -6,6 +6,7 @@
 //! what this project's deployments use: mode, listen/connect endpoints, TLS,
 //! user/password authentication and access control, all from the file.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -78,6 +79,8 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,zenoh=warn")))
         .with_writer(std::io::stderr)
+        // Colour codes only on a terminal: not in journald, files or pipes.
+        .with_ansi(std::io::stderr().is_terminal())
         .init();
     let cfg = match config(&args) {
         Ok(c) => c,

@@ -1,5 +1,6 @@
 //! `sacd`: the SAC control server daemon.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -171,6 +172,8 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,zenoh=warn")))
         .with_writer(std::io::stderr)
+        // Colour codes only on a terminal: not in journald, files or pipes.
+        .with_ansi(std::io::stderr().is_terminal())
         .init();
     let cfg = match config(&args) {
         Ok(c) => c,

@@ -62,7 +62,7 @@ async fn compare(d: &Daemon, raw: &Raw, case_id: &str, seconds: f64) {
         );
         assert_eq!(a.seq, k + 1, "{case_id}: answers the state it was sent");
         assert_eq!(a.t0.to_bits(), t.to_bits());
-        let local_status = sac_cases::report::status_name(out.status);
+        let local_status = out.status.name();
         assert_eq!(a.status.name(), local_status, "{case_id}: status differs at step {k}");
         if out.has_applied {
             assert!(a.status.has_control() || a.status == ActionStatus::Terminal);
