@@ -19,9 +19,9 @@ pub enum ActionStatus {
     /// An improving action (or part of it) is to be applied: `u` and the
     /// window are set.
     Applied = 0,
-    /// An improving action exists but starts after this sample (its window
-    /// begins after the next state is due): `u` and the window are set; an
-    /// action answering a later state normally supersedes it before it starts.
+    /// An improving action exists but its best time lies after this sample,
+    /// so nothing is committed: `u` is empty (the server sends no control it
+    /// has not committed); the action answering a later state acts.
     Deferred = 1,
     /// The line search found no duration that improves the cost enough: `u`
     /// is empty, apply the default (zero) control.
@@ -48,10 +48,7 @@ impl ActionStatus {
 
     /// Whether an action with this status carries a control (`u` non-empty).
     pub fn has_control(self) -> bool {
-        matches!(
-            self,
-            ActionStatus::Applied | ActionStatus::Deferred | ActionStatus::Terminal
-        )
+        matches!(self, ActionStatus::Applied | ActionStatus::Terminal)
     }
 }
 
@@ -411,8 +408,8 @@ pub struct ControlReply {
     /// `true` after a `close` (the session no longer exists), `false` after
     /// an `update`.
     pub closed: bool,
-    /// The full resolved parameter set now in force (after an update), or
-    /// the last one (after a close).
+    /// The full resolved parameter set now in force (after an update);
+    /// empty after a close.
     pub params: Vec<Param>,
 }
 

@@ -629,6 +629,14 @@ impl Listener {
     }
 }
 
+impl Drop for Listener {
+    /// A listener dropped without `stop()` stops too (within 100 ms), so its
+    /// thread does not keep the session's declarations alive.
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+    }
+}
+
 /// Iterates over a session's actions (`Session.actions()`).
 #[pyclass(module = "sac", name = "ActionIterator")]
 pub struct ActionIterator {

@@ -210,4 +210,24 @@ mod tests {
         assert_eq!(e.code, ErrorCode::InvalidParams);
         assert_eq!(e.field.as_deref(), Some("sac.nope"));
     }
+
+    #[test]
+    fn only_a_committed_action_carries_a_control() {
+        // A deferred step commits nothing, so its action has no control, as
+        // docs/protocol.md says (it once said the opposite).
+        let mut msg = empty_action();
+        let mut o = DynOutcome {
+            status: StepStatus::Deferred,
+            ..DynOutcome::default()
+        };
+        o.applied.u = vec![1.0];
+        action_into(&mut msg, 1, 0.0, &o, 0.0, 0);
+        assert_eq!(msg.status, ActionStatus::Deferred);
+        assert!(msg.u.is_empty() && !msg.status.has_control());
+        o.status = StepStatus::Applied;
+        o.has_applied = true;
+        action_into(&mut msg, 2, 0.0, &o, 0.0, 0);
+        assert_eq!(msg.u, vec![1.0]);
+        assert!(msg.status.has_control());
+    }
 }
