@@ -80,6 +80,15 @@ fn to_dict<'py, T: Serialize>(py: Python<'py>, msg: &T) -> PyResult<Bound<'py, P
         .call_method1("loads", (pyo3::types::PyBytes::new(py, &text),))
 }
 
+/// Wire messages as a list of dicts.
+fn to_list<'py, T: Serialize>(py: Python<'py>, msgs: &[T]) -> PyResult<Bound<'py, PyList>> {
+    let out = PyList::empty(py);
+    for m in msgs {
+        out.append(to_dict(py, m)?)?;
+    }
+    Ok(out)
+}
+
 fn params_dict<'py>(py: Python<'py>, params: &[Param]) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     for p in params {
@@ -173,11 +182,7 @@ impl Client {
     /// Every server's status (a list of dicts: server, sessions, models, load ...).
     fn servers<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         let s = wait(py, self.inner.servers(), None, "server statuses")?.map_err(|e| errors::client(&e))?;
-        let out = PyList::empty(py);
-        for v in &s {
-            out.append(to_dict(py, v)?)?;
-        }
-        Ok(out)
+        to_list(py, &s)
     }
 
     /// Waits until a server answers (up to `timeout` seconds) and returns its status.
@@ -193,21 +198,13 @@ impl Client {
     /// controls, params, presets, origin).
     fn models<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         let m = wait(py, self.inner.models(), None, "the models")?.map_err(|e| errors::client(&e))?;
-        let out = PyList::empty(py);
-        for v in &m {
-            out.append(to_dict(py, v)?)?;
-        }
-        Ok(out)
+        to_list(py, &m)
     }
 
     /// Every server's session listing.
     fn sessions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         let m = wait(py, self.inner.sessions(), None, "the session listings")?.map_err(|e| errors::client(&e))?;
-        let out = PyList::empty(py);
-        for v in &m {
-            out.append(to_dict(py, v)?)?;
-        }
-        Ok(out)
+        to_list(py, &m)
     }
 
     /// Any session's status by id (readable by anyone, as with a Zenoh GET).
