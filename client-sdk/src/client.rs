@@ -588,6 +588,9 @@ pub struct SessionRequest {
     /// A model file text to control instead of a registered model (private
     /// to the session); `model` must be its name.
     pub model_text: Option<String>,
+    /// Ask the server to record the session to an MCAP file (`Some(true)`),
+    /// not to (`Some(false)`), or take its default (`None`).
+    pub record: Option<bool>,
 }
 
 impl SessionRequest {
@@ -601,6 +604,7 @@ impl SessionRequest {
             lease_ms: None,
             action_format: Format::Bincode,
             model_text: None,
+            record: None,
         }
     }
 
@@ -643,6 +647,13 @@ impl SessionRequest {
         self
     }
 
+    /// Asks the server to record the session (`true`) or not to (`false`);
+    /// unset, the server's `record.all` decides.
+    pub fn record(mut self, on: bool) -> Self {
+        self.record = Some(on);
+        self
+    }
+
     /// Asks for actions (and sends states) in format `f`.
     pub fn action_format(mut self, f: Format) -> Self {
         self.action_format = f;
@@ -660,6 +671,7 @@ impl SessionRequest {
             lease_ms: self.lease_ms,
             action_format: Some(self.action_format),
             model_text: self.model_text.clone(),
+            record: self.record,
         }
     }
 }
@@ -760,7 +772,7 @@ mod tests {
         let json = sac_proto::to_json_string(&SessionRequest::new("m").to_create_request("c").clone());
         assert_eq!(
             json,
-            r#"{"version":3,"model":"m","preset":null,"overrides":[],"client":"c","lease_ms":null,"action_format":"bincode","model_text":null}"#
+            r#"{"version":3,"model":"m","preset":null,"overrides":[],"client":"c","lease_ms":null,"action_format":"bincode","model_text":null,"record":null}"#
         );
     }
 

@@ -110,3 +110,10 @@ pub use sac_proto::{
     ActionMsg, ActionStatus, ErrorCode, ErrorReply, Format, ModelInfo, Param, Percentiles, ServerStatus, SessionInfo,
     SessionList, SessionStatus, Value,
 };
+
+// Network smoke tests without a server (two Zenoh sessions on loopback). In
+// the library's own test harness, not tests/: one zenoh link less in CI.
+#[cfg(test)]
+mod tests {
+    mod no_server;
+}

@@ -418,7 +418,27 @@ impl Preset {
             ("q0", Value::Num(self.q0 as f64)),
             ("plant.dt", Value::Num(self.plant_dt)),
         ];
-        v.extend(entries.into_iter().map(|(k, x)| (k.to_string(), x)));
+        // Only what is in force: a value of a mode not selected (β with the
+        // time search off, γ with a fixed α_d, the terminal gains with the
+        // terminal controller off …) would switch that mode on when sent
+        // back, so `apply(fields())` is the identity.
+        let relative = matches!(s.alpha, Alpha::Relative(_));
+        let in_force = |k: &str| match k {
+            "sac.alpha" => !relative,
+            "sac.gamma" => relative,
+            "sac.beta" | "sac.refine" => ts,
+            "reference.samples" => matches!(self.reference, ReferenceSpec::Samples(_)),
+            "reference.params" => matches!(self.reference, ReferenceSpec::Path(..)),
+            "cost.penalty_params" => self.penalty.is_some(),
+            "terminal.gain" | "terminal.enter" | "terminal.exit" => te,
+            _ => true,
+        };
+        v.extend(
+            entries
+                .into_iter()
+                .filter(|(k, _)| in_force(k))
+                .map(|(k, x)| (k.to_string(), x)),
+        );
         v
     }
 

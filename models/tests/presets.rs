@@ -57,3 +57,34 @@ fn wrong_penalties_are_refused_with_the_field() {
     let e = build("slip", &[("cost.penalty", Value::Num(1.0))]).unwrap_err();
     assert_eq!(field(e), "cost.penalty");
 }
+
+#[test]
+fn every_preset_round_trips_through_its_flat_view() {
+    // The parameters a create returns, sent back, must change nothing: once
+    // `fields()` reported β with the time search off (sending it back turned
+    // the search on), γ with a fixed α_d, terminal gains with no terminal
+    // controller, and an empty `reference.samples` that replaced the reference.
+    for m in sac_models::models() {
+        for p in m.presets() {
+            let mut back = p.clone();
+            back.apply(&p.fields())
+                .unwrap_or_else(|e| panic!("{}/{}: {e}", m.info.name, p.name));
+            assert_eq!(
+                back, p,
+                "{}/{}: apply(fields()) changed the preset",
+                m.info.name, p.name
+            );
+            // And from the model's default preset, as a client that names
+            // only the model would send them.
+            let mut from_default = m.default_preset();
+            from_default.apply(&p.fields()).unwrap();
+            assert_eq!(from_default.sac, p.sac, "{}/{} from the default", m.info.name, p.name);
+            assert_eq!(from_default.terminal, p.terminal, "{}/{} terminal", m.info.name, p.name);
+            assert_eq!(
+                from_default.reference, p.reference,
+                "{}/{} reference",
+                m.info.name, p.name
+            );
+        }
+    }
+}

@@ -37,7 +37,7 @@ pub struct StateMsg {
 /// [`keys::sessions`](crate::keys::sessions). Always JSON.
 ///
 /// Optional fields (`preset`, `overrides`, `client`, `lease_ms`,
-/// `action_format`) may be absent or `null` (`overrides` absent = `[]`).
+/// `action_format`, `model_text`, `record`) may be absent or `null` (`overrides` absent = `[]`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CreateRequest {
@@ -78,6 +78,13 @@ pub struct CreateRequest {
     /// `invalid_params` when the server does not accept inline models.
     #[serde(default)]
     pub model_text: Option<String>,
+    /// Optional: record this session to an MCAP file on the server
+    /// (`docs/recording.md`): `true` asks for it, `false` declines it, `None`
+    /// takes the server's default (`record.all`). Refused with
+    /// `invalid_params` (field `record`) when the server has recording
+    /// requests turned off (`record.allow_request`).
+    #[serde(default)]
+    pub record: Option<bool>,
 }
 
 impl CreateRequest {
@@ -93,6 +100,7 @@ impl CreateRequest {
             lease_ms: None,
             action_format: None,
             model_text: None,
+            record: None,
         }
     }
 }

@@ -125,7 +125,7 @@ pub use codec::{
 pub use keys::KeyError;
 pub use server_to_client::{
     ActionMsg, ActionStatus, ControlInfo, ControlReply, Counters, ErrorCode, ErrorReply, LastStep, ModelInfo,
-    ModelList, ParamInfo, Percentiles, PresetInfo, ServerStatus, SessionInfo, SessionKeys, SessionList, SessionStatus,
-    SessionSummary, StateInfo,
+    ModelList, ParamInfo, Percentiles, PresetInfo, RecordingStatus, ServerStatus, SessionInfo, SessionKeys,
+    SessionList, SessionStatus, SessionSummary, StateInfo,
 };
 pub use value::{Param, Value};

@@ -585,6 +585,33 @@ pub struct SessionStatus {
     /// Optional: the last step computed (`null` before the first one).
     #[serde(default)]
     pub last: Option<LastStep>,
+    /// Optional: the session's recording on the server, when it is recorded
+    /// (absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording: Option<RecordingStatus>,
+}
+
+/// Where a recorded session's MCAP file is and how its recording goes
+/// (`docs/recording.md`). Recording never delays a step: when the disk is
+/// slower than the session, records are dropped and counted here.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordingStatus {
+    /// The file being written (the newest part), on the server's file system.
+    pub path: String,
+    /// Bytes written so far, all parts together.
+    pub bytes: u64,
+    /// Records written so far.
+    pub records: u64,
+    /// Records dropped: the recorder's queue was full, or recording stopped.
+    pub dropped: u64,
+    /// Files written so far (a file is closed and the next one started at
+    /// `record.max_file_mib`).
+    pub parts: u32,
+    /// Optional: why recording stopped (a write error such as a full disk or
+    /// an unwritable directory, or the size cap); the session steps on.
+    #[serde(default)]
+    pub error: Option<String>,
 }
 
 /// The reply to a get on [`keys::server_status`]. JSON.

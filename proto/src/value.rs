@@ -103,30 +103,36 @@ impl<'de> Deserialize<'de> for Flex {
     }
 }
 
-/// `#[serde(with = "crate::value::flex_f64")]` for one `f64` field.
-pub(crate) mod flex_f64 {
+/// `#[serde(with = "sac_proto::value::flex_f64")]` for one `f64` field: a JSON
+/// number, or `"nan"`, `"inf"`, `"-inf"` (bincode: the plain `f64`).
+pub mod flex_f64 {
     use super::Flex;
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-    pub(crate) fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    /// Writes one float.
+    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
         Flex(*x).serialize(s)
     }
 
-    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    /// Reads one float.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
         Flex::deserialize(d).map(|f| f.0)
     }
 }
 
-/// `#[serde(with = "crate::value::flex_vec")]` for one `Vec<f64>` field.
-pub(crate) mod flex_vec {
+/// `#[serde(with = "sac_proto::value::flex_vec")]` for one `Vec<f64>` field,
+/// each entry as [`flex_f64`].
+pub mod flex_vec {
     use super::{Flex, FlexSeqVisitor};
     use serde::{Deserializer, Serializer};
 
-    pub(crate) fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
+    /// Writes a list of floats.
+    pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
         s.collect_seq(v.iter().map(|x| Flex(*x)))
     }
 
-    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    /// Reads a list of floats.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
         d.deserialize_seq(FlexSeqVisitor)
     }
 }
@@ -345,5 +351,48 @@ impl Param {
             key: key.into(),
             value: value.into(),
         }
+    }
+
+    /// A parameter from a command line's `KEY=VALUE`: `true`/`false` is a
+    /// bool, a number a number, `[a, b, …]` a list of numbers (every entry
+    /// must be one), anything else text.
+    ///
+    /// ```
+    /// use sac_proto::{Param, Value};
+    /// assert_eq!(Param::parse_assignment("cost.r=[0.5, 2]").unwrap().value, Value::List(vec![0.5, 2.0]));
+    /// assert_eq!(Param::parse_assignment("sac.horizon=1.5").unwrap().value, Value::Num(1.5));
+    /// assert!(Param::parse_assignment("cost.r=[0.5, x]").is_err());
+    /// assert!(Param::parse_assignment("cost.r").is_err());
+    /// ```
+    pub fn parse_assignment(s: &str) -> Result<Param, String> {
+        let (k, v) = s
+            .split_once('=')
+            .ok_or_else(|| format!("expected KEY=VALUE, got {s:?}"))?;
+        let (k, v) = (k.trim(), v.trim());
+        if k.is_empty() {
+            return Err(format!("expected KEY=VALUE, got {s:?}: the key is empty"));
+        }
+        let value = match v {
+            "true" | "false" => Value::Bool(v == "true"),
+            _ => match (v.parse::<f64>(), v.strip_prefix('[').and_then(|i| i.strip_suffix(']'))) {
+                (Ok(x), _) => Value::Num(x),
+                (Err(_), Some(inner)) => Value::List(
+                    inner
+                        .split(',')
+                        .map(str::trim)
+                        .filter(|e| !e.is_empty())
+                        .map(|e| {
+                            e.parse::<f64>()
+                                .map_err(|_| format!("{k}: {e:?} in {v} is not a number"))
+                        })
+                        .collect::<Result<_, _>>()?,
+                ),
+                (Err(_), None) => Value::Text(v.to_string()),
+            },
+        };
+        Ok(Param {
+            key: k.to_string(),
+            value,
+        })
     }
 }

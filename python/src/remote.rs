@@ -220,11 +220,13 @@ impl Client {
     /// `overrides` a dict of dotted keys, `server` a server id (default: the
     /// least loaded), `lease_ms` the idle lease, `model_text` a model file's
     /// text sent inline (`model` is then its name), `json` to use JSON
-    /// instead of bincode on the session's keys.
+    /// instead of bincode on the session's keys, `record` to ask the server
+    /// to record the session to an MCAP file (`True`), not to (`False`), or
+    /// leave it to the server (`None`); `status()["recording"]` says where.
     ///
     /// Raises `UnknownModel`, `UnknownPreset`, `ParameterError`,
     /// `ModelFileError`, `NoServer`, `Rejected`.
-    #[pyo3(signature = (model, preset=None, overrides=None, *, server=None, lease_ms=None, model_text=None, json=false))]
+    #[pyo3(signature = (model, preset=None, overrides=None, *, server=None, lease_ms=None, model_text=None, json=false, record=None))]
     fn create(
         &self,
         py: Python<'_>,
@@ -235,6 +237,7 @@ impl Client {
         lease_ms: Option<u32>,
         model_text: Option<String>,
         json: bool,
+        record: Option<bool>,
     ) -> PyResult<Session> {
         let mut req = SessionRequest::new(model).overrides(proto_overrides(overrides)?);
         req.preset = preset;
@@ -242,6 +245,7 @@ impl Client {
         req.lease_ms = lease_ms;
         req.model_text = model_text;
         req.action_format = if json { Format::Json } else { Format::Bincode };
+        req.record = record;
         let s = wait(py, self.inner.create(req), None, "the create reply")?.map_err(|e| errors::client(&e))?;
         Ok(Session::new(self.inner.clone(), s))
     }

@@ -25,6 +25,8 @@ const UNMEASURED_NS: f64 = 1_000.0;
 struct Listed {
     entry: Arc<ModelEntry>,
     node_ns: f64,
+    /// The model file of a file or registered model (for recordings).
+    text: Option<Arc<str>>,
 }
 
 #[derive(Debug)]
@@ -96,9 +98,15 @@ pub fn model_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
 
 /// Loads one model file from disk.
 pub fn load_file(path: &Path) -> Result<ModelEntry> {
+    load_file_text(path).map(|(entry, _)| entry)
+}
+
+/// Loads one model file, keeping its text.
+fn load_file_text(path: &Path) -> Result<(ModelEntry, String)> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read model file {}", path.display()))?;
-    sac_modelfile::load(&text, Origin::File(path.display().to_string()))
-        .map_err(|e| anyhow::anyhow!("model file {}: {e}", path.display()))
+    let entry = sac_modelfile::load(&text, Origin::File(path.display().to_string()))
+        .map_err(|e| anyhow::anyhow!("model file {}: {e}", path.display()))?;
+    Ok((entry, text))
 }
 
 impl Catalogue {
@@ -109,10 +117,11 @@ impl Catalogue {
             entries.push(Listed {
                 node_ns: calibrate(m).unwrap_or(UNMEASURED_NS),
                 entry: Arc::new(m.clone()),
+                text: None,
             });
         }
         for path in model_files(&cfg.files)? {
-            let entry = load_file(&path)?;
+            let (entry, text) = load_file_text(&path)?;
             if let Some(other) = entries.iter().find(|l| l.entry.info.name == entry.info.name) {
                 bail!(
                     "model file {}: the name {:?} is taken ({})",
@@ -125,6 +134,7 @@ impl Catalogue {
             entries.push(Listed {
                 node_ns: calibrate(&entry).unwrap_or(UNMEASURED_NS),
                 entry: Arc::new(entry),
+                text: Some(Arc::from(text)),
             });
         }
         let json = Self::json_of(&entries);
@@ -140,6 +150,7 @@ impl Catalogue {
             .map(|m| Listed {
                 entry: Arc::new(m.clone()),
                 node_ns: UNMEASURED_NS,
+                text: None,
             })
             .collect();
         let json = Self::json_of(&entries);
@@ -166,6 +177,16 @@ impl Catalogue {
             .map(|l| (l.entry.clone(), l.node_ns))
     }
 
+    /// The model file of model `name`, when it was loaded from one or
+    /// registered (built-ins have none: their name is enough).
+    pub fn text(&self, name: &str) -> Option<Arc<str>> {
+        self.read()
+            .entries
+            .iter()
+            .find(|l| l.entry.info.name == name)
+            .and_then(|l| l.text.clone())
+    }
+
     /// Every model's name.
     pub fn names(&self) -> Vec<String> {
         self.read().entries.iter().map(|l| l.entry.info.name.clone()).collect()
@@ -178,7 +199,13 @@ impl Catalogue {
 
     /// Adds a registered model: refused when the name is taken or the
     /// registry holds `max` registered models already.
-    pub fn register(&self, entry: ModelEntry, node_ns: f64, max: usize) -> Result<Arc<ModelEntry>, ErrorReply> {
+    pub fn register(
+        &self,
+        entry: ModelEntry,
+        text: &str,
+        node_ns: f64,
+        max: usize,
+    ) -> Result<Arc<ModelEntry>, ErrorReply> {
         let mut inner = self.inner.write().unwrap_or_else(|e| e.into_inner());
         if let Some(other) = inner.entries.iter().find(|l| l.entry.info.name == entry.info.name) {
             return Err(ErrorReply::new(
@@ -207,6 +234,7 @@ impl Catalogue {
         inner.entries.push(Listed {
             entry: entry.clone(),
             node_ns,
+            text: Some(Arc::from(text)),
         });
         inner.json = Self::json_of(&inner.entries);
         Ok(entry)

@@ -41,6 +41,41 @@ pub struct ServerConfig {
     pub budget: Budget,
     /// Models beyond the built-in ones.
     pub models: ModelsSection,
+    /// Session recordings.
+    pub record: RecordSection,
+}
+
+/// Session recordings (MCAP files).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordSection {
+    /// Record every session unless its request declines.
+    pub all: bool,
+    /// Create requests may ask for recording.
+    pub allow_request: bool,
+    /// Directory of the files.
+    pub dir: std::path::PathBuf,
+    /// Part size, MiB.
+    pub max_file_mib: u64,
+    /// Per-session cap, MiB.
+    pub max_session_mib: u64,
+    /// Whole-daemon cap, MiB.
+    pub max_total_mib: u64,
+    /// Records queued for the disk before new ones are dropped.
+    pub queue: usize,
+}
+
+impl RecordSection {
+    /// The recorder's configuration.
+    pub fn recorder(&self) -> sac_record::RecordConfig {
+        sac_record::RecordConfig {
+            dir: self.dir.clone(),
+            max_file_bytes: self.max_file_mib.saturating_mul(1 << 20),
+            max_session_bytes: self.max_session_mib.saturating_mul(1 << 20),
+            max_total_bytes: self.max_total_mib.saturating_mul(1 << 20),
+            queue: self.queue,
+        }
+    }
 }
 
 /// Model files: loaded at start, registered over the wire, inline.
@@ -228,6 +263,10 @@ impl ServerConfig {
         }
         if self.zenoh.lease_ms < 100 {
             bail!("zenoh.lease_ms must be at least 100");
+        }
+        let r = &self.record;
+        if r.max_file_mib == 0 || r.max_session_mib == 0 || r.max_total_mib == 0 || r.queue == 0 {
+            bail!("record.max_file_mib, max_session_mib, max_total_mib and queue must be at least 1");
         }
         Ok(())
     }

@@ -7,9 +7,10 @@ use std::time::{Duration, Instant};
 
 use sac_proto::codec::{self, Format};
 use sac_proto::{
-    ControlReply, ControlRequest, ErrorCode, ErrorReply, PROTOCOL_VERSION, Param, ServerStatus, SessionInfo,
-    SessionKeys, SessionList, keys,
+    ControlReply, ControlRequest, CreateRequest, ErrorCode, ErrorReply, PROTOCOL_VERSION, Param, ServerStatus,
+    SessionInfo, SessionKeys, SessionList, keys,
 };
+use sac_record::SessionRecord;
 use serde::Serialize;
 use zenoh::bytes::Encoding;
 use zenoh::key_expr::KeyExpr;
@@ -147,6 +148,17 @@ async fn create(
     tenant: Option<&str>,
 ) -> Result<SessionInfo, ErrorReply> {
     let req = request::decode_create(bytes, f)?;
+    let record = match req.record {
+        Some(true) if !shared.cfg.record.allow_request => {
+            return Err(ErrorReply::new(
+                ErrorCode::InvalidParams,
+                "this server does not record sessions on request (record.allow_request)",
+            )
+            .with_field("record"));
+        }
+        Some(r) => r,
+        None => shared.cfg.record.all,
+    };
     if shared.draining.load(Ordering::Acquire) {
         return Err(ErrorReply::new(ErrorCode::ShuttingDown, "the server is shutting down"));
     }
@@ -251,8 +263,37 @@ async fn create(
     let rate_hz = request::state_rate_hz(&shared.cfg, preset.sac.sample_time);
     let (key, owner_token) = session_key();
     let model_name = entry.info.name.clone();
-    let state_names = entry.info.states.iter().map(|s| s.name.clone()).collect();
-    let control_names = entry.info.controls.iter().map(|c| c.name.clone()).collect();
+    let state_names: Vec<String> = entry.info.states.iter().map(|s| s.name.clone()).collect();
+    let control_names: Vec<String> = entry.info.controls.iter().map(|c| c.name.clone()).collect();
+    let recording = record.then(|| {
+        shared.recorder.open(SessionRecord {
+            format: sac_record::FORMAT.into(),
+            session: id.clone(),
+            server: shared.id.clone(),
+            model: model_name.clone(),
+            preset: preset_name.clone(),
+            owner: req.client.clone(),
+            origin: convert::origin_name(&entry.origin).into(),
+            model_text: req
+                .model_text
+                .clone()
+                .or_else(|| shared.catalogue.text(&model_name).map(|t| t.to_string())),
+            // The text is kept once, in model_text.
+            request: CreateRequest {
+                model_text: None,
+                ..req.clone()
+            },
+            params: params.clone(),
+            state_names: state_names.clone(),
+            control_names: control_names.clone(),
+            angles: entry.info.states.iter().map(|s| s.angle).collect(),
+            sample_time: preset.sac.sample_time,
+            t_calc: preset.sac.t_calc,
+            adapt: opts.adapt,
+            part: 0,
+            recorder: concat!("sacd ", env!("CARGO_PKG_VERSION")).into(),
+        })
+    });
     let spec = Spec {
         id: id.clone(),
         entry,
@@ -271,6 +312,7 @@ async fn create(
         step_deadline: Duration::from_secs_f64(shared.cfg.budget.step_deadline_ms * 1e-3),
         step_estimate_s: cost.step_s,
         memory_bytes: cost.memory_bytes,
+        recording,
     };
     let session = Arc::new(Session::new(
         spec,
@@ -451,15 +493,11 @@ pub(crate) async fn control(shared: &Arc<Shared>, q: Query) {
 /// controller waits in `Session::update` and the compute thread swaps it in
 /// before its next step.
 fn update(shared: &Shared, s: &Session, overrides: &[Param]) -> Result<Vec<Param>, ErrorReply> {
-    let (mut preset, adapt, old_bytes) = {
+    let (preset, adapt, old_bytes) = {
         let v = lock(&s.view);
         (v.preset.clone(), v.adapt, v.memory_bytes)
     };
-    let (rest, opts) = request::split_overrides(overrides, request::Options { adapt })?;
-    preset
-        .apply(&convert::overrides_in(&rest))
-        .map_err(|e| convert::preset_error(&e))?;
-    let controller = s.entry.controller(&preset).map_err(|e| convert::preset_error(&e))?;
+    let (preset, controller, opts) = request::prepare_update(&s.entry, &preset, adapt, overrides)?;
     let cost = request::Cost::of(&*controller, s.node_ns);
     let others = shared.memory_bytes.load(Ordering::Relaxed).saturating_sub(old_bytes);
     request::admit(cost, others, &shared.cfg.budget)?;
@@ -471,10 +509,16 @@ fn update(shared: &Shared, s: &Session, overrides: &[Param]) -> Result<Vec<Param
         sample_time: sac.sample_time,
         t_calc: sac.t_calc,
         adapt: opts.adapt,
+        overrides: overrides.to_vec(),
+        params: params.clone(),
+    };
+    let apply = |mut core: std::sync::MutexGuard<'_, crate::session::Core>, up| {
+        s.record_update(&up);
+        core.apply(up);
     };
     match s.core.try_lock() {
-        Ok(mut core) => core.apply(up),
-        Err(std::sync::TryLockError::Poisoned(p)) => p.into_inner().apply(up),
+        Ok(core) => apply(core, up),
+        Err(std::sync::TryLockError::Poisoned(p)) => apply(p.into_inner(), up),
         Err(std::sync::TryLockError::WouldBlock) => *lock(&s.update) = Some(up),
     }
     s.set_rate(request::state_rate_hz(&shared.cfg, sac.sample_time));
@@ -537,14 +581,16 @@ async fn model_request(shared: &Arc<Shared>, bytes: &[u8], f: Format) -> Result<
         sac_proto::ModelRequest::Register { text, .. } => {
             let max = models.max_text_bytes;
             // Compile and calibrate off the control loop (milliseconds).
-            let (entry, node_ns) = tokio::task::spawn_blocking(move || {
+            let (entry, node_ns, text) = tokio::task::spawn_blocking(move || {
                 let entry = crate::catalogue::compile_text(&text, sac_models::Origin::Registered(String::new()), max)?;
                 let node_ns = crate::catalogue::calibrate(&entry).unwrap_or(1_000.0);
-                Ok::<_, ErrorReply>((entry, node_ns))
+                Ok::<_, ErrorReply>((entry, node_ns, text))
             })
             .await
             .map_err(|e| ErrorReply::new(ErrorCode::Internal, format!("model compile task: {e}")))??;
-            let entry = shared.catalogue.register(entry, node_ns, models.max_registered)?;
+            let entry = shared
+                .catalogue
+                .register(entry, &text, node_ns, models.max_registered)?;
             tracing::info!(model = %entry.info.name, node_ns, "model registered");
             Ok(convert::model_info(&entry))
         }

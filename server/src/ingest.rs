@@ -19,7 +19,7 @@ use crate::session::{SessionRef, lock};
 const UNKNOWN_INTERVAL: Duration = Duration::from_millis(500);
 
 fn report(shared: &Shared, s: &SessionRef, e: ErrorReply, now: Instant) {
-    if s.may_report(e.code, now) {
+    if s.may_report(&e, now) {
         // A full channel means the control loop is swamped: drop the report,
         // the counter already has it.
         let _ = shared.errors.try_send(Report {

@@ -11,6 +11,11 @@
 //! - `control`: queries: models, create/list, status, update/close.
 //! - `convert`: wire types ↔ algorithm types (the only place naming both).
 //! - [`stats`]: percentile rings and rate buckets.
+//! - [`replay`]: a recording stepped again through the same code, offline.
+//!
+//! Recording (`sac-record`) hooks in where the session already is: `offer`
+//! records a state, `compute` its action or failure, updates where they take
+//! effect; the recorder's own thread does the writing.
 //!
 //! ## Threads and ownership
 //! Zenoh's own threads run the state callback, which only decodes, checks and
@@ -26,6 +31,7 @@ pub mod config;
 mod control;
 mod convert;
 mod ingest;
+pub mod replay;
 pub mod request;
 pub mod session;
 pub mod stats;
@@ -74,6 +80,8 @@ pub(crate) struct Shared {
     pub ended: Mutex<std::collections::VecDeque<String>>,
     pub rates: Mutex<Rates>,
     pub bincode_encoding: Encoding,
+    /// Writes the recorded sessions' files (its own thread).
+    pub recorder: Arc<sac_record::Recorder>,
 }
 
 /// What the compute threads add up. Kept apart from [`Shared`] so the threads
@@ -164,6 +172,7 @@ impl Shared {
                 ended.push_back(id.to_string());
             }
             s.closed.store(true, Ordering::Release);
+            s.end_recording(reason);
             // Undeclaring its subscriber breaks the callback's reference cycle.
             drop(lock(&s.state_sub).take());
             tracing::info!(session = %id, model = %s.entry.info.name, "session ended: {}", reason.describe());
@@ -257,6 +266,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         .context("loading the models failed")??;
     let (etx, mut erx) = tokio::sync::mpsc::channel(1024);
     let unknown_rate = cfg.limits.unknown_session_errors_per_s;
+    let recorder = Arc::new(sac_record::Recorder::start(cfg.record.recorder()).context("cannot start the recorder")?);
     let shared = Arc::new(Shared {
         cfg,
         id: id.clone(),
@@ -277,6 +287,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         ended: Mutex::new(std::collections::VecDeque::new()),
         rates: Mutex::new(Rates::default()),
         bincode_encoding: Encoding::from(sac_proto::codec::BINCODE_ENCODING),
+        recorder: recorder.clone(),
     });
     let workers: Vec<_> = (0..threads)
         .map(|i| {
@@ -465,6 +476,8 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         for w in workers {
             let _ = w.join();
         }
+        // After the last step: every record is in the queue, written in order.
+        recorder.stop();
     });
     if tokio::time::timeout(grace, join).await.is_err() {
         tracing::warn!(

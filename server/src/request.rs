@@ -142,6 +142,23 @@ pub fn prepare_create(req: &CreateRequest, cfg: &ServerConfig, entry: Arc<ModelE
     })
 }
 
+/// An update's overrides on top of the parameters in force (`current`, with
+/// `adapt`), validated whole, and the controller they build.
+pub fn prepare_update(
+    entry: &ModelEntry,
+    current: &Preset,
+    adapt: bool,
+    overrides: &[Param],
+) -> Result<(Preset, Box<dyn DynController>, Options), ErrorReply> {
+    let (rest, opts) = split_overrides(overrides, Options { adapt })?;
+    let mut preset = current.clone();
+    preset
+        .apply(&convert::overrides_in(&rest))
+        .map_err(|e| convert::preset_error(&e))?;
+    let controller = entry.controller(&preset).map_err(|e| convert::preset_error(&e))?;
+    Ok((preset, controller, opts))
+}
+
 /// The largest `seq` a state may carry: 2⁵³, so that JSON clients (whose
 /// numbers are doubles) represent every seq exactly, and so that a session can
 /// never be wedged by a seq after which nothing is larger.

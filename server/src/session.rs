@@ -20,6 +20,7 @@ use sac_proto::codec::{self, Format};
 use sac_proto::{
     ActionMsg, Counters, ErrorCode, ErrorReply, LastStep, Param, SessionStatus, SessionSummary, StateMsg, keys,
 };
+use sac_record::{ActionRecord, EndRecord, ErrorRecord, Record, SessionRecorder, StateRecord, UpdateRecord, unix_ns};
 use zenoh::Wait;
 use zenoh::pubsub::Publisher;
 
@@ -102,6 +103,11 @@ pub struct Update {
     pub t_calc: f64,
     /// Adaptive t_calc.
     pub adapt: bool,
+    /// The overrides asked for and the parameters in force after them (for
+    /// the recording).
+    pub overrides: Vec<Param>,
+    /// All parameters after the update.
+    pub params: Vec<Param>,
 }
 
 impl std::fmt::Debug for Update {
@@ -116,7 +122,7 @@ impl Core {
     /// Swaps in an update's controller, keeping the committed schedule.
     pub fn apply(&mut self, u: Update) {
         let mut controller = u.controller;
-        controller.import_schedule(&self.controller.export_schedule());
+        carry_schedule(&*self.controller, &mut *controller);
         self.controller = controller;
         self.horizon = u.horizon;
         self.sample_time = u.sample_time;
@@ -124,6 +130,12 @@ impl Core {
         self.t_calc = u.t_calc;
         self.adapt = u.adapt;
     }
+}
+
+/// What an updated controller takes over from the one it replaces: the
+/// committed action schedule (so the plant's current action stands).
+pub fn carry_schedule(old: &dyn DynController, new: &mut dyn DynController) {
+    new.import_schedule(&old.export_schedule());
 }
 
 /// What the control loop reads and writes without touching the core: the
@@ -235,6 +247,20 @@ impl ErrorThrottle {
     }
 }
 
+/// The error a failed step reports.
+pub fn step_error(e: SacError) -> ErrorReply {
+    let (code, text) = match e {
+        SacError::NonFiniteState { .. } | SacError::NonFiniteTime => (ErrorCode::NonFinite, e.to_string()),
+        SacError::StateDimension { .. } | SacError::UnknownLocation(_) => (ErrorCode::DimensionMismatch, e.to_string()),
+        SacError::TimeResolution { .. } => (
+            ErrorCode::InvalidParams,
+            format!("{e}: shift the plant's clock so its times stay small"),
+        ),
+        SacError::Diverged { .. } => (ErrorCode::Internal, e.to_string()),
+    };
+    ErrorReply::new(code, format!("step failed: {text}"))
+}
+
 /// One session.
 pub struct Session {
     /// Unguessable id (128 random bits, hex).
@@ -298,6 +324,8 @@ pub struct Session {
     pub zenoh: zenoh::Session,
     /// Network allowance added to the latency for adaptive t_calc, s.
     pub allowance_s: f64,
+    /// Its recording, when it is recorded.
+    pub recording: Option<SessionRecorder>,
 }
 
 impl std::fmt::Debug for Session {
@@ -345,6 +373,8 @@ pub struct Spec {
     pub step_estimate_s: f64,
     /// Controller memory, bytes.
     pub memory_bytes: usize,
+    /// Its recording, when it is recorded.
+    pub recording: Option<SessionRecorder>,
 }
 
 impl std::fmt::Debug for Spec {
@@ -427,6 +457,7 @@ impl Session {
             state_sub: Mutex::new(None),
             zenoh,
             allowance_s: spec.allowance_s,
+            recording: spec.recording,
         }
     }
 
@@ -483,6 +514,17 @@ impl Session {
         let mut x = std::mem::take(&mut inbox.spare);
         x.clear();
         x.extend_from_slice(&msg.x);
+        // Queued before the session can be: the state precedes its action
+        // in the recording.
+        if let Some(r) = &self.recording {
+            r.record(Record::State(StateRecord {
+                seq: msg.seq,
+                t: msg.t,
+                x: msg.x,
+                q: msg.q,
+                received_ns: unix_ns(),
+            }));
+        }
         if let Some(old) = inbox.pending.replace(Pending {
             seq: msg.seq,
             t: msg.t,
@@ -502,26 +544,75 @@ impl Session {
         Ok(!self.queued.swap(true, Ordering::AcqRel))
     }
 
-    /// Whether an error of this code may be published now (throttling), recording it.
-    pub fn may_report(&self, code: ErrorCode, now: Instant) -> bool {
-        self.errors.may_report(code, now)
+    /// Whether an error of this code may be published now (throttling),
+    /// noting it; an error that may be is also recorded.
+    pub fn may_report(&self, e: &ErrorReply, now: Instant) -> bool {
+        let may = self.errors.may_report(e.code, now);
+        if may {
+            self.record_error(e, false);
+        }
+        may
+    }
+
+    /// Records an error (an input rejected, or with `step` a failed step).
+    pub fn record_error(&self, e: &ErrorReply, step: bool) {
+        if let Some(r) = &self.recording {
+            r.record(Record::Error(ErrorRecord::of(e, step, unix_ns())));
+        }
+    }
+
+    /// Records an update about to take effect (call under the core lock, so
+    /// that it lands between the steps it separates).
+    pub fn record_update(&self, u: &Update) {
+        if let Some(r) = &self.recording {
+            r.record(Record::Update(UpdateRecord {
+                overrides: u.overrides.clone(),
+                params: u.params.clone(),
+                t_calc: u.t_calc,
+                adapt: u.adapt,
+                time_ns: unix_ns(),
+            }));
+        }
+    }
+
+    /// Ends the recording, if any, with why the session ended.
+    pub fn end_recording(&self, reason: EndReason) {
+        if let Some(r) = &self.recording {
+            r.close(EndRecord {
+                reason: reason.describe().to_string(),
+                counters: Some(self.counters()),
+                dropped: 0,
+                time_ns: unix_ns(),
+            });
+        }
     }
 
     /// Publishes an error sample on the session's error key (throttled). Safe to
     /// call from compute threads; ingest callbacks go through the error task.
     pub fn publish_error(&self, e: &ErrorReply) {
-        if self.may_report(e.code, Instant::now()) {
-            let payload = codec::encode(e, Format::Json);
-            let tag = self.error_tag(&payload);
-            if let Err(err) = self
-                .error_pub
-                .put(payload)
-                .encoding(codec::JSON_ENCODING)
-                .attachment(tag.to_vec())
-                .wait()
-            {
-                tracing::warn!(session = %self.id, "cannot publish error: {err}");
-            }
+        if self.may_report(e, Instant::now()) {
+            self.put_error(e);
+        }
+    }
+
+    /// [`publish_error`](Self::publish_error) for an error already recorded.
+    fn publish_error_unrecorded(&self, e: &ErrorReply) {
+        if self.errors.may_report(e.code, Instant::now()) {
+            self.put_error(e);
+        }
+    }
+
+    fn put_error(&self, e: &ErrorReply) {
+        let payload = codec::encode(e, Format::Json);
+        let tag = self.error_tag(&payload);
+        if let Err(err) = self
+            .error_pub
+            .put(payload)
+            .encoding(codec::JSON_ENCODING)
+            .attachment(tag.to_vec())
+            .wait()
+        {
+            tracing::warn!(session = %self.id, "cannot publish error: {err}");
         }
     }
 
@@ -564,6 +655,7 @@ impl Session {
         let mut guard = lock(&self.core);
         let core = &mut *guard;
         if let Some(u) = lock(&self.update).take() {
+            self.record_update(&u);
             core.apply(u);
         }
         let tic = Instant::now();
@@ -574,18 +666,7 @@ impl Session {
         let failure = match result {
             Err(e) => {
                 self.count.errors.fetch_add(1, Ordering::Relaxed);
-                let (code, text) = match e {
-                    SacError::NonFiniteState { .. } | SacError::NonFiniteTime => (ErrorCode::NonFinite, e.to_string()),
-                    SacError::StateDimension { .. } | SacError::UnknownLocation(_) => {
-                        (ErrorCode::DimensionMismatch, e.to_string())
-                    }
-                    SacError::TimeResolution { .. } => (
-                        ErrorCode::InvalidParams,
-                        format!("{e}: shift the plant's clock so its times stay small"),
-                    ),
-                    SacError::Diverged { .. } => (ErrorCode::Internal, e.to_string()),
-                };
-                Some(ErrorReply::new(code, format!("step failed: {text}")))
+                Some(step_error(e))
             }
             Ok(()) if core.outcome.status == sac_core::StepStatus::Timeout => {
                 self.count.timeouts.fetch_add(1, Ordering::Relaxed);
@@ -601,16 +682,26 @@ impl Session {
         };
         if let Some(e) = failure {
             drop(guard);
-            self.publish_error(&e.with_seq(p.seq));
+            let e = e.with_seq(p.seq);
+            self.record_error(&e, true);
+            self.publish_error_unrecorded(&e);
             return false;
         }
         let compute_us = compute.as_micros().min(u32::MAX as u128) as u32;
         convert::action_into(&mut core.action, p.seq, p.t, &core.outcome, core.t_calc, compute_us);
         codec::encode_into(&core.action, self.format, &mut core.buf);
         let tag = self.action_sig.tag(&core.buf);
-        // Counted before it goes out: a status read right after the client
-        // got the action must include it (taken back if the put fails).
+        // Counted and recorded before it goes out: a status read right after
+        // the client got the action must include it (taken back if the put
+        // fails), and a close right after it must find it in the recording.
         self.count.actions.fetch_add(1, Ordering::Relaxed);
+        if let Some(r) = &self.recording {
+            r.record(Record::Action(ActionRecord::of(
+                &core.action,
+                Some(p.arrived.elapsed().as_secs_f64() * 1e6),
+                unix_ns(),
+            )));
+        }
         let put = self
             .action_pub
             .put(core.buf.clone())
@@ -622,6 +713,8 @@ impl Session {
         if let Err(e) = put {
             self.count.actions.fetch_sub(1, Ordering::Relaxed);
             tracing::warn!(session = %self.id, "cannot publish action: {e}");
+            let e = ErrorReply::new(ErrorCode::Internal, format!("the action was not published: {e}")).with_seq(p.seq);
+            self.record_error(&e, false);
             return false;
         }
         if !core.outcome.status.applied() {
@@ -657,10 +750,10 @@ impl Session {
         true
     }
 
-    /// The status reply.
-    pub fn status(&self, server: &str, now: Instant) -> SessionStatus {
+    /// The counters now.
+    pub fn counters(&self) -> Counters {
         let c = &self.count;
-        let counters = Counters {
+        Counters {
             states: c.states.load(Ordering::Relaxed),
             actions: c.actions.load(Ordering::Relaxed),
             skipped: c.skipped.load(Ordering::Relaxed),
@@ -671,7 +764,12 @@ impl Session {
             errors: c.errors.load(Ordering::Relaxed),
             not_owner: c.not_owner.load(Ordering::Relaxed),
             timeouts: c.timeouts.load(Ordering::Relaxed),
-        };
+        }
+    }
+
+    /// The status reply.
+    pub fn status(&self, server: &str, now: Instant) -> SessionStatus {
+        let counters = self.counters();
         // Never the core lock: a long step must not hold up the control loop.
         let (params, t_calc) = {
             let view = lock(&self.view);
@@ -694,6 +792,7 @@ impl Session {
             age_s: now.saturating_duration_since(self.created).as_secs_f64(),
             idle_s: self.idle(now).as_secs_f64(),
             last: recent.last.clone(),
+            recording: self.recording.as_ref().map(|r| r.status()),
         }
     }
 

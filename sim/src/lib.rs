@@ -66,6 +66,9 @@ pub struct PlantSpec {
     /// Without a case: the run succeeds only if it ends within this distance
     /// of the preset's goal (wrapped angles, Euclidean norm).
     pub goal_tolerance: Option<f64>,
+    /// Ask the server to record the session (`docs/recording.md`); `None`:
+    /// the server's default.
+    pub record: Option<bool>,
 }
 
 impl PlantSpec {
@@ -84,6 +87,7 @@ impl PlantSpec {
             failover: Some(Duration::from_secs(5)),
             model_text: None,
             goal_tolerance: None,
+            record: None,
             case: Some(case),
         }
     }
@@ -252,6 +256,7 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
     if let Some(s) = &spec.server {
         req = req.server(s.clone());
     }
+    req.record = spec.record;
     let mut session = client.create(req).await?;
     let info = session.info().clone();
     let nu = info.nu as usize;

@@ -584,6 +584,7 @@ pub mod raw {
                 lease_ms: None,
                 action_format: None,
                 model_text: None,
+                record: None,
             };
             self.create_with(server, &req).await
         }

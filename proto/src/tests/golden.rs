@@ -184,7 +184,7 @@ fn param_and_request_json() {
     let req = CreateRequest::new("cart-pendulum");
     assert_eq!(
         to_json_string(&req),
-        r#"{"version":3,"model":"cart-pendulum","preset":null,"overrides":[],"client":null,"lease_ms":null,"action_format":null,"model_text":null}"#
+        r#"{"version":3,"model":"cart-pendulum","preset":null,"overrides":[],"client":null,"lease_ms":null,"action_format":null,"model_text":null,"record":null}"#
     );
     // Optional fields may be left out.
     let min: CreateRequest = decode(br#"{"version":3,"model":"cart-pendulum"}"#, Format::Json).unwrap();

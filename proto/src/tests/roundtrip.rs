@@ -135,9 +135,10 @@ fn create() -> impl Strategy<Value = CreateRequest> {
         proptest::option::of(any::<u32>()),
         proptest::option::of(prop_oneof![Just(Format::Bincode), Just(Format::Json)]),
         proptest::option::of(text()),
+        proptest::option::of(any::<bool>()),
     )
         .prop_map(
-            |(version, model, preset, overrides, client, lease_ms, action_format, model_text)| CreateRequest {
+            |(version, model, preset, overrides, client, lease_ms, action_format, model_text, record)| CreateRequest {
                 version,
                 model,
                 preset,
@@ -146,6 +147,7 @@ fn create() -> impl Strategy<Value = CreateRequest> {
                 lease_ms,
                 action_format,
                 model_text,
+                record,
             },
         )
 }

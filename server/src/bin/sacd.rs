@@ -61,6 +61,13 @@ struct Args {
     /// models.files). A file that does not compile stops sacd with its error.
     #[arg(long = "model", value_name = "FILE")]
     models: Vec<PathBuf>,
+    /// Record every session to an MCAP file (record.all; a create request
+    /// can still decline with "record": false). See docs/recording.md.
+    #[arg(long)]
+    record_all: bool,
+    /// Directory of the session recordings (record.dir; default: ./recordings).
+    #[arg(long, value_name = "DIR")]
+    record_dir: Option<PathBuf>,
 }
 
 fn config(args: &Args) -> Result<ServerConfig> {
@@ -96,6 +103,12 @@ fn config(args: &Args) -> Result<ServerConfig> {
         c.bench_echo = true;
     }
     c.models.files.extend(args.models.iter().cloned());
+    if args.record_all {
+        c.record.all = true;
+    }
+    if let Some(d) = &args.record_dir {
+        c.record.dir = d.clone();
+    }
     c.validate()?;
     Ok(c)
 }

@@ -91,6 +91,11 @@ struct Args {
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
+    /// Ask the server to record each session to an MCAP file (it must allow
+    /// it: record.allow_request; docs/recording.md). The file is named in
+    /// the session's status (`sac status SESSION`).
+    #[arg(long)]
+    record: bool,
 }
 
 fn parse_value(v: &str) -> Value {
@@ -184,6 +189,7 @@ async fn run(args: Args) -> Result<bool, String> {
         (None, Some(m)) => PlantSpec {
             case: None,
             goal_tolerance: args.goal_tolerance,
+            record: args.record.then_some(true),
             model_text: model_text.clone(),
             model: m.clone(),
             preset: args.preset.clone(),

@@ -31,6 +31,7 @@ async fn main() {
         lease_ms: Some(600_000),
         action_format: None,
         model_text: None,
+        record: None,
     };
     let replies = z
         .get(keys::create(&ns, &server))

@@ -13,6 +13,7 @@ mod mesh;
 mod model_files;
 mod ownership;
 mod plants;
+mod recording;
 mod secure_walkthrough;
 mod security;
 mod status;

@@ -1,6 +1,13 @@
-//! `sac`: inspect and manage the SAC servers (`sacd`) of a namespace.
+//! `sac`: inspect and manage the SAC servers (`sacd`) of a namespace, and
+//! record, replay, plot and view their sessions.
 //!
 //! Run `sac --help` for the commands, `sac <command> --help` for their flags.
+
+mod plot;
+mod record;
+mod replay;
+mod tap;
+mod view;
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -12,12 +19,17 @@ use clap::{Parser, Subcommand};
 use sac_client::proto::{self, ModelList, Value};
 use sac_client::{Client, CommonArgs, ConnectConfig, Percentiles, SessionStatus};
 
-/// Inspect and manage SAC servers (sacd) and their sessions over Zenoh.
+/// Inspect and manage SAC servers (sacd) and their sessions over Zenoh;
+/// record, replay, plot and view sessions.
 ///
-/// Every command queries the servers of one namespace (--namespace, or the
-/// SAC_NAMESPACE environment variable) through the Zenoh endpoints given with
-/// --connect (default tcp/127.0.0.1:7447, sacd's default listen endpoint).
+/// The network commands query the servers of one namespace (--namespace, or
+/// the SAC_NAMESPACE environment variable) through the Zenoh endpoints given
+/// with --connect (default tcp/127.0.0.1:7447, sacd's default listen
+/// endpoint). `replay`, `plot`, `model check` and `model show` run offline.
 /// Logs go to stderr; set RUST_LOG (e.g. RUST_LOG=debug) for more than warnings.
+///
+/// Exit status: 0 on success, 1 on failure (for `replay`: an action differs),
+/// 2 for a usage error or (for `replay`) a recording that cannot be read.
 #[derive(Parser, Debug)]
 #[command(name = "sac", version, propagate_version = true)]
 struct Cli {
@@ -76,6 +88,74 @@ enum Command {
     /// register one on a running server or remove it.
     #[command(subcommand)]
     Model(ModelCommand),
+    /// Record sessions from the client side, to one MCAP file per session
+    /// (docs/recording.md): the states the plants put, the actions the
+    /// servers put, the parameters in the session's status. For daemons you
+    /// do not run; sacd records its own sessions with `record` in its
+    /// config or a create request's `"record": true`. Prints progress, and
+    /// the files when stopped (Ctrl-C or --for).
+    Record {
+        /// Session ids to record (default: every session seen).
+        sessions: Vec<String>,
+        /// Directory of the files (created if needed).
+        #[arg(long, value_name = "DIR", default_value = "recordings")]
+        dir: std::path::PathBuf,
+        /// Stop after this many seconds (default: at Ctrl-C).
+        #[arg(long = "for", value_name = "SECONDS")]
+        duration_s: Option<f64>,
+    },
+    /// Replay a recording through the controller (sacd's own step code,
+    /// offline): rebuild it from the recorded model and parameters, feed it
+    /// the recorded states in order with the recorded updates, and compare
+    /// every action bit for bit. Exit 0 when all are identical, 1 at the
+    /// first difference (printed with the field and both values), 2 when
+    /// the file cannot be read or replayed.
+    ///
+    /// With --set it is a what-if: the same inputs under changed parameters,
+    /// with the predicted costs printed side by side.
+    Replay {
+        /// The recording (its parts {id}.1.mcap … beside it are read too), or
+        /// all its parts in order.
+        #[arg(required = true)]
+        files: Vec<std::path::PathBuf>,
+        /// Replay with this parameter changed, KEY=VALUE (repeatable; VALUE is
+        /// a number, true/false, [a,b,…] or a name), e.g. --set cost.r=[0.5].
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Write every step, recorded beside replayed, to this CSV file.
+        #[arg(long, value_name = "FILE")]
+        csv: Option<std::path::PathBuf>,
+        /// Print the verdict as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Draw a recording as SVG: every state (angles wrapped), each control
+    /// as applied with the action windows, the predicted costs J_init and
+    /// J_pred, and the compute time and latency of each step. Offline.
+    Plot {
+        /// The recording (and its parts beside it).
+        file: std::path::PathBuf,
+        /// The SVG file to write (default: FILE with .svg).
+        #[arg(long, short, value_name = "SVG")]
+        out: Option<std::path::PathBuf>,
+    },
+    /// Serve live sessions to the Foxglove app (its WebSocket protocol):
+    /// states and actions as channels to plot while the plants run. Loopback
+    /// by default (the view has no authentication). Prints the URL on stdout.
+    View {
+        /// Session ids to show (default: every session seen). With exactly
+        /// one, its topics are /sac/state and /sac/action as in a recording.
+        sessions: Vec<String>,
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1")]
+        bind: String,
+        /// Port to listen on (Foxglove's default; 0 picks a free one).
+        #[arg(long, default_value_t = 8765)]
+        port: u16,
+        /// Stop after this many seconds (default: at Ctrl-C).
+        #[arg(long = "for", value_name = "SECONDS")]
+        duration_s: Option<f64>,
+    },
     /// Close a session now (the server stops computing for it). Only its
     /// owner can: give the capability its creator got (`SessionInfo.owner`).
     Close {
@@ -163,6 +243,28 @@ async fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .init();
+    match &cli.command {
+        Command::Replay { files, set, csv, json } => {
+            return replay::run(files, set, csv.as_deref(), *json).unwrap_or_else(|e| {
+                eprintln!("sac replay: {e:#}");
+                ExitCode::from(2)
+            });
+        }
+        Command::Plot { file, out } => {
+            let out = out.clone().unwrap_or_else(|| plot::default_out(file));
+            return match replay::read(std::slice::from_ref(file)).and_then(|r| plot::plot(&r, &out)) {
+                Ok(()) => {
+                    println!("{}", out.display());
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("sac plot: {e:#}");
+                    ExitCode::FAILURE
+                }
+            };
+        }
+        _ => {}
+    }
     match run(cli).await {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -170,6 +272,11 @@ async fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn seconds(s: Option<f64>) -> anyhow::Result<Option<Duration>> {
+    s.map(|s| Duration::try_from_secs_f64(s).map_err(|_| anyhow::anyhow!("--for takes seconds >= 0, got {s}")))
+        .transpose()
 }
 
 async fn run(cli: Cli) -> anyhow::Result<()> {
@@ -244,6 +351,29 @@ async fn command(client: &Client, command: Command) -> anyhow::Result<()> {
             let _ = writeln!(out, "removed {}", info.name);
         }
         Command::Model(_) => unreachable!("offline model commands return before connecting"),
+        Command::Replay { .. } | Command::Plot { .. } => unreachable!("offline: handled in main"),
+        Command::Record {
+            sessions,
+            dir,
+            duration_s,
+        } => return record::run(client, &sessions, &dir, seconds(duration_s)?).await,
+        Command::View {
+            sessions,
+            bind,
+            port,
+            duration_s,
+        } => {
+            return view::run(
+                client,
+                view::ViewConfig {
+                    bind,
+                    port,
+                    only: sessions,
+                    duration: seconds(duration_s)?,
+                },
+            )
+            .await;
+        }
         Command::Watch { interval_ms, once } => return watch(client, Duration::from_millis(interval_ms), once).await,
     }
     print!("{out}");

@@ -4,8 +4,8 @@
 
 use std::time::{Duration, Instant};
 
-use sac_client::proto::keys;
-use sac_client::{Client, ClientError, ConnectConfig, SessionRequest};
+use crate::proto::keys;
+use crate::{Client, ClientError, ConnectConfig, SessionRequest};
 
 fn free_port() -> u16 {
     let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
@@ -151,7 +151,7 @@ async fn client_mode_fails_without_a_router_and_peer_mode_waits() {
     tokio::time::timeout(Duration::from_secs(30), async {
         let port = free_port(); // nothing listens here
         let cfg = ConnectConfig {
-            mode: sac_client::Mode::Client,
+            mode: crate::Mode::Client,
             namespace: unique_ns("nortr"),
             ..ConnectConfig::endpoint(&format!("tcp/127.0.0.1:{port}"))
         };

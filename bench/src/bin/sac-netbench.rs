@@ -8,7 +8,10 @@
 //! 3. capacity: cp-1khz sessions stepped at 100 Hz by plants in this process
 //!    ([`sac_e2e::load`]), ramped until more than 0.1% of actions arrive later
 //!    than 10 ms. `sac-loadbench` does the same through a router, for one
-//!    daemon or a mesh, and soaks.
+//!    daemon or a mesh, and soaks;
+//! 4. with `--record`: the round trip and the daemon's CPU per state of a
+//!    session recorded to an MCAP file (docs/recording.md) against one that
+//!    is not, in alternating blocks of the same run.
 
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -128,6 +131,87 @@ async fn latency(client: &Client, ns: &str, n: usize) {
     );
 }
 
+/// Lockstep round trips of `session`, µs, and the daemon's CPU per state over
+/// them, µs.
+async fn lockstep(session: &sac_client::Session, xs: &[Vec<f64>], from: usize, n: usize, sacd: u32) -> (Vec<f64>, f64) {
+    let mut rtt = Vec::with_capacity(n);
+    let cpu0 = load::cpu_s(sacd);
+    for k in from..from + n {
+        let x = &xs[k % xs.len()];
+        let t = Instant::now();
+        session
+            .step(k as u64 + 1, k as f64 * 1e-3, x, 0, Duration::from_secs(5))
+            .await
+            .unwrap();
+        rtt.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    let cpu = (load::cpu_s(sacd) - cpu0) * 1e6 / n as f64;
+    (rtt, cpu)
+}
+
+/// Recording off and on, in alternating blocks between the same processes.
+async fn recording(client: &Client, n: usize, sacd: u32) {
+    let xs = states(0.001, 10_000);
+    let req = |record| {
+        SessionRequest::new("cart-pendulum-reduced")
+            .preset("paper-1khz")
+            .set("server.adapt_t_calc", false)
+            .record(record)
+    };
+    let (off, on) = (
+        client.create(req(false)).await.unwrap(),
+        client.create(req(true)).await.unwrap(),
+    );
+    let block = 2000;
+    let _ = lockstep(&off, &xs, 0, 1000, sacd).await;
+    let _ = lockstep(&on, &xs, 0, 1000, sacd).await;
+    let (mut r_off, mut r_on, mut c_off, mut c_on) = (Vec::new(), Vec::new(), 0.0, 0.0);
+    let blocks = n.div_ceil(block);
+    for b in 0..blocks {
+        let from = 1000 + b * block;
+        let (r, c) = lockstep(&off, &xs, from, block, sacd).await;
+        r_off.extend(r);
+        c_off += c / blocks as f64;
+        let (r, c) = lockstep(&on, &xs, from, block, sacd).await;
+        r_on.extend(r);
+        c_on += c / blocks as f64;
+    }
+    let st = on.status().await.unwrap();
+    let rec = st.recording.clone().expect("the session is recorded");
+    let _ = (off.close().await, on.close().await);
+    println!(
+        "
+recording off vs on: cp-1khz lockstep, {} round trips each in alternating blocks of {block} (µs)",
+        blocks * block
+    );
+    println!(
+        "{:<22} {:>8} {:>8} {:>8} {:>8} {:>16}",
+        "session", "p50", "p99", "p99.9", "max", "sacd cpu/state"
+    );
+    for (name, v, c) in [("recording off", &mut r_off, c_off), ("recording on", &mut r_on, c_on)] {
+        let mx = v.iter().copied().fold(0.0, f64::max);
+        println!(
+            "{:<22} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>16.1}",
+            name,
+            pct(v, 50.0),
+            pct(v, 99.0),
+            pct(v, 99.9),
+            mx,
+            c
+        );
+    }
+    let (p99_off, p99_on) = (pct(&mut r_off, 99.0), pct(&mut r_on, 99.0));
+    println!(
+        "p99 with recording / without: {:.3} (target <= 1.10: {}); the file: {} bytes, {} records, {} dropped{}",
+        p99_on / p99_off,
+        if p99_on <= 1.10 * p99_off { "met" } else { "missed" },
+        rec.bytes,
+        rec.records,
+        rec.dropped,
+        rec.error.map(|e| format!(", {e}")).unwrap_or_default()
+    );
+}
+
 async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32) {
     println!("\ncapacity: cp-1khz sessions stepped at 100 Hz by plants in this process, {seconds} s per level");
     println!(
@@ -172,7 +256,8 @@ async fn main() {
     let value = |f: &str| args.iter().position(|a| a == f).and_then(|i| args.get(i + 1)).cloned();
     if has("--help") {
         println!(
-            "sac-netbench [--latency-only | --capacity-only] [--n ROUND_TRIPS] [--levels 100,200,...] [--seconds S] [--sacd-config FILE]"
+            "sac-netbench [--latency-only | --capacity-only] [--record] [--n ROUND_TRIPS] [--levels 100,200,...] [--seconds S] [--sacd-config FILE]\n\
+             --record: also compare a recorded session with an unrecorded one (round trip, sacd CPU per state)"
         );
         return;
     }
@@ -184,6 +269,7 @@ async fn main() {
 
     let ns = unique_ns("netbench");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let rec_dir = std::env::temp_dir().join(format!("sac-netbench-{}", std::process::id()));
     let mut cmd = Command::new(bin("sacd"));
     cmd.args([
         "--namespace",
@@ -193,6 +279,8 @@ async fn main() {
         "--listen",
         &endpoint,
         "--bench-echo",
+        "--record-dir",
+        rec_dir.to_str().expect("a UTF-8 temp dir"),
     ]);
     if let Some(c) = value("--sacd-config") {
         cmd.args(["--config", &c]);
@@ -210,8 +298,12 @@ async fn main() {
     if !has("--capacity-only") {
         latency(&client, &ns, n).await;
     }
+    if has("--record") {
+        recording(&client, n, _sacd.pid()).await;
+    }
     if !has("--latency-only") {
         capacity(&client, &levels, seconds, _sacd.pid()).await;
     }
     let _ = client.close().await;
+    let _ = std::fs::remove_dir_all(&rec_dir);
 }
