@@ -304,13 +304,13 @@ pub fn param_values(program: &Program, p: &Preset) -> Result<Vec<f64>, PresetErr
 
 /// A model file's model with a preset's parameters: `sac-core`'s `Model`.
 #[derive(Clone, Debug)]
-pub struct FileModel<const N: usize, const M: usize, const H: bool> {
+pub struct FileModel<const N: usize, const M: usize> {
     program: Arc<Program>,
     params: Vec<f64>,
     bound: Arc<Bound>,
 }
 
-impl<const N: usize, const M: usize, const H: bool> FileModel<N, M, H> {
+impl<const N: usize, const M: usize> FileModel<N, M> {
     /// The model of `program` with `preset`'s parameters.
     pub fn bind(program: &Arc<Program>, preset: &Preset) -> Result<Self, PresetError> {
         Self::bind_with(program, preset, Backend::default_for_build())
@@ -343,11 +343,12 @@ impl<const N: usize, const M: usize, const H: bool> FileModel<N, M, H> {
     }
 }
 
-impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N, M, H> {
-    // A smooth file (no locations) is instantiated with H = false, which
-    // compiles every event check out of the rollouts, as for the compiled
-    // smooth models; hybrid files get H = true.
-    const HYBRID: bool = H;
+impl<const N: usize, const M: usize> Model<N, M> for FileModel<N, M> {
+    // One instantiation per (n, m) serves smooth and hybrid files alike: a
+    // smooth file has no guards, so the rollouts' event check is a loop over
+    // none (a few ns a step beside a tape or JIT evaluation). A second,
+    // smooth-only instantiation per pair was half of this crate's build.
+    const HYBRID: bool = true;
 
     #[inline]
     fn affine(&self, t: f64, q: Location, x: &Vector<N>) -> (Vector<N>, Matrix<N, M>) {
@@ -459,7 +460,7 @@ impl<const N: usize, const M: usize, const H: bool> Model<N, M> for FileModel<N,
     }
 }
 
-impl<const N: usize, const M: usize, const H: bool> FileModel<N, M, H> {
+impl<const N: usize, const M: usize> FileModel<N, M> {
     /// A tape of `roots` with the model's parameters and `extra` after them.
     fn extra_tape(&self, key: &str, roots: &[Id], extra: &[f64], parts: &[usize]) -> Result<Code, PresetError> {
         let mut values = self.params.clone();
@@ -493,7 +494,7 @@ fn check_count(key: &str, names: &[String], params: &[f64]) -> Result<(), Preset
     Ok(())
 }
 
-impl<const N: usize, const M: usize, const H: bool> RegistryModel<N, M> for FileModel<N, M, H> {
+impl<const N: usize, const M: usize> RegistryModel<N, M> for FileModel<N, M> {
     fn penalty(&self, name: &str, params: &[f64]) -> Result<Penalty<N>, PresetError> {
         let Some(p) = self.program.penalties.iter().find(|p| p.name == name) else {
             let known: Vec<&str> = self.program.penalties.iter().map(|p| p.name.as_str()).collect();
@@ -546,27 +547,27 @@ impl<const N: usize, const M: usize, const H: bool> RegistryModel<N, M> for File
 }
 
 /// What the registry holds for a file model of n = N, m = M.
-struct FileSource<const N: usize, const M: usize, const H: bool> {
+struct FileSource<const N: usize, const M: usize> {
     backend: Backend,
     program: Arc<Program>,
     presets: Vec<Preset>,
 }
 
-impl<const N: usize, const M: usize, const H: bool> ModelSource for FileSource<N, M, H> {
+impl<const N: usize, const M: usize> ModelSource for FileSource<N, M> {
     fn presets(&self) -> Vec<Preset> {
         self.presets.clone()
     }
 
     fn controller(&self, preset: &Preset) -> Result<Box<dyn sac_core::DynController>, PresetError> {
         sac_models::controller_with(
-            FileModel::<N, M, H>::bind_with(&self.program, preset, self.backend)?,
+            FileModel::<N, M>::bind_with(&self.program, preset, self.backend)?,
             preset,
         )
     }
 
     fn plant(&self, preset: &Preset, metric: &Metric) -> Result<Box<dyn sac_core::DynPlant>, PresetError> {
         sac_models::plant_with(
-            FileModel::<N, M, H>::bind_with(&self.program, preset, self.backend)?,
+            FileModel::<N, M>::bind_with(&self.program, preset, self.backend)?,
             preset,
             metric,
         )
@@ -574,7 +575,7 @@ impl<const N: usize, const M: usize, const H: bool> ModelSource for FileSource<N
 
     fn model(&self, preset: &Preset) -> Result<Box<dyn sac_core::DynModel>, PresetError> {
         Ok(Box::new(sac_core::ErasedModel::<_, N, M>(
-            FileModel::<N, M, H>::bind_with(&self.program, preset, self.backend)?,
+            FileModel::<N, M>::bind_with(&self.program, preset, self.backend)?,
         )))
     }
 }
@@ -618,7 +619,7 @@ pub fn info(program: &Program) -> ModelInfo {
     }
 }
 
-fn typed_entry<const N: usize, const M: usize, const H: bool>(
+fn typed_entry<const N: usize, const M: usize>(
     program: Arc<Program>,
     origin: Origin,
     backend: Backend,
@@ -631,7 +632,7 @@ fn typed_entry<const N: usize, const M: usize, const H: bool>(
             error,
         };
         if spec.lqr {
-            let model = FileModel::<N, M, H>::bind(&program, &p).map_err(fail)?;
+            let model = FileModel::<N, M>::bind(&program, &p).map_err(fail)?;
             let goal = sac_models::vector::<N>("goal", &p.goal).map_err(fail)?;
             let q = sac_models::square::<N>("cost.q", &p.q).map_err(fail)?;
             let r = sac_models::square::<M>("cost.r", &p.r).map_err(fail)?;
@@ -658,7 +659,7 @@ fn typed_entry<const N: usize, const M: usize, const H: bool>(
             preset: p.name.clone(),
             error,
         };
-        let model = FileModel::<N, M, H>::bind(&program, &p).map_err(fail)?;
+        let model = FileModel::<N, M>::bind(&program, &p).map_err(fail)?;
         sac_models::controller_with(model.clone(), &p).map_err(fail)?;
         sac_models::plant_with(model, &p, &Metric::default()).map_err(fail)?;
         presets.push(p);
@@ -666,7 +667,7 @@ fn typed_entry<const N: usize, const M: usize, const H: bool>(
     Ok(ModelEntry::dynamic(
         info(&program),
         origin,
-        Arc::new(FileSource::<N, M, H> {
+        Arc::new(FileSource::<N, M> {
             program,
             presets,
             backend,
@@ -735,7 +736,7 @@ macro_rules! dispatch {
 }
 
 // The crate's own unit tests (expr, graph, tape, jit) never build a model, and
-// the 96 instantiations above are most of this crate's compile time: their test
+// the 48 instantiations above are most of this crate's compile time: their test
 // harness gets one. Everything that builds models (tests/, the other crates)
 // links the full library.
 #[cfg(test)]
@@ -757,28 +758,8 @@ pub fn entry(program: Arc<Program>, origin: Origin) -> Result<ModelEntry, ModelE
     entry_with(program, origin, Backend::default_for_build())
 }
 
-fn smooth_entry<const N: usize, const M: usize>(
-    program: Arc<Program>,
-    origin: Origin,
-    backend: Backend,
-) -> Result<ModelEntry, ModelError> {
-    typed_entry::<N, M, false>(program, origin, backend)
-}
-
-fn hybrid_entry<const N: usize, const M: usize>(
-    program: Arc<Program>,
-    origin: Origin,
-    backend: Backend,
-) -> Result<ModelEntry, ModelError> {
-    typed_entry::<N, M, true>(program, origin, backend)
-}
-
 /// [`entry`] whose controllers evaluate with `backend`.
 pub fn entry_with(program: Arc<Program>, origin: Origin, backend: Backend) -> Result<ModelEntry, ModelError> {
     let (n, m) = (program.n, program.m);
-    if program.hybrid {
-        dispatch!(n, m, hybrid_entry(program, origin, backend))
-    } else {
-        dispatch!(n, m, smooth_entry(program, origin, backend))
-    }
+    dispatch!(n, m, typed_entry(program, origin, backend))
 }

@@ -144,7 +144,7 @@ fn penalties_and_paths_agree() {
     down.name = "stairs down (steps 3, rise -0.4)".into();
     for preset in slip.presets().into_iter().chain([down]) {
         let a = sac_models::slip::Slip::of_preset(&preset).unwrap();
-        let b = FileModel::<8, 3, true>::bind(&program, &preset).unwrap();
+        let b = FileModel::<8, 3>::bind(&program, &preset).unwrap();
         for params in [[0.5, 1e4], [0.3, 2.0]] {
             let pa = a.penalty("terrain-clearance", &params).unwrap();
             let pb = b.penalty("terrain-clearance", &params).unwrap();
@@ -199,7 +199,7 @@ fn penalties_and_paths_agree() {
 
     let program = Arc::new(sac_modelfile::compile(file_of("diff-drive")).unwrap());
     let preset = sac_models::model("diff-drive").unwrap().default_preset();
-    let b = FileModel::<3, 2, false>::bind(&program, &preset).unwrap();
+    let b = FileModel::<3, 2>::bind(&program, &preset).unwrap();
     for params in [[1.0, 0.5, 0.0, 0.0], [2.5, -0.7, 0.3, -1.2]] {
         let ra = sac_models::diff_drive::DiffDrive.path("circle", &params).unwrap();
         let rb = b.path("circle", &params).unwrap();
@@ -365,7 +365,7 @@ fn structural_parameters_agree() {
 
 /// A tiered bind (the default) computes the tape's bits before its native
 /// code lands and the same bits after: the switch changes no action.
-fn tiered_matches_the_tape<const N: usize, const M: usize, const H: bool>(name: &str) {
+fn tiered_matches_the_tape<const N: usize, const M: usize>(name: &str) {
     use sac_core::{Matrix, Model, Vector};
     use sac_modelfile::eval::Backend;
     use sac_modelfile::model::FileModel;
@@ -373,10 +373,10 @@ fn tiered_matches_the_tape<const N: usize, const M: usize, const H: bool>(name: 
     let program = Arc::new(sac_modelfile::compile(file_of(name)).unwrap());
     let entry = sac_modelfile::load(file_of(name), Origin::BuiltIn).unwrap();
     let preset = entry.default_preset();
-    let tape = FileModel::<N, M, H>::bind_with(&program, &preset, Backend::Tape).unwrap();
+    let tape = FileModel::<N, M>::bind_with(&program, &preset, Backend::Tape).unwrap();
     // A program of its own, so the tiered bind is not the tape's cached one.
     let program2 = Arc::new(sac_modelfile::compile(file_of(name)).unwrap());
-    let tiered = FileModel::<N, M, H>::bind_with(&program2, &preset, Backend::Tiered).unwrap();
+    let tiered = FileModel::<N, M>::bind_with(&program2, &preset, Backend::Tiered).unwrap();
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     let mut rng = Lcg(0x71e);
     let mut compare = |stage: &str| {
@@ -426,8 +426,8 @@ fn tiered_matches_the_tape<const N: usize, const M: usize, const H: bool>(name: 
 
 #[test]
 fn a_tiered_bind_gives_the_tapes_bits_before_and_after_its_native_code_lands() {
-    tiered_matches_the_tape::<8, 3, true>("slip");
-    tiered_matches_the_tape::<4, 2, true>("bouncing-ball");
-    tiered_matches_the_tape::<3, 2, false>("diff-drive");
-    tiered_matches_the_tape::<4, 1, false>("pendubot");
+    tiered_matches_the_tape::<8, 3>("slip");
+    tiered_matches_the_tape::<4, 2>("bouncing-ball");
+    tiered_matches_the_tape::<3, 2>("diff-drive");
+    tiered_matches_the_tape::<4, 1>("pendubot");
 }
