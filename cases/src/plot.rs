@@ -5,7 +5,8 @@
 use std::path::Path;
 
 use plotters::prelude::*;
-use sac_core::wrap_angle;
+/// Angles are drawn wrapped to (-π, π]; other plotters of states use the same.
+pub use sac_core::wrap_angle;
 
 use crate::trace::Trace;
 

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use sac_cases::plot::{Series, panels};
+use sac_cases::plot::{Series, panels, wrap_angle};
 use sac_client::ActionSchedule;
 use sac_record::Recording;
 
@@ -18,10 +18,7 @@ pub fn plot(rec: &Recording, out: &Path) -> anyhow::Result<()> {
         let angle = s.angles.get(i).copied().unwrap_or(false);
         let pts = states
             .iter()
-            .filter_map(|r| {
-                r.x.get(i)
-                    .map(|&x| (r.t, if angle { sac_core::wrap_angle(x) } else { x }))
-            })
+            .filter_map(|r| r.x.get(i).map(|&x| (r.t, if angle { wrap_angle(x) } else { x })))
             .collect();
         out_panels.push((name.clone(), vec![(String::new(), pts)]));
     }

@@ -94,3 +94,46 @@ def test_a_recorded_session_reads_back_whole_with_the_mcap_package(tmp_path):
     end = msgs[-1][1]
     assert end["reason"] == "closed by its client" and end["dropped"] == 0
     assert end["counters"]["actions"] == 600
+
+
+def test_a_sac_plant_run_recorded_by_sacd_is_whole_for_the_mcap_package_and_replays(tmp_path):
+    import subprocess
+
+    from conftest import bin_path
+
+    d = Daemon(("--record-dir", str(tmp_path)))
+    try:
+        with d.client():
+            pass  # waits until the daemon answers
+        out = subprocess.run(
+            [str(bin_path("sac-plant")), "--connect", d.endpoint, "--namespace", d.namespace,
+             "--case", "cp-1khz", "--duration", "1", "--record", "--no-files", "--json"],
+            capture_output=True, text=True, timeout=120,
+        )
+        (summary,) = json.loads(out.stdout)
+        path = tmp_path / f"{summary['session']}.mcap"
+        deadline = time.monotonic() + 15
+        while not (path.exists() and path.read_bytes().endswith(b"\x89MCAP0\r\n")):
+            assert time.monotonic() < deadline, f"no finished recording at {path}"
+            time.sleep(0.05)
+    finally:
+        d.stop()
+
+    header, msgs = read(path)
+    states = [m for t, m in msgs if t == "/sac/state"]
+    actions = [m for t, m in msgs if t == "/sac/action"]
+    assert len(states) == summary["steps"] and len(actions) == summary["steps"]
+    assert {a["seq"] for a in actions} == {s["seq"] for s in states}
+    schema = json.loads(next(s for s in read_schemas(path) if s.name == "sac.ActionRecord").data)
+    for a in actions:
+        assert set(schema["required"]) <= set(a), a
+    # And the project's own replay agrees, bit for bit.
+    replay = subprocess.run([str(bin_path("sac")), "replay", str(path)], capture_output=True, text=True, timeout=120)
+    assert replay.returncode == 0, replay.stdout + replay.stderr
+    assert "every action is bit-identical" in replay.stdout
+
+
+def read_schemas(path: Path):
+    with open(path, "rb") as f:
+        summary = mcap_reader.make_reader(f).get_summary()
+        return list(summary.schemas.values())

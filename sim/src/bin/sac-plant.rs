@@ -189,7 +189,7 @@ async fn run(args: Args) -> Result<bool, String> {
         (None, Some(m)) => PlantSpec {
             case: None,
             goal_tolerance: args.goal_tolerance,
-            record: args.record.then_some(true),
+            record: None,
             model_text: model_text.clone(),
             model: m.clone(),
             preset: args.preset.clone(),
@@ -205,6 +205,7 @@ async fn run(args: Args) -> Result<bool, String> {
         (None, None) => return Err("give --case, --model or --model-file (see --help)".into()),
     };
     spec.overrides.extend(sets);
+    spec.record = args.record.then_some(true);
     if let Some(c) = spec.case.as_mut() {
         c.overrides = spec.overrides.clone();
     }
