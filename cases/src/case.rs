@@ -4,23 +4,158 @@
 //! same result); a case adds the duration, the metric it reports, and the
 //! criterion it is judged by.
 
+use std::borrow::Cow;
 use std::f64::consts::PI;
+use std::fmt;
 
 use sac_core::{StepStatus, wrap_angle};
 use sac_models::{Metric, Value};
+use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::run::Setup;
 use crate::trace::Trace;
 
-/// A judged outcome.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Verdict {
-    /// Whether the case shows what it must.
+/// What a check's measured value is judged against.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Limit {
+    /// value ≤ bound.
+    AtMost(f64),
+    /// value < bound.
+    Below(f64),
+    /// value ≥ bound.
+    AtLeast(f64),
+    /// value > bound.
+    Above(f64),
+    /// |value − target| ≤ tol.
+    Within {
+        /// The value aimed at.
+        target: f64,
+        /// The largest deviation allowed.
+        tol: f64,
+    },
+}
+
+impl Limit {
+    /// Whether `value` meets the limit (never for NaN).
+    pub fn holds(&self, value: f64) -> bool {
+        match *self {
+            Limit::AtMost(b) => value <= b,
+            Limit::Below(b) => value < b,
+            Limit::AtLeast(b) => value >= b,
+            Limit::Above(b) => value > b,
+            Limit::Within { target, tol } => (value - target).abs() <= tol,
+        }
+    }
+}
+
+/// One judged criterion of a case: what was measured and whether it passed.
+///
+/// Tools and tests match on [`Check::name`] and read [`Check::pass`] and
+/// [`Check::value`]; [`Check::detail`] is the sentence for people, and
+/// `Display` writes it as the reports print it: `[ok] …` or `[FAIL] …`.
+/// In JSON a non-finite value (`inf` for something that never happened,
+/// such as an inversion time) is `null`, read back as NaN.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Check {
+    /// Identifier of the criterion, unique within its case (`cost`,
+    /// `inverted_from`, `cart_travel`, …, snake case).
+    pub name: Cow<'static, str>,
+    /// Whether it holds.
     pub pass: bool,
-    /// What was checked, one line each, with the measured values.
-    pub checks: Vec<String>,
+    /// The measured figure, in the unit the detail names.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub value: f64,
+    /// The bound `value` is judged against, when it is one: `pass` is then
+    /// `limit.holds(value)`. `None` for a check that asks whether something
+    /// happened at all (its value is then when or how much).
+    pub limit: Option<Limit>,
+    /// What was checked, with the measured values, in words.
+    pub detail: String,
+}
+
+fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+impl Check {
+    /// A check of `value` against `limit`: it passes when the limit holds.
+    pub fn bound(name: &'static str, value: f64, limit: Limit, detail: impl Into<String>) -> Check {
+        Check {
+            name: Cow::Borrowed(name),
+            pass: limit.holds(value),
+            value,
+            limit: Some(limit),
+            detail: detail.into(),
+        }
+    }
+
+    /// A check decided otherwise (did something happen?), reporting `value`.
+    pub fn flag(name: &'static str, pass: bool, value: f64, detail: impl Into<String>) -> Check {
+        Check {
+            name: Cow::Borrowed(name),
+            pass,
+            value,
+            limit: None,
+            detail: detail.into(),
+        }
+    }
+}
+
+impl fmt::Display for Check {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "[{}] {}", if self.pass { "ok" } else { "FAIL" }, self.detail)
+    }
+}
+
+/// A judged outcome.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Verdict {
+    /// Whether the case shows what it must: every check passes.
+    pub pass: bool,
+    /// What was checked, with the measured values.
+    pub checks: Vec<Check>,
     /// Norm of the wrapped tracking error at the end.
     pub final_error: f64,
+}
+
+impl Verdict {
+    /// The verdict of `checks`: a pass when every one passes.
+    pub fn of(checks: Vec<Check>, final_error: f64) -> Verdict {
+        Verdict {
+            pass: checks.iter().all(|c| c.pass),
+            checks,
+            final_error,
+        }
+    }
+
+    /// The check named `name`, if the case has one.
+    pub fn check(&self, name: &str) -> Option<&Check> {
+        self.checks.iter().find(|c| c.name == name)
+    }
+
+    /// The checks that failed.
+    pub fn failures(&self) -> impl Iterator<Item = &Check> {
+        self.checks.iter().filter(|c| !c.pass)
+    }
+
+    /// One line per check, as the reports print them (`[ok] …`, `[FAIL] …`).
+    pub fn lines(&self) -> Vec<String> {
+        self.checks.iter().map(Check::to_string).collect()
+    }
+}
+
+impl fmt::Display for Verdict {
+    /// The checks, one per line.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, c) in self.checks.iter().enumerate() {
+            if i > 0 {
+                writeln!(f)?;
+            }
+            write!(f, "{c}")?;
+        }
+        Ok(())
+    }
 }
 
 /// One of the paper's cases.
@@ -45,7 +180,7 @@ pub struct Case {
     /// A model (a model file's) to run instead of the registry's `model`:
     /// the file must name the same presets (`paper-cases --model-file`).
     pub model_file: Option<std::sync::Arc<sac_models::ModelEntry>>,
-    judge: fn(&Case, &Trace) -> Vec<(bool, String)>,
+    judge: fn(&Case, &Trace) -> Vec<Check>,
 }
 
 impl Case {
@@ -71,23 +206,22 @@ impl Case {
         })
     }
 
-    /// Judges a run of this case.
+    /// Judges a run of this case: its own checks, then the plant's hybrid
+    /// integration (no Zeno or grazing events).
     pub fn judge(&self, trace: &Trace) -> Verdict {
-        let mut checks = Vec::new();
-        let mut pass = true;
-        if trace.zeno || trace.grazing {
-            pass = false;
-            checks.push(format!("plant reported zeno={} grazing={}", trace.zeno, trace.grazing));
-        }
-        for (ok, line) in (self.judge)(self, trace) {
-            pass &= ok;
-            checks.push(format!("[{}] {line}", if ok { "ok" } else { "FAIL" }));
-        }
-        Verdict {
-            pass,
-            checks,
-            final_error: final_error(trace, &self.setup().preset.goal),
-        }
+        let mut checks = (self.judge)(self, trace);
+        let flags = u8::from(trace.zeno) + u8::from(trace.grazing);
+        checks.push(Check::bound(
+            "zeno_grazing",
+            f64::from(flags),
+            Limit::AtMost(0.0),
+            if flags == 0 {
+                "no Zeno or grazing in the plant's integration".to_string()
+            } else {
+                format!("plant reported zeno={} grazing={}", trace.zeno, trace.grazing)
+            },
+        ));
+        Verdict::of(checks, final_error(trace, &self.setup().preset.goal))
     }
 }
 
@@ -120,7 +254,7 @@ fn held_from(trace: &Trace, i: usize, tol: f64) -> Option<f64> {
     from
 }
 
-fn judge_cp10(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
+fn judge_cp10(_case: &Case, trace: &Trace) -> Vec<Check> {
     let held = held_from(trace, 0, 0.1);
     let max_xc = trace.plant.iter().map(|s| s.x[2].abs()).fold(0.0, f64::max);
     // A swing is a reversal of the pendulum's angular velocity before inversion.
@@ -137,34 +271,44 @@ fn judge_cp10(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
         }
     }
     vec![
-        (
-            held.is_some_and(|t| t <= 20.0),
+        Check::bound(
+            "inverted_from",
+            held.unwrap_or(f64::INFINITY),
+            Limit::AtMost(20.0),
             format!(
-                "inverted (|theta| <= 0.1) and held to {:.0} s from t = {}",
+                "inverted (|theta| <= 0.1) and held to {:.0} s from t = {} (by 20 s)",
                 trace.last().t,
                 fmt_opt(held)
             ),
         ),
-        (
-            max_xc <= 2.0,
+        Check::bound(
+            "cart_travel",
+            max_xc,
+            Limit::AtMost(2.0),
             format!("cart stays in [-2, 2] m: max |x_c| = {max_xc:.3} m"),
         ),
-        (
-            swings >= 2,
+        Check::bound(
+            "swings",
+            f64::from(swings),
+            Limit::AtLeast(2.0),
             format!("several swings before inversion: {swings} reversals"),
         ),
     ]
 }
 
-fn judge_cp1khz(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
+fn judge_cp1khz(_case: &Case, trace: &Trace) -> Vec<Check> {
     let held = held_from(trace, 0, 0.05);
     vec![
-        (
-            trace.metric <= 2660.0,
+        Check::bound(
+            "cost",
+            trace.metric,
+            Limit::AtMost(2660.0),
             format!("J_pend = {:.1} <= 2660 (paper best 2215)", trace.metric),
         ),
-        (
+        Check::flag(
+            "inverted_from",
             held.is_some(),
+            held.unwrap_or(f64::INFINITY),
             format!("inverted (|theta| <= 0.05) from t = {} to the end", fmt_opt(held)),
         ),
     ]
@@ -177,15 +321,25 @@ pub fn converged_740(trace: &Trace) -> (bool, f64, f64) {
     (th < 1e-3 && thd < 1e-3, th, thd)
 }
 
-fn judge_cp740_one(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
-    let (ok, th, thd) = converged_740(trace);
-    vec![(
-        ok,
-        format!("|theta(10)| = {th:.2e} rad, |theta_dot(10)| = {thd:.2e} rad/s (both < 1e-3)"),
-    )]
+fn judge_cp740_one(_case: &Case, trace: &Trace) -> Vec<Check> {
+    let (_, th, thd) = converged_740(trace);
+    vec![
+        Check::bound(
+            "theta_end",
+            th,
+            Limit::Below(1e-3),
+            format!("|theta(10)| = {th:.2e} rad (< 1e-3)"),
+        ),
+        Check::bound(
+            "theta_dot_end",
+            thd,
+            Limit::Below(1e-3),
+            format!("|theta_dot(10)| = {thd:.2e} rad/s (< 1e-3)"),
+        ),
+    ]
 }
 
-fn judge_two_link(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
+fn judge_two_link(_case: &Case, trace: &Trace) -> Vec<Check> {
     let first_terminal = trace
         .steps
         .iter()
@@ -203,29 +357,34 @@ fn judge_two_link(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
         _ => None,
     };
     let last = trace.last();
-    let up = wrap_angle(last.x[0]).abs() < 0.05 && wrap_angle(last.x[2]).abs() < 0.05;
+    let (th1, th2) = (wrap_angle(last.x[0]).abs(), wrap_angle(last.x[2]).abs());
     vec![
-        (
+        Check::flag(
+            "lqr_from",
             first_terminal.is_some(),
+            first_terminal.unwrap_or(f64::INFINITY),
             format!("LQR takes over at t = {}", fmt_opt(first_terminal)),
         ),
-        (
+        Check::flag(
+            "lqr_holds_from",
             takeover.is_some(),
+            takeover.unwrap_or(f64::INFINITY),
             format!("LQR holds without handing back from t = {}", fmt_opt(takeover)),
         ),
-        (
-            up,
+        Check::bound(
+            "upright_error",
+            // Not f64::max: a NaN angle must fail the check, not be skipped.
+            if th1 >= th2 || th1.is_nan() { th1 } else { th2 },
+            Limit::Below(0.05),
             format!(
-                "inverted at {:.0} s: |theta1| = {:.2e}, |theta2| = {:.2e}",
-                last.t,
-                wrap_angle(last.x[0]).abs(),
-                wrap_angle(last.x[2]).abs()
+                "inverted at {:.0} s: |theta1| = {th1:.2e}, |theta2| = {th2:.2e} (both < 0.05)",
+                last.t
             ),
         ),
     ]
 }
 
-fn judge_diff_drive(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
+fn judge_diff_drive(_case: &Case, trace: &Trace) -> Vec<Check> {
     // With a zero nominal control SAC duty-cycles the speed, so the robot
     // follows the path with a steady lag behind the moving reference point:
     // judge the path error and bound the lag.
@@ -243,12 +402,16 @@ fn judge_diff_drive(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
         })
         .fold(0.0, f64::max);
     vec![
-        (
-            radial < 0.1,
+        Check::bound(
+            "path_error",
+            radial,
+            Limit::Below(0.1),
             format!("distance from the path after 5 s <= {radial:.3} m (< 0.1 m)"),
         ),
-        (
-            lag < 0.5,
+        Check::bound(
+            "reference_lag",
+            lag,
+            Limit::Below(0.5),
             format!("distance to the moving reference after 5 s <= {lag:.3} m (< 0.5 m)"),
         ),
     ]
@@ -276,67 +439,72 @@ fn pushes_into_the_floor(trace: &Trace) -> usize {
         .count()
 }
 
-fn judge_ball_up(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
-    let last = trace.last();
+fn judge_ball_up(_case: &Case, trace: &Trace) -> Vec<Check> {
     let high = highest_apex(trace, 5.0);
     let pushes = pushes_into_the_floor(trace);
     vec![
-        (
-            (last.x[0] - 1.0).abs() < 0.05,
-            format!("reaches x = 1: x(10) = {:.3} m", last.x[0]),
+        reaches_x1(trace, "reaches"),
+        Check::bound(
+            "apex",
+            high,
+            Limit::Above(0.75),
+            format!("bounces higher than the 0.5 m start, toward 1 m: apex after 5 s up to {high:.3} m (> 0.75 m)"),
         ),
-        (
-            high > 0.75,
-            format!("bounces higher than the 0.5 m start, toward 1 m: apex after 5 s up to {high:.3} m"),
-        ),
-        (
-            pushes > 0,
+        Check::bound(
+            "floor_pushes",
+            pushes as f64,
+            Limit::Above(0.0),
             format!("by pushing into the floor: {pushes} actions with a_z < 0"),
         ),
     ]
 }
 
-fn judge_ball_up_smooth(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
-    let last = trace.last();
+/// The bouncing ball's x at the end, within 0.05 m of the goal's 1 m.
+fn reaches_x1(trace: &Trace, verb: &str) -> Check {
+    let x = trace.last().x[0];
+    Check::bound(
+        "x_end",
+        x,
+        Limit::Within { target: 1.0, tol: 0.05 },
+        format!("{verb} x = 1: x(10) = {x:.3} m"),
+    )
+}
+
+fn judge_ball_up_smooth(_case: &Case, trace: &Trace) -> Vec<Check> {
     let high = highest_apex(trace, 5.0);
     vec![
-        (
-            (last.x[0] - 1.0).abs() < 0.05,
-            format!("still reaches x = 1: x(10) = {:.3} m", last.x[0]),
-        ),
-        (
-            high < 0.6,
-            format!("but does not gain height (the paper: it stays at 0.5 m): apex after 5 s {high:.3} m"),
-        ),
-    ]
-}
-
-fn judge_ball_down(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
-    let last = trace.last();
-    let tail = highest_apex(trace, 8.0);
-    vec![
-        (
-            (last.x[0] - 1.0).abs() < 0.05,
-            format!("reaches x = 1: x(10) = {:.3} m", last.x[0]),
-        ),
-        (
-            tail < 0.05,
-            format!("the bounce height falls toward 0: apex after 8 s up to {tail:.4} m"),
+        reaches_x1(trace, "still reaches"),
+        Check::bound(
+            "apex",
+            high,
+            Limit::Below(0.6),
+            format!("but does not gain height (the paper: it stays at 0.5 m): apex after 5 s {high:.3} m (< 0.6 m)"),
         ),
     ]
 }
 
-fn judge_ball_down_smooth(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
-    let last = trace.last();
+fn judge_ball_down(_case: &Case, trace: &Trace) -> Vec<Check> {
     let tail = highest_apex(trace, 8.0);
     vec![
-        (
-            (last.x[0] - 1.0).abs() < 0.05,
-            format!("still reaches x = 1: x(10) = {:.3} m", last.x[0]),
+        reaches_x1(trace, "reaches"),
+        Check::bound(
+            "apex_late",
+            tail,
+            Limit::Below(0.05),
+            format!("the bounce height falls toward 0: apex after 8 s up to {tail:.4} m (< 0.05 m)"),
         ),
-        (
-            tail > 0.15,
-            format!("but stalls (the paper: near 0.3 m): apex after 8 s {tail:.3} m"),
+    ]
+}
+
+fn judge_ball_down_smooth(_case: &Case, trace: &Trace) -> Vec<Check> {
+    let tail = highest_apex(trace, 8.0);
+    vec![
+        reaches_x1(trace, "still reaches"),
+        Check::bound(
+            "apex_late",
+            tail,
+            Limit::Above(0.15),
+            format!("but stalls (the paper: near 0.3 m): apex after 8 s {tail:.3} m (> 0.15 m)"),
         ),
     ]
 }
@@ -349,21 +517,27 @@ pub fn walker_gait(trace: &Trace) -> (f64, f64) {
     (speed, low)
 }
 
-fn judge_walker(_case: &Case, trace: &Trace) -> Vec<(bool, String)> {
+fn judge_walker(_case: &Case, trace: &Trace) -> Vec<Check> {
     let (speed, low) = walker_gait(trace);
     // A touchdown and a liftoff per step: fewer than 10 events in 10 s is not walking.
     vec![
-        (
-            (speed - 1.1).abs() <= 0.1,
+        Check::bound(
+            "speed",
+            speed,
+            Limit::Within { target: 1.1, tol: 0.1 },
             format!("walks at 1.1 +/- 0.1 m/s: mean speed {speed:.3} m/s"),
         ),
-        (
-            low > 0.6,
+        Check::bound(
+            "lowest_body",
+            low,
+            Limit::Above(0.6),
             format!("without falling: lowest body height {low:.3} m (> 0.6 m)"),
         ),
-        (
-            trace.events >= 10,
-            format!("by stepping: {} touchdowns and liftoffs", trace.events),
+        Check::bound(
+            "events",
+            trace.events as f64,
+            Limit::AtLeast(10.0),
+            format!("by stepping: {} touchdowns and liftoffs (at least 10)", trace.events),
         ),
     ]
 }
@@ -425,41 +599,60 @@ fn slip_of(case: &Case) -> (sac_models::slip::Slip, [f64; 3]) {
     (slip, goal)
 }
 
-fn judge_slip(case: &Case, trace: &Trace) -> Vec<(bool, String)> {
+fn judge_slip(case: &Case, trace: &Trace) -> Vec<Check> {
     let (slip, goal) = slip_of(case);
     let g = slip_gait(trace, &slip);
-    let within = |v: f64, d: f64| (v - d).abs() <= 0.2 * d.abs();
     let top = slip.terrain.steps as f64 * slip.terrain.rise;
+    let speed = |name, axis, v: f64, d: f64| {
+        Check::bound(
+            name,
+            v,
+            Limit::Within {
+                target: d,
+                tol: 0.2 * d.abs(),
+            },
+            format!("mean {axis} velocity {v:.3} m/s within 20% of {d}"),
+        )
+    };
     vec![
-        (
-            within(g.mean_v.0, goal[0]) && within(g.mean_v.1, goal[1]),
-            format!(
-                "mean velocity ({:.3}, {:.3}) m/s within 20% of ({}, {})",
-                g.mean_v.0, g.mean_v.1, goal[0], goal[1]
-            ),
-        ),
-        (
-            g.final_terrain > top - 0.1,
+        speed("speed_x", "x", g.mean_v.0, goal[0]),
+        speed("speed_y", "y", g.mean_v.1, goal[1]),
+        Check::bound(
+            "terrain_end",
+            g.final_terrain,
+            Limit::Above(top - 0.1),
             format!(
                 "up all {} steps: terrain under the body at the end {:.3} m",
                 slip.terrain.steps, g.final_terrain
             ),
         ),
-        (
-            !g.fell,
-            format!(
-                "the body stays above the terrain: lowest clearance {:.3} m",
-                g.body_clearance
-            ),
-        ),
-        (
-            g.toe_clearance >= -1e-6,
-            format!(
-                "the toe never enters a step in flight: lowest toe clearance {:.4} m",
-                g.toe_clearance
-            ),
-        ),
+        body_clearance(&g, &slip, "the body stays above the terrain: lowest clearance"),
+        toe_clearance(&g),
     ]
+}
+
+/// The SLIP's lowest body clearance, at least a tenth of a leg ([`SlipGait::fell`]).
+fn body_clearance(g: &SlipGait, slip: &sac_models::slip::Slip, what: &str) -> Check {
+    let floor = 0.1 * slip.rest_length;
+    Check::bound(
+        "body_clearance",
+        g.body_clearance,
+        Limit::AtLeast(floor),
+        format!("{what} {:.3} m (>= {floor:.3} m)", g.body_clearance),
+    )
+}
+
+/// The SLIP's lowest toe clearance in flight: the toe never enters a step.
+fn toe_clearance(g: &SlipGait) -> Check {
+    Check::bound(
+        "toe_clearance",
+        g.toe_clearance,
+        Limit::AtLeast(-1e-6),
+        format!(
+            "the toe never enters a step in flight: lowest toe clearance {:.4} m",
+            g.toe_clearance
+        ),
+    )
 }
 
 /// Number of seeded random SLIP trials.
@@ -499,24 +692,17 @@ pub fn slip_trial(i: usize) -> Case {
     }
 }
 
-fn judge_slip_trial(case: &Case, trace: &Trace) -> Vec<(bool, String)> {
+fn judge_slip_trial(case: &Case, trace: &Trace) -> Vec<Check> {
     let (slip, goal) = slip_of(case);
     let g = slip_gait(trace, &slip);
     let steps = (g.final_terrain / slip.terrain.rise).round();
     vec![
-        (
-            !g.fell,
-            format!("no fall: lowest body clearance {:.3} m", g.body_clearance),
-        ),
-        (
-            g.toe_clearance >= -1e-6,
-            format!(
-                "the toe never enters a step in flight: lowest toe clearance {:.4} m",
-                g.toe_clearance
-            ),
-        ),
-        (
-            steps >= 2.0,
+        body_clearance(&g, &slip, "no fall: lowest body clearance"),
+        toe_clearance(&g),
+        Check::bound(
+            "steps_climbed",
+            steps,
+            Limit::AtLeast(2.0),
             format!(
                 "climbs: {steps} steps up at ({:.3}, {:.3}) m/s mean for a goal of ({:.3}, {:.3})",
                 g.mean_v.0, g.mean_v.1, goal[0], goal[1]
@@ -731,5 +917,63 @@ pub fn ic_case(i: usize, j: usize) -> Case {
         paper: "740/740 reach |theta| < 0.001, |theta_dot| < 0.001 at 10 s; ~1 s per trajectory",
         judge: judge_cp740_one,
         model_file: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn limits_hold_as_named() {
+        assert!(Limit::AtMost(2.0).holds(2.0) && !Limit::AtMost(2.0).holds(2.1));
+        assert!(!Limit::Below(2.0).holds(2.0) && Limit::Below(2.0).holds(1.9));
+        assert!(Limit::AtLeast(2.0).holds(2.0) && !Limit::Above(2.0).holds(2.0));
+        let w = Limit::Within { target: 1.1, tol: 0.1 };
+        assert!(w.holds(1.05) && w.holds(1.15) && !w.holds(1.25) && !w.holds(0.95));
+        for l in [Limit::AtMost(1.0), Limit::AtLeast(1.0), w] {
+            assert!(!l.holds(f64::NAN), "{l:?}");
+        }
+        assert!(!Limit::AtMost(20.0).holds(f64::INFINITY), "never is not in time");
+    }
+
+    #[test]
+    fn a_check_prints_as_before_and_serializes_typed() {
+        let c = Check::bound("cart_travel", 2.5, Limit::AtMost(2.0), "max |x_c| = 2.500 m");
+        assert!(!c.pass);
+        assert_eq!(c.to_string(), "[FAIL] max |x_c| = 2.500 m");
+        let j = serde_json::to_value(&c).unwrap();
+        assert_eq!(
+            j,
+            serde_json::json!({"name": "cart_travel", "pass": false, "value": 2.5,
+                "limit": {"at_most": 2.0}, "detail": "max |x_c| = 2.500 m"})
+        );
+        assert_eq!(serde_json::from_value::<Check>(j).unwrap(), c);
+        // Never: an infinite time is null in JSON and NaN when read back.
+        let never = Check::flag("inverted_from", false, f64::INFINITY, "from t = never");
+        let j = serde_json::to_value(&never).unwrap();
+        assert!(j["value"].is_null() && j["limit"].is_null(), "{j}");
+        let back: Check = serde_json::from_value(j).unwrap();
+        assert!(back.value.is_nan() && !back.pass && back.name == "inverted_from");
+        let w = serde_json::to_value(Limit::Within { target: 1.0, tol: 0.05 }).unwrap();
+        assert_eq!(w, serde_json::json!({"within": {"target": 1.0, "tol": 0.05}}));
+    }
+
+    #[test]
+    fn a_verdict_passes_when_every_check_does() {
+        let ok = Check::bound("cost", 2200.0, Limit::AtMost(2660.0), "J = 2200");
+        let v = Verdict::of(vec![ok.clone()], 0.0);
+        assert!(v.pass);
+        let bad = Check::flag("inverted_from", false, f64::INFINITY, "never");
+        let v = Verdict::of(vec![ok, bad], 0.0);
+        assert!(!v.pass);
+        assert_eq!(
+            v.failures().map(|c| c.name.as_ref()).collect::<Vec<_>>(),
+            ["inverted_from"]
+        );
+        assert_eq!(v.check("cost").map(|c| c.value), Some(2200.0));
+        assert!(v.check("nothing").is_none());
+        assert_eq!(v.lines(), ["[ok] J = 2200", "[FAIL] never"]);
+        assert_eq!(v.to_string(), "[ok] J = 2200\n[FAIL] never");
     }
 }

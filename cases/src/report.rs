@@ -33,7 +33,9 @@ pub struct Row {
     pub step_p50_us: f64,
     /// 99th-percentile step compute time, in µs.
     pub step_p99_us: f64,
-    /// Each check with its measured value.
+    /// Each check with its measured value, as printed (`[ok] …`, `[FAIL] …`):
+    /// [`Verdict::lines`] for a single run. The typed checks are the
+    /// verdict's ([`crate::case::Check`]).
     pub checks: Vec<String>,
     /// [`Trace::actions_digest`] of a single run, as 16 hex digits: another
     /// implementation of the same loop (the Python package, a networked
@@ -61,7 +63,7 @@ impl Row {
             wall_s: trace.wall_s,
             step_p50_us: trace.step_percentile_us(50.0),
             step_p99_us: trace.step_percentile_us(99.0),
-            checks: verdict.checks.clone(),
+            checks: verdict.lines(),
             actions_digest: Some(format!("{:016x}", trace.actions_digest())),
             paper: case.paper.to_string(),
             csv: None,

@@ -130,8 +130,8 @@ pub struct SlipTrial {
     pub i: usize,
     /// Whether it climbed without falling (the case's verdict).
     pub pass: bool,
-    /// The verdict's lines.
-    pub checks: Vec<String>,
+    /// The verdict's checks.
+    pub checks: Vec<crate::case::Check>,
     /// Controller compute of the run, in seconds.
     pub compute_s: f64,
     /// Wall-clock time of the whole run (the hang bound), in seconds.

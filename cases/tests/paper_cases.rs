@@ -4,24 +4,57 @@
 
 use std::collections::BTreeSet;
 
-use sac_cases::{case, run_in_process, sweep};
+use sac_cases::{Trace, Verdict, case, run_in_process, sweep};
 use sac_models::Value;
 
-fn assert_passes(id: &str) {
+fn assert_passes(id: &str) -> (Verdict, Trace) {
     let c = case(id).unwrap();
     let trace = run_in_process(&c.setup()).unwrap();
     let v = c.judge(&trace);
-    assert!(v.pass, "{id} does not show what it must:\n{}", v.checks.join("\n"));
+    assert_consistent(id, &v);
+    assert!(v.pass, "{id} does not show what it must:\n{v}");
+    (v, trace)
+}
+
+/// A verdict's typed checks agree with themselves: unique names, each bound
+/// check passing exactly when its limit holds, the verdict passing exactly
+/// when every check does.
+fn assert_consistent(id: &str, v: &Verdict) {
+    let mut names = BTreeSet::new();
+    for c in &v.checks {
+        assert!(names.insert(c.name.clone()), "{id}: two checks named {}", c.name);
+        if let Some(l) = c.limit {
+            assert_eq!(c.pass, l.holds(c.value), "{id}: {c:?}");
+        }
+    }
+    assert_eq!(v.pass, v.checks.iter().all(|c| c.pass), "{id}");
+    let zeno = v.check("zeno_grazing").expect("every case checks the integration");
+    assert_eq!((zeno.pass, zeno.value), (true, 0.0), "{id}");
+}
+
+/// The value of the check `name`, which must have passed.
+fn passed(v: &Verdict, name: &str) -> f64 {
+    let c = v.check(name).unwrap_or_else(|| panic!("no check {name} in:\n{v}"));
+    assert!(c.pass, "{c}");
+    c.value
 }
 
 #[test]
 fn cp_10hz_inverts_after_several_swings_inside_the_track() {
-    assert_passes("cp-10hz");
+    let (v, _) = assert_passes("cp-10hz");
+    assert!(passed(&v, "inverted_from") <= 20.0);
+    assert!(passed(&v, "cart_travel") <= 2.0);
+    assert!(passed(&v, "swings") >= 2.0);
 }
 
 #[test]
 fn cp_1khz_reaches_the_papers_cost() {
-    assert_passes("cp-1khz");
+    let (v, trace) = assert_passes("cp-1khz");
+    // The typed checks carry the measurements: the cost is the run's J_pend,
+    // the inversion a time inside the run.
+    assert_eq!(passed(&v, "cost"), trace.metric);
+    let up = passed(&v, "inverted_from");
+    assert!(up > 0.0 && up < trace.last().t, "inverted from {up} s");
 }
 
 #[test]
@@ -146,7 +179,8 @@ fn walker_walks_ten_seconds_at_the_goal_speed() {
     let mut c = case("walker").unwrap();
     c.preset = "paper";
     let v = c.judge(&run_in_process(&c.setup()).unwrap());
-    assert!(v.pass, "walker, paper preset:\n{}", v.checks.join("\n"));
+    assert_consistent("walker/paper", &v);
+    assert!(v.pass, "walker, paper preset:\n{v}");
 }
 
 #[test]
@@ -155,7 +189,8 @@ fn slip_passes_with_the_authors_line_search_too() {
     c.overrides.push(("sac.dt_init".into(), Value::Num(0.2)));
     c.overrides.push(("sac.k_max".into(), Value::Num(4.0)));
     let v = c.judge(&run_in_process(&c.setup()).unwrap());
-    assert!(v.pass, "slip, 200 ms and four halvings:\n{}", v.checks.join("\n"));
+    assert_consistent("slip/authors-search", &v);
+    assert!(v.pass, "slip, 200 ms and four halvings:\n{v}");
 }
 
 #[test]
@@ -172,7 +207,8 @@ fn slip_climbs_all_four_steps_at_the_goal_speed_without_falling_tripping_or_zeno
         trace.grazing
     );
     let v = c.judge(&trace);
-    assert!(v.pass, "slip:\n{}", v.checks.join("\n"));
+    assert_consistent("slip", &v);
+    assert!(v.pass, "slip:\n{v}");
     let g = case::slip_gait(&trace, &case::paper_slip());
     assert!(g.mean_v.0 >= 0.56 && g.mean_v.1 >= 0.56, "{:?}", g.mean_v);
 }
@@ -205,7 +241,14 @@ fn slip_random_trials_climb_and_none_hangs() {
         results
             .iter()
             .filter(|r| !r.pass)
-            .map(|r| (r.i, &r.checks))
+            .map(|r| (
+                r.i,
+                r.checks
+                    .iter()
+                    .filter(|c| !c.pass)
+                    .map(|c| c.to_string())
+                    .collect::<Vec<_>>()
+            ))
             .collect::<Vec<_>>()
     );
     // A hang would be a run that never ends; bound each one generously.

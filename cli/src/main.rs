@@ -19,6 +19,21 @@ use clap::{Parser, Subcommand};
 use sac_client::proto::{self, ModelList, Value};
 use sac_client::{Client, CommonArgs, ConnectConfig, Percentiles, SessionStatus};
 
+/// The exit codes and the log default, as `--help` ends (README.md,
+/// "Command-line conventions", has the table for every binary).
+const AFTER_HELP: &str = "\
+Logs go to stderr, filtered by RUST_LOG (default: warn).
+
+Exit status:
+  0  success; replay: every action is bit-identical; model check: the file compiles
+  1  runtime failure: the command cannot do its work (no server answers, an
+     unknown session or model, a file that cannot be read or written);
+     criterion not met: replay: an action differs; model check: the file does
+     not compile
+  2  usage error: a bad flag or value (replay: a malformed --set); or no
+     verdict: replay: the recording cannot be read or replayed; model check:
+     the file cannot be read";
+
 /// Inspect and manage SAC servers (sacd) and their sessions over Zenoh;
 /// record, replay, plot and view sessions.
 ///
@@ -26,12 +41,8 @@ use sac_client::{Client, CommonArgs, ConnectConfig, Percentiles, SessionStatus};
 /// the SAC_NAMESPACE environment variable) through the Zenoh endpoints given
 /// with --connect (default tcp/127.0.0.1:7447, sacd's default listen
 /// endpoint). `replay`, `plot`, `model check` and `model show` run offline.
-/// Logs go to stderr; set RUST_LOG (e.g. RUST_LOG=debug) for more than warnings.
-///
-/// Exit status: 0 on success, 1 on failure (for `replay`: an action differs),
-/// 2 for a usage error or (for `replay`) a recording that cannot be read.
 #[derive(Parser, Debug)]
-#[command(name = "sac", version, propagate_version = true)]
+#[command(name = "sac", version, propagate_version = true, after_help = AFTER_HELP)]
 struct Cli {
     #[command(flatten)]
     common: CommonArgs,
@@ -43,12 +54,14 @@ struct Cli {
 enum Command {
     /// List the models a server offers: states, controls with their default
     /// bounds, presets (the first, marked *, is the default).
+    #[command(after_help = AFTER_HELP)]
     Models {
         /// Print the raw ModelList JSON instead of a table.
         #[arg(long)]
         json: bool,
     },
-    /// List every server's sessions: owner, age, states received, actions sent.
+    /// List every server's sessions: the client bound to each (its id, not the owner capability), age, states received, actions sent.
+    #[command(after_help = AFTER_HELP)]
     Sessions {
         /// Print the SessionList JSON of every server (a JSON array) instead of a table.
         #[arg(long)]
@@ -56,6 +69,7 @@ enum Command {
     },
     /// List the servers: sessions hosted / maximum, compute load, state and
     /// action rates, uptime.
+    #[command(after_help = AFTER_HELP)]
     Servers {
         /// Print the ServerStatus JSON of every server (a JSON array) instead of a table.
         #[arg(long)]
@@ -63,6 +77,7 @@ enum Command {
     },
     /// Show one session's status: parameters, counters, compute time and
     /// latency percentiles, last step.
+    #[command(after_help = AFTER_HELP)]
     Status {
         /// The session id (see `sac sessions`).
         session: String,
@@ -76,6 +91,7 @@ enum Command {
     ///
     /// Rates are counter differences between two refreshes; on the first
     /// refresh they are averages since each session started.
+    #[command(after_help = AFTER_HELP)]
     Watch {
         /// Time between refreshes, milliseconds.
         #[arg(long = "interval-ms", value_name = "MS", default_value_t = 1000)]
@@ -87,13 +103,15 @@ enum Command {
     /// Model files (docs/models.md): check one, show any model's equations,
     /// register one on a running server or remove it.
     #[command(subcommand)]
+    #[command(after_help = AFTER_HELP)]
     Model(ModelCommand),
     /// Record sessions from the client side, to one MCAP file per session
     /// (docs/recording.md): the states the plants put, the actions the
     /// servers put, the parameters in the session's status. For daemons you
     /// do not run; sacd records its own sessions with `record` in its
     /// config or a create request's `"record": true`. Prints progress, and
-    /// the files when stopped (Ctrl-C or --for).
+    /// the files when stopped (Ctrl-C or --for-s).
+    #[command(after_help = AFTER_HELP)]
     Record {
         /// Session ids to record (default: every session seen).
         sessions: Vec<String>,
@@ -101,7 +119,7 @@ enum Command {
         #[arg(long, value_name = "DIR", default_value = "recordings")]
         dir: std::path::PathBuf,
         /// Stop after this many seconds (default: at Ctrl-C).
-        #[arg(long = "for", value_name = "SECONDS")]
+        #[arg(long = "for-s", alias = "for", value_name = "S", value_parser = seconds_arg)]
         duration_s: Option<f64>,
     },
     /// Replay a recording through the controller (sacd's own step code,
@@ -113,6 +131,7 @@ enum Command {
     ///
     /// With --set it is a what-if: the same inputs under changed parameters,
     /// with the predicted costs printed side by side.
+    #[command(after_help = AFTER_HELP)]
     Replay {
         /// The recording (its parts {id}.1.mcap … beside it are read too), or
         /// all its parts in order.
@@ -132,6 +151,7 @@ enum Command {
     /// Draw a recording as SVG: every state (angles wrapped), each control
     /// as applied with the action windows, the predicted costs J_init and
     /// J_pred, and the compute time and latency of each step. Offline.
+    #[command(after_help = AFTER_HELP)]
     Plot {
         /// The recording (and its parts beside it).
         file: std::path::PathBuf,
@@ -142,6 +162,7 @@ enum Command {
     /// Serve live sessions to the Foxglove app (its WebSocket protocol):
     /// states and actions as channels to plot while the plants run. Loopback
     /// by default (the view has no authentication). Prints the URL on stdout.
+    #[command(after_help = AFTER_HELP)]
     View {
         /// Session ids to show (default: every session seen). With exactly
         /// one, its topics are /sac/state and /sac/action as in a recording.
@@ -153,11 +174,12 @@ enum Command {
         #[arg(long, default_value_t = 8765)]
         port: u16,
         /// Stop after this many seconds (default: at Ctrl-C).
-        #[arg(long = "for", value_name = "SECONDS")]
+        #[arg(long = "for-s", alias = "for", value_name = "S", value_parser = seconds_arg)]
         duration_s: Option<f64>,
     },
     /// Close a session now (the server stops computing for it). Only its
     /// owner can: give the capability its creator got (`SessionInfo.owner`).
+    #[command(after_help = AFTER_HELP)]
     Close {
         /// The session id (see `sac sessions`).
         session: String,
@@ -173,7 +195,9 @@ enum ModelCommand {
     /// Compile a model file and report: its equations, the structure of the
     /// derived Jacobian D_x f, its agreement with finite differences of f at
     /// random states, the compile time and the time of one SAC step. Offline:
-    /// needs no server. Exit status 1 when the file does not compile.
+    /// needs no server. Exit 0 when the file compiles, 1 when it does not, 2
+    /// when it cannot be read.
+    #[command(after_help = AFTER_HELP)]
     Check {
         /// The model file.
         file: std::path::PathBuf,
@@ -181,12 +205,14 @@ enum ModelCommand {
     /// Print a model's equations with its sign conventions: a built-in
     /// model's name (its model file is compiled into this program) or a model
     /// file. Offline.
+    #[command(after_help = AFTER_HELP)]
     Show {
         /// A built-in model name (see `sac models`) or a model file's path.
         model: String,
     },
     /// Register a model file's model on a running server (for every client of
     /// that server); prints it as the server lists it.
+    #[command(after_help = AFTER_HELP)]
     Register {
         /// The model file.
         file: std::path::PathBuf,
@@ -195,6 +221,7 @@ enum ModelCommand {
         server: Option<String>,
     },
     /// Remove a model registered over the wire (sessions running on it keep it).
+    #[command(after_help = AFTER_HELP)]
     Remove {
         /// The model's name.
         name: String,
@@ -204,15 +231,10 @@ enum ModelCommand {
     },
 }
 
-/// The offline model commands: no Zenoh session at all.
+/// The offline model commands but `check` (in `main`, for its exit codes): no
+/// Zenoh session at all.
 fn model_offline(cmd: &ModelCommand) -> Option<anyhow::Result<String>> {
     match cmd {
-        ModelCommand::Check { file } => Some((|| {
-            let text =
-                std::fs::read_to_string(file).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
-            let report = sac_modelfile::check::check(&text).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-            Ok(report.to_string())
-        })()),
         ModelCommand::Show { model } => Some((|| {
             let text = match sac_modelfile::BUILTIN_FILES.iter().find(|(n, _)| n == model) {
                 Some((_, t)) => t.to_string(),
@@ -250,6 +272,27 @@ async fn main() -> ExitCode {
                 ExitCode::from(2)
             });
         }
+        Command::Model(ModelCommand::Check { file }) => {
+            // Judges the file: 1 when it does not compile, 2 when there is no
+            // verdict (it cannot be read).
+            let text = match std::fs::read_to_string(file) {
+                Ok(t) => t,
+                Err(e) => {
+                    eprintln!("sac: cannot read {}: {e}", file.display());
+                    return ExitCode::from(2);
+                }
+            };
+            return match sac_modelfile::check::check(&text) {
+                Ok(report) => {
+                    print!("{report}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("sac: {}: {e}", file.display());
+                    ExitCode::FAILURE
+                }
+            };
+        }
         Command::Plot { file, out } => {
             let out = out.clone().unwrap_or_else(|| plot::default_out(file));
             return match replay::read(std::slice::from_ref(file)).and_then(|r| plot::plot(&r, &out)) {
@@ -274,8 +317,16 @@ async fn main() -> ExitCode {
     }
 }
 
+/// A `-s` flag's value: seconds, a finite number >= 0 (else a usage error, exit 2).
+fn seconds_arg(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if Duration::try_from_secs_f64(x).is_ok() => Ok(x),
+        _ => Err(format!("expected seconds, a number >= 0, got {s:?}")),
+    }
+}
+
 fn seconds(s: Option<f64>) -> anyhow::Result<Option<Duration>> {
-    s.map(|s| Duration::try_from_secs_f64(s).map_err(|_| anyhow::anyhow!("--for takes seconds >= 0, got {s}")))
+    s.map(|s| Duration::try_from_secs_f64(s).map_err(|_| anyhow::anyhow!("--for-s takes seconds >= 0, got {s}")))
         .transpose()
 }
 
@@ -554,7 +605,9 @@ fn sessions_table(lists: &[proto::SessionList]) -> String {
         ("SESSION", false),
         ("MODEL", false),
         ("PRESET", false),
-        ("OWNER", false),
+        // The bound client's id (`SessionSummary.owner` on the wire); not the
+        // owner capability that `close --owner` wants.
+        ("CLIENT", false),
         ("AGE", true),
         ("STATES", true),
         ("ACTIONS", true),
@@ -609,7 +662,7 @@ fn status_text(s: &SessionStatus) -> String {
     let _ = writeln!(o, "session    {}", s.session);
     let _ = writeln!(o, "server     {}", s.server);
     let _ = writeln!(o, "model      {} (preset {})", s.model, s.preset);
-    let _ = writeln!(o, "owner      {}", s.owner.as_deref().unwrap_or("-"));
+    let _ = writeln!(o, "client     {}", s.owner.as_deref().unwrap_or("-"));
     let _ = writeln!(o, "age        {} (idle {})", duration(s.age_s), duration(s.idle_s));
     let _ = writeln!(o, "lease      {} ms", s.lease_ms);
     let _ = writeln!(o, "t_calc     {} s", num(s.t_calc_s));
@@ -777,6 +830,27 @@ mod tests {
                 once: true
             }
         ));
+    }
+
+    #[test]
+    fn durations_carry_their_unit_and_the_old_spelling_still_parses() {
+        for args in [["sac", "record", "--for-s", "2.5"], ["sac", "record", "--for", "2.5"]] {
+            let cli = Cli::try_parse_from(args).unwrap();
+            assert!(matches!(cli.command, Command::Record { duration_s: Some(d), .. } if d == 2.5));
+        }
+        let cli = Cli::try_parse_from(["sac", "view", "--for", "1"]).unwrap();
+        assert!(matches!(cli.command, Command::View { duration_s: Some(d), .. } if d == 1.0));
+        for bad in ["--for-s=-1", "--for-s=nan", "--for-s=x"] {
+            assert!(Cli::try_parse_from(["sac", "record", bad]).is_err(), "{bad}");
+        }
+        // Only the new spelling is shown.
+        let help = Cli::command()
+            .find_subcommand_mut("record")
+            .unwrap()
+            .render_long_help()
+            .to_string();
+        assert!(help.contains("--for-s") && !help.contains("--for "), "{help}");
+        assert!(help.contains("Exit status:"), "{help}");
     }
 
     #[test]

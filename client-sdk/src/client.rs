@@ -6,8 +6,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use sac_proto::{
-    ControlReply, ControlRequest, CreateRequest, ErrorReply, Format, JSON_ENCODING, ModelInfo, ModelList,
-    PROTOCOL_VERSION, Param, ServerStatus, SessionInfo, SessionList, SessionStatus, Value, keys,
+    Clock, ControlReply, ControlRequest, CreateRequest, ErrorReply, Format, ModelInfo, ModelList, PROTOCOL_VERSION,
+    Param, ServerStatus, SessionInfo, SessionList, SessionStatus, Value, keys,
 };
 use serde::de::DeserializeOwned;
 use zenoh::bytes::Encoding;
@@ -245,7 +245,9 @@ impl Client {
         let s: SessionStatus = self
             .query_first(key, None, None, QueryTarget::BestMatching, self.timeout)
             .await?
-            .ok_or_else(|| ClientError::timeout(format!("a reply on {key} (unknown session?)")))?;
+            .ok_or_else(|| ClientError::UnknownSession {
+                session: session_of(key),
+            })?;
         check_version(s.version)?;
         Ok(s)
     }
@@ -375,7 +377,9 @@ impl Client {
         let tag = session_key.signer(key).tag(&payload);
         self.query_first(key, Some(payload), Some(&tag), QueryTarget::BestMatching, self.timeout)
             .await?
-            .ok_or_else(|| ClientError::timeout(format!("a reply on {key} (unknown session?)")))
+            .ok_or_else(|| ClientError::UnknownSession {
+                session: session_of(key),
+            })
     }
 
     /// Closes session `id` held by the owner of capability `owner` (`"close"`
@@ -492,12 +496,21 @@ async fn declare_token(z: &zenoh::Session, ns: &str, id: &str) -> Result<Livelin
         .map_err(|e| ClientError::zenoh(format!("declare liveliness token {key}"), e))
 }
 
-fn check_id(what: &str, id: &str) -> Result<()> {
-    keys::validate_id(id).map_err(|e| {
-        ClientError::Decode(sac_proto::DecodeError::Malformed(format!(
-            "invalid {what} id {id:?}: {e}"
-        )))
+fn check_id(what: &'static str, id: &str) -> Result<()> {
+    keys::validate_id(id).map_err(|e| ClientError::InvalidId {
+        what,
+        id: id.to_string(),
+        reason: e.to_string(),
     })
+}
+
+/// The session id in a session key `{ns}/ses/{id}/...`.
+fn session_of(key: &str) -> String {
+    key.split('/')
+        .skip_while(|c| *c != "ses")
+        .nth(1)
+        .unwrap_or(key)
+        .to_string()
 }
 
 fn check_version(got: u16) -> Result<()> {
@@ -515,8 +528,11 @@ pub(crate) fn decode_sample<T: DeserializeOwned>(encoding: &Encoding, bytes: &[u
 }
 
 /// Maps an error reply: an [`ErrorReply`] (JSON) is [`ClientError::Rejected`];
-/// Zenoh's own `"Timeout"` is [`ClientError::Timeout`]; anything else is
-/// [`ClientError::Zenoh`].
+/// Zenoh's own timeout is [`ClientError::Timeout`]; anything else is
+/// [`ClientError::Zenoh`]. Zenoh 1.x has no typed timeout: its query timeout
+/// is an error reply it builds itself, payload `Timeout` with encoding
+/// `zenoh/string` exactly, so that pair (and nothing a server could send as
+/// JSON) is what is recognised.
 pub(crate) fn map_reply_error(key: &str, err: &ReplyError) -> ClientError {
     map_error_payload(key, &err.encoding().to_string(), &err.payload().to_bytes())
 }
@@ -525,10 +541,10 @@ fn map_error_payload(key: &str, encoding: &str, bytes: &[u8]) -> ClientError {
     if let Ok(e) = sac_proto::decode::<ErrorReply>(bytes, Format::Json) {
         return ClientError::Rejected(e);
     }
-    let text = String::from_utf8_lossy(bytes);
-    if text.trim() == "Timeout" && !encoding.starts_with(JSON_ENCODING) {
+    if bytes == b"Timeout" && encoding == Encoding::ZENOH_STRING.to_string() {
         return ClientError::timeout(format!("a reply on {key}"));
     }
+    let text = String::from_utf8_lossy(bytes);
     ClientError::Zenoh(format!("error reply on {key} ({encoding}): {text}"))
 }
 
@@ -591,6 +607,9 @@ pub struct SessionRequest {
     /// Ask the server to record the session to an MCAP file (`Some(true)`),
     /// not to (`Some(false)`), or take its default (`None`).
     pub record: Option<bool>,
+    /// How the plant keeps time ([`Clock`]); `None`: not said (the server's
+    /// default adaptation applies). Lockstep sessions never adapt t_calc.
+    pub clock: Option<Clock>,
 }
 
 impl SessionRequest {
@@ -605,6 +624,7 @@ impl SessionRequest {
             action_format: Format::Bincode,
             model_text: None,
             record: None,
+            clock: None,
         }
     }
 
@@ -654,6 +674,14 @@ impl SessionRequest {
         self
     }
 
+    /// Says how the plant keeps time: [`Clock::Lockstep`] makes the
+    /// session's actions a function of its states alone (t_calc never
+    /// adapts to the measured latency).
+    pub fn clock(mut self, c: Clock) -> Self {
+        self.clock = Some(c);
+        self
+    }
+
     /// Asks for actions (and sends states) in format `f`.
     pub fn action_format(mut self, f: Format) -> Self {
         self.action_format = f;
@@ -672,6 +700,7 @@ impl SessionRequest {
             action_format: Some(self.action_format),
             model_text: self.model_text.clone(),
             record: self.record,
+            clock: self.clock,
         }
     }
 }
@@ -772,7 +801,7 @@ mod tests {
         let json = sac_proto::to_json_string(&SessionRequest::new("m").to_create_request("c").clone());
         assert_eq!(
             json,
-            r#"{"version":3,"model":"m","preset":null,"overrides":[],"client":"c","lease_ms":null,"action_format":"bincode","model_text":null,"record":null}"#
+            r#"{"version":4,"model":"m","preset":null,"overrides":[],"client":"c","lease_ms":null,"action_format":"bincode","model_text":null,"record":null,"clock":null}"#
         );
     }
 
@@ -794,6 +823,13 @@ mod tests {
             map_error_payload("sac/models", "zenoh/string", b"Timeout"),
             ClientError::Timeout { what } if what.contains("sac/models")
         ));
+        // Only Zenoh's own form of it: the same word from anyone else is not.
+        for (enc, bytes) in [("text/plain", &b"Timeout"[..]), ("zenoh/string", &b" Timeout\n"[..])] {
+            assert!(
+                matches!(map_error_payload("k", enc, bytes), ClientError::Zenoh(_)),
+                "{enc} {bytes:?}"
+            );
+        }
         // Anything else: a zenoh error naming the key and the text.
         match map_error_payload("sac/x", "text/plain", b"denied") {
             ClientError::Zenoh(m) => assert!(m.contains("sac/x") && m.contains("denied"), "{m}"),
@@ -823,6 +859,12 @@ mod tests {
         assert!(check_version(PROTOCOL_VERSION).is_ok());
         assert_eq!(check_version(1), Err(ClientError::Version { got: 1 }));
         assert!(check_id("session", "s-1").is_ok());
-        assert!(matches!(check_id("session", "a/*"), Err(ClientError::Decode(_))));
+        let e = check_id("session", "a/*").unwrap_err();
+        assert!(matches!(e, ClientError::InvalidId { what: "session", .. }), "{e:?}");
+        assert!(e.to_string().starts_with("invalid session id \"a/*\""), "{e}");
+        assert!(!e.is_transient());
+        assert_eq!(session_of("sac/ses/s-1/status"), "s-1");
+        let u = ClientError::UnknownSession { session: "s-1".into() };
+        assert!(!u.is_transient() && u.to_string().contains("s-1"), "{u}");
     }
 }

@@ -50,6 +50,25 @@ pub enum ClientError {
     /// The session or client was closed, or its Zenoh session ended.
     #[error("closed")]
     Closed,
+    /// An id given to the client is not a valid key chunk (`keys`: 1 to 64
+    /// of `[A-Za-z0-9_-]`): a mistyped session or server id. Nothing was sent.
+    #[error("invalid {what} id {id:?}: {reason}")]
+    InvalidId {
+        /// `"session"` or `"server"`.
+        what: &'static str,
+        /// The id as given.
+        id: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// No server hosts this session: the query ended before its timeout and
+    /// nobody answered (no server declares the session's keys). Not
+    /// transient: the id is wrong, or the session ended.
+    #[error("no server hosts session {session} (closed, expired, or a wrong id)")]
+    UnknownSession {
+        /// The session id asked for.
+        session: String,
+    },
     /// The client configuration is invalid (a bad namespace or client id, an
     /// unreadable Zenoh configuration file, a rejected Zenoh setting).
     #[error("invalid configuration: {0}")]

@@ -107,8 +107,8 @@ pub use session::{Event, LATENCY_WINDOW, Session};
 /// The wire protocol crate, re-exported so users need no separate dependency.
 pub use sac_proto as proto;
 pub use sac_proto::{
-    ActionMsg, ActionStatus, ErrorCode, ErrorReply, Format, ModelInfo, Param, Percentiles, ServerStatus, SessionInfo,
-    SessionList, SessionStatus, Value,
+    ActionMsg, ActionStatus, Clock, ErrorCode, ErrorReply, Format, ModelInfo, Param, Percentiles, ServerStatus,
+    SessionInfo, SessionList, SessionStatus, Value,
 };
 
 // Network smoke tests without a server (two Zenoh sessions on loopback). In

@@ -58,7 +58,7 @@ pub struct Window {
 /// use sac_client::{ActionSchedule, Insertion};
 /// # use sac_client::proto::{ActionMsg, ActionStatus};
 /// # let action = |seq, tau, lambda, u: f64| ActionMsg { seq, t0: 0.0, status: ActionStatus::Applied,
-/// #     u: vec![u], tau, lambda, j_init: 0.0, j_pred: 0.0, dj_dlambda: 0.0, t_calc: 0.0, compute_us: 0 };
+/// #     u: vec![u], tau, lambda, tau_m: f64::NAN, j_init: 0.0, j_pred: 0.0, dj_dlambda: 0.0, t_calc: 0.0, compute_us: 0 };
 /// let mut s = ActionSchedule::new(1);
 /// // u = 2 on [0.5, 1.5), inserted at plant time 0.
 /// assert_eq!(s.insert(&action(1, 1.0, 1.0, 2.0), 0.0), Insertion::Applied);
@@ -317,6 +317,7 @@ mod tests {
             u: u.to_vec(),
             tau,
             lambda,
+            tau_m: tau,
             j_init: 1.0,
             j_pred: 0.5,
             dj_dlambda: -1.0,

@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use sac_proto::auth::{SessionKey, Signer};
+use sac_proto::stats::LatencyRing;
 use sac_proto::{
     ActionMsg, ControlRequest, ErrorCode, ErrorReply, Format, Param, Percentiles, ServerStatus, SessionInfo,
     SessionStatus, StateMsg, keys,
@@ -282,7 +283,7 @@ impl Session {
     /// Puts one state: `seq` (strictly increasing), plant time `t`, state `x`
     /// (`nx` entries), location `q` (0 for smooth models).
     ///
-    /// Sent in bincode (`application/x-sac-bincode;v2`), or JSON if the
+    /// Sent in bincode (`application/x-sac-bincode;v3`), or JSON if the
     /// session was created with [`Format::Json`].
     pub async fn publish(&self, seq: u64, t: f64, x: &[f64], q: u16) -> Result<()> {
         let payload = {
@@ -418,7 +419,7 @@ impl Session {
                     self.latency
                         .lock()
                         .unwrap_or_else(|e| e.into_inner())
-                        .push(sent.elapsed());
+                        .push(sent.elapsed().as_secs_f64() * 1e6);
                     return Ok(a);
                 }
                 Event::Action(a) => {
@@ -441,7 +442,7 @@ impl Session {
     /// publishing the state to receiving its action), in microseconds, over
     /// the last [`LATENCY_WINDOW`] steps; `count` is the number summarised.
     pub fn latency_stats(&self) -> Percentiles {
-        self.latency.lock().unwrap_or_else(|e| e.into_inner()).stats()
+        self.latency.lock().unwrap_or_else(|e| e.into_inner()).summary()
     }
 
     /// Changes parameters from the next state on (`update` on the control
@@ -511,87 +512,39 @@ impl Session {
     }
 }
 
-/// The last `cap` latencies, in microseconds.
-#[derive(Clone, Debug)]
-pub(crate) struct LatencyRing {
-    samples: Vec<f64>,
-    next: usize,
-    cap: usize,
-}
-
-impl LatencyRing {
-    pub(crate) fn new(cap: usize) -> Self {
-        LatencyRing {
-            samples: Vec::with_capacity(cap),
-            next: 0,
-            cap: cap.max(1),
-        }
-    }
-
-    pub(crate) fn push(&mut self, d: Duration) {
-        self.push_us(d.as_secs_f64() * 1e6);
-    }
-
-    pub(crate) fn push_us(&mut self, us: f64) {
-        if self.samples.len() < self.cap {
-            self.samples.push(us);
-        } else {
-            self.samples[self.next] = us;
-        }
-        self.next = (self.next + 1) % self.cap;
-    }
-
-    /// Nearest-rank percentiles; all zero when empty.
-    pub(crate) fn stats(&self) -> Percentiles {
-        if self.samples.is_empty() {
-            return Percentiles::default();
-        }
-        let mut v = self.samples.clone();
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        let rank = |p: f64| v[((p * n as f64).ceil() as usize).clamp(1, n) - 1];
-        Percentiles {
-            count: n as u64,
-            p50: rank(0.50),
-            p90: rank(0.90),
-            p99: rank(0.99),
-            max: v[n - 1],
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn latency_ring_percentiles() {
+        // The SDK summarises the kept window (count = samples summarised), nearest rank.
         let mut r = LatencyRing::new(LATENCY_WINDOW);
-        assert_eq!(r.stats(), Percentiles::default());
-        r.push_us(7.0);
-        let s = r.stats();
+        assert_eq!(r.summary(), Percentiles::default());
+        r.push(7.0);
+        let s = r.summary();
         assert_eq!((s.count, s.p50, s.p90, s.p99, s.max), (1, 7.0, 7.0, 7.0, 7.0));
         let mut r = LatencyRing::new(LATENCY_WINDOW);
         for k in (1..=100).rev() {
-            r.push_us(k as f64);
+            r.push(k as f64);
         }
-        let s = r.stats();
+        let s = r.summary();
         assert_eq!((s.count, s.p50, s.p90, s.p99, s.max), (100, 50.0, 90.0, 99.0, 100.0));
-        r.push(Duration::from_millis(2));
-        assert_eq!(r.stats().max, 2000.0);
+        r.push(Duration::from_millis(2).as_secs_f64() * 1e6);
+        assert_eq!(r.summary().max, 2000.0);
     }
 
     #[test]
     fn latency_ring_keeps_only_the_last_samples() {
         let mut r = LatencyRing::new(4);
         for k in 0..10 {
-            r.push_us(k as f64);
+            r.push(k as f64);
         }
-        let s = r.stats();
+        let s = r.summary();
         assert_eq!(s.count, 4);
         assert_eq!(s.max, 9.0);
         assert_eq!(s.p50, 7.0); // of 6, 7, 8, 9
-        assert_eq!(r.samples.len(), 4);
+        assert_eq!(r.len(), 4);
     }
 }
 
@@ -694,6 +647,7 @@ mod wire_tests {
             u: vec![-3.5],
             tau: 2.5625,
             lambda: 0.0625,
+            tau_m: 0.25,
             j_init: 12.5,
             j_pred: 11.75,
             dj_dlambda: -24.0,

@@ -65,6 +65,22 @@ pub struct LineSearch {
     pub dj_min: f64,
     /// A further threshold relative to J₁,init (≤ 0; 0 disables it).
     pub dj_min_frac: f64,
+    /// What the step does when no trial met the threshold.
+    pub fallback: Fallback,
+}
+
+/// What a step does when every duration the line search tried missed the
+/// acceptance threshold.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Fallback {
+    /// Apply the last (shortest) trial if it did not raise the cost,
+    /// J₁,new ≤ J₁,init: Algorithm 1 returns its last λ whatever ΔJ was, and
+    /// the authors' code keeps it when the cost did not rise.
+    #[default]
+    LastIfNoWorse,
+    /// Apply nothing (`NoImprovement`): only actions that met the threshold
+    /// are ever applied.
+    Nothing,
 }
 
 /// How u₂*(τ) is saturated to the control bounds (Sec. II-D and the Appendix).

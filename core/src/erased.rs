@@ -53,6 +53,8 @@ pub struct DynOutcome {
     pub j_pred: f64,
     /// dJ₁/dλ⁺ at τ.
     pub dj_dlambda: f64,
+    /// τ of eq. 17 ([`StepOutcome::tau`]); NaN when none was chosen.
+    pub tau: f64,
     /// α_d.
     pub alpha: f64,
     /// Line-search trials.
@@ -72,6 +74,7 @@ impl Default for DynOutcome {
             j_init: f64::NAN,
             j_pred: f64::NAN,
             dj_dlambda: 0.0,
+            tau: f64::NAN,
             alpha: 0.0,
             iterations: 0,
             prediction: RolloutEnd::default(),
@@ -181,6 +184,7 @@ where
         out.j_init = o.j_init;
         out.j_pred = o.j_pred;
         out.dj_dlambda = o.dj_dlambda;
+        out.tau = o.tau;
         out.alpha = o.alpha;
         out.iterations = o.iterations;
         out.prediction = o.prediction;

@@ -71,7 +71,7 @@ pub mod terminal;
 pub mod variation;
 pub mod work;
 
-pub use config::{AdjointKind, Alpha, ApplyWindow, Bounds, LineSearch, SacConfig, Saturation, TimeSearch};
+pub use config::{AdjointKind, Alpha, ApplyWindow, Bounds, Fallback, LineSearch, SacConfig, Saturation, TimeSearch};
 pub use cost::{Barrier, Cost, Penalty, Reference};
 pub use deadline::{Deadline, NoDeadline};
 pub use erased::{DynAction, DynController, DynModel, DynOutcome, DynPlant, DynScheduled, ErasedModel, ScheduleOf};

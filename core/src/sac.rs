@@ -1,7 +1,7 @@
 //! The controller: one call of [`Sac::step`] is one pass of Algorithm 1's loop.
 
 use crate::adjoint;
-use crate::config::{ApplyWindow, Bounds, SacConfig, TimeSearch};
+use crate::config::{ApplyWindow, Bounds, Fallback, SacConfig, TimeSearch};
 use crate::cost::{Cost, Reference};
 use crate::deadline::{Deadline, Halt, NoDeadline, SCAN_CHECK, unbounded};
 use crate::error::{ConfigError, SacError};
@@ -203,6 +203,11 @@ pub struct StepOutcome<const M: usize> {
     pub j_pred: f64,
     /// dJ₁/dλ⁺ of the saturated action at τ (eq. 4).
     pub dj_dlambda: f64,
+    /// τ: the application time chosen by eq. 17 (t₀ + t_calc with the time
+    /// search off); the action's window is fitted around it, then moved to
+    /// start no earlier than t₀ + t_calc. NaN when no τ was chosen (the
+    /// terminal controller, or a step that stopped before).
+    pub tau: f64,
     /// α_d used this step.
     pub alpha: f64,
     /// Durations tried by the line search.
@@ -220,6 +225,7 @@ impl<const M: usize> StepOutcome<M> {
             j_init: f64::NAN,
             j_pred: f64::NAN,
             dj_dlambda: 0.0,
+            tau: f64::NAN,
             alpha: 0.0,
             iterations: 0,
             prediction: RolloutEnd::default(),
@@ -495,6 +501,8 @@ where
             TimeSearch::On { beta, refine } => self.search_time(t0, t_act, tf, alpha, beta, refine, deadline)?,
         };
 
+        out.tau = at.t;
+
         // Saturate u₂*(τ).
         let p = &self.problem;
         let u = saturate(cfg.saturation, &at.u2, &at.gamma, &at.u1, alpha, &p.cost.r, &p.bounds);
@@ -505,7 +513,8 @@ where
             return Ok(());
         }
 
-        // Line search on the duration: λ = ωᵏ Δt_init until J₁,new − J₁,init < ΔJ_min.
+        // Line search on the duration: λ = ωᵏ Δt_init until J₁,new − J₁,init < ΔJ_min;
+        // the last trial may stand if it does not raise the cost (the fallback).
         let ls = cfg.line_search;
         let threshold = ls.dj_min + ls.dj_min_frac * j_init;
         let mut lambda = ls.dt_init;
@@ -513,10 +522,13 @@ where
             if deadline.passed() {
                 return Err(Halt::Deadline);
             }
+            let fallback = k == ls.k_max && ls.fallback == Fallback::LastIfNoWorse;
+            // A trial is cut once its cost passes what could still be accepted.
+            let budget = if fallback { j_init } else { j_init + threshold };
             let (s, e) = fit_window(at.t, lambda, t_act, tf);
-            let j_new = self.trial_cost(t0, t_act, tf, s, e, &u, j_init + threshold, false, deadline)?;
+            let j_new = self.trial_cost(t0, t_act, tf, s, e, &u, budget, false, deadline)?;
             out.iterations = k + 1;
-            if j_new - j_init < threshold {
+            if j_new - j_init < threshold || (fallback && j_new <= j_init) {
                 out.j_pred = j_new;
                 out.searched = Some(Action::from_window(u, s, e));
                 let (a, b) = match cfg.apply {

@@ -189,4 +189,19 @@ mod tests {
         assert_eq!(s.entries().len(), 2);
         assert_eq!(s.at(8.5)[0], 8.0);
     }
+
+    #[test]
+    fn a_split_at_full_capacity_does_not_reallocate() {
+        // A split adds two entries before the oldest is dropped: the reserve
+        // must cover it, or a step allocates (it once reserved one).
+        let mut s = Schedule::<1>::with_capacity(3);
+        for k in 0..3 {
+            s.insert(k as f64, k as f64 + 1.0, v(k as f64));
+        }
+        let (bytes, ptr) = (s.heap_bytes(), s.entries().as_ptr());
+        s.insert(2.25, 2.5, v(9.0)); // inside [2, 3): splits it
+        s.insert(1.25, 1.5, v(8.0));
+        assert_eq!(s.entries().len(), 3);
+        assert_eq!((s.heap_bytes(), s.entries().as_ptr()), (bytes, ptr));
+    }
 }

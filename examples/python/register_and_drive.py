@@ -24,7 +24,7 @@ import threading
 
 import zenoh
 
-BINCODE = zenoh.Encoding("application/x-sac-bincode;v2")
+BINCODE = zenoh.Encoding("application/x-sac-bincode;v3")
 JSON = zenoh.Encoding.APPLICATION_JSON
 
 
@@ -106,7 +106,7 @@ def main():
         # 1. Register the model file (it may already be there from an earlier run).
         text = open(args.model).read()
         try:
-            info = query(z, f"{ns}/srv/{server}/model", {"register": {"version": 3, "text": text}})
+            info = query(z, f"{ns}/srv/{server}/model", {"register": {"version": 4, "text": text}})
             print("registered", info["name"], "origin", info["origin"], "presets", [p["name"] for p in info["presets"]])
         except RuntimeError as e:
             if e.args[0].get("code") != "model_exists":
@@ -115,7 +115,7 @@ def main():
 
         # 2. A session on it, lockstep: t_calc stays the preset's.
         info = query(z, f"{ns}/srv/{server}/create", {
-            "version": 3, "model": "cart-pole", "preset": "swing-up", "client": client,
+            "version": 4, "model": "cart-pole", "preset": "swing-up", "client": client,
             "overrides": [{"key": "server.adapt_t_calc", "value": False}],
         })
         keys, secret = info["keys"], bytes.fromhex(info["owner"])

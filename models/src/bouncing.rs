@@ -6,7 +6,7 @@
 //! bouncing mass have the same dynamics, so a self-transition is the same
 //! hybrid system (and the same Π, eq. 34).
 
-use sac_core::{Alpha, LineSearch, Location, Matrix, Model, SacConfig, TimeSearch, Vector};
+use sac_core::{Alpha, Fallback, LineSearch, Location, Matrix, Model, SacConfig, TimeSearch, Vector};
 
 use crate::build::{RegistryModel, positive};
 use crate::preset::{Preset, PresetError, ReferenceSpec, base_config};
@@ -210,6 +210,7 @@ pub(crate) fn mass_preset() -> Preset {
                 k_max: 6,
                 dj_min: 0.0,
                 dj_min_frac: 0.0,
+                fallback: Fallback::LastIfNoWorse,
             },
             ..base_config()
         },
@@ -261,6 +262,7 @@ pub(crate) fn ball_up_preset() -> Preset {
                 k_max: 6,
                 dj_min: 0.0,
                 dj_min_frac: 0.0,
+                fallback: Fallback::LastIfNoWorse,
             },
             ..base_config()
         },

@@ -5,7 +5,9 @@
 //! π = hanging), x_c the cart position. Control a_c, the cart's acceleration.
 //! θ̈ = (g/h) sin θ + a_c cos θ / h.
 
-use sac_core::{Alpha, ApplyWindow, LineSearch, Location, Matrix, Model, SacConfig, Saturation, TimeSearch, Vector};
+use sac_core::{
+    Alpha, ApplyWindow, Fallback, LineSearch, Location, Matrix, Model, SacConfig, Saturation, TimeSearch, Vector,
+};
 
 use crate::build::{RegistryModel, positive};
 use crate::preset::{Preset, PresetError, ReferenceSpec, base_config};
@@ -177,6 +179,7 @@ pub(crate) fn preset_10hz() -> Preset {
                 k_max: 8,
                 dj_min: 0.0,
                 dj_min_frac: 0.0,
+                fallback: Fallback::LastIfNoWorse,
             },
             saturation: Saturation::Elementwise,
             ..base_config()
@@ -226,6 +229,7 @@ pub(crate) fn preset_1khz() -> Preset {
                 k_max: 4,
                 dj_min: 0.0,
                 dj_min_frac: 0.0,
+                fallback: Fallback::LastIfNoWorse,
             },
             ..base_config()
         },

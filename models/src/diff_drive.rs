@@ -8,7 +8,9 @@
 use std::f64::consts::PI;
 use std::sync::Arc;
 
-use sac_core::{Alpha, ApplyWindow, LineSearch, Location, Matrix, Model, Reference, SacConfig, TimeSearch, Vector};
+use sac_core::{
+    Alpha, ApplyWindow, Fallback, LineSearch, Location, Matrix, Model, Reference, SacConfig, TimeSearch, Vector,
+};
 
 use crate::build::RegistryModel;
 use crate::preset::{Preset, PresetError, ReferenceSpec, base_config};
@@ -118,6 +120,7 @@ pub(crate) fn preset_circle() -> Preset {
                 k_max: 5,
                 dj_min: 0.0,
                 dj_min_frac: 0.0,
+                fallback: Fallback::LastIfNoWorse,
             },
             ..base_config()
         },

@@ -9,7 +9,9 @@
 
 use std::fmt;
 
-use sac_core::{AdjointKind, Alpha, ApplyWindow, Barrier, ConfigError, LineSearch, SacConfig, Saturation, TimeSearch};
+use sac_core::{
+    AdjointKind, Alpha, ApplyWindow, Barrier, ConfigError, Fallback, LineSearch, SacConfig, Saturation, TimeSearch,
+};
 
 /// The value of one preset field.
 #[derive(Clone, Debug, PartialEq)]
@@ -210,6 +212,10 @@ pub const FIELDS: &[(&str, &str)] = &[
         "accept when J_new - J_init < dj_min + dj_min_frac * J_init (dj_min <= 0)",
     ),
     ("sac.dj_min_frac", "relative part of the acceptance threshold (<= 0)"),
+    (
+        "sac.fallback",
+        "when no duration meets the threshold: \"last-if-no-worse\" (apply the last, shortest trial if J_new <= J_init, as Algorithm 1 and the authors' code) or \"nothing\"",
+    ),
     ("sac.saturation", "\"elementwise\", \"vector-scaling\" or \"box-qp\""),
     ("sac.apply", "\"sample\" (cut actions to one sample) or \"full\""),
     (
@@ -334,6 +340,10 @@ const SATURATIONS: &[(&str, Saturation)] = &[
     ("box-qp", Saturation::BoxQp),
 ];
 const APPLY: &[(&str, ApplyWindow)] = &[("sample", ApplyWindow::Sample), ("full", ApplyWindow::Full)];
+const FALLBACKS: &[(&str, Fallback)] = &[
+    ("last-if-no-worse", Fallback::LastIfNoWorse),
+    ("nothing", Fallback::Nothing),
+];
 const ADJOINTS: &[(&str, AdjointKind)] = &[("hybrid", AdjointKind::Hybrid), ("smooth", AdjointKind::Smooth)];
 
 fn name_of<T: PartialEq>(options: &[(&'static str, T)], t: &T) -> &'static str {
@@ -391,6 +401,10 @@ impl Preset {
             ("sac.k_max", Value::Num(s.line_search.k_max as f64)),
             ("sac.dj_min", Value::Num(s.line_search.dj_min)),
             ("sac.dj_min_frac", Value::Num(s.line_search.dj_min_frac)),
+            (
+                "sac.fallback",
+                Value::Text(name_of(FALLBACKS, &s.line_search.fallback).into()),
+            ),
             (
                 "sac.saturation",
                 Value::Text(name_of(SATURATIONS, &s.saturation).into()),
@@ -503,6 +517,7 @@ impl Preset {
             "sac.k_max" => s.line_search.k_max = int(key, value, 60.0)? as u32,
             "sac.dj_min" => s.line_search.dj_min = num(key, value)?,
             "sac.dj_min_frac" => s.line_search.dj_min_frac = num(key, value)?,
+            "sac.fallback" => s.line_search.fallback = choice(key, value, FALLBACKS)?,
             "sac.saturation" => s.saturation = choice(key, value, SATURATIONS)?,
             "sac.apply" => s.apply = choice(key, value, APPLY)?,
             "sac.adjoint" => s.adjoint = choice(key, value, ADJOINTS)?,
@@ -659,6 +674,7 @@ pub fn base_config() -> SacConfig {
             k_max: 4,
             dj_min: 0.0,
             dj_min_frac: 0.0,
+            fallback: Fallback::LastIfNoWorse,
         },
         saturation: Saturation::Elementwise,
         apply: ApplyWindow::Sample,

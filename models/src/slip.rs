@@ -19,7 +19,9 @@
 
 use std::sync::Arc;
 
-use sac_core::{Alpha, LineSearch, Location, Matrix, Model, Penalty, Reference, SacConfig, TimeSearch, Vector};
+use sac_core::{
+    Alpha, Fallback, LineSearch, Location, Matrix, Model, Penalty, Reference, SacConfig, TimeSearch, Vector,
+};
 
 use crate::build::{RegistryModel, positive};
 use crate::preset::{PenaltySpec, Preset, PresetError, ReferenceSpec, base_config};
@@ -533,6 +535,7 @@ pub(crate) fn paper_preset() -> Preset {
                 k_max: 4,
                 dj_min: 0.0,
                 dj_min_frac: -0.01,
+                fallback: Fallback::LastIfNoWorse,
             },
             ..base_config()
         },

@@ -14,7 +14,7 @@
 //! B = (1, 0) for the pendubot and B = (−1, 1) for the acrobot. I₁, I₂ are about
 //! each link's centre of mass.
 
-use sac_core::{Alpha, LineSearch, Location, Matrix, Model, SacConfig, TimeSearch, Vector};
+use sac_core::{Alpha, Fallback, LineSearch, Location, Matrix, Model, SacConfig, TimeSearch, Vector};
 
 use crate::build::{RegistryModel, positive};
 use crate::preset::{Preset, PresetError, ReferenceSpec, TerminalSpec, base_config};
@@ -322,6 +322,7 @@ pub(crate) fn pendubot_preset() -> Preset {
                 k_max: 8,
                 dj_min: 0.0,
                 dj_min_frac: 0.0,
+                fallback: Fallback::LastIfNoWorse,
             },
             ..base_config()
         },
@@ -352,7 +353,11 @@ pub(crate) fn pendubot_preset() -> Preset {
 /// only when the cost falls by 1% of J₁,init (the authors' own rule), no time
 /// search, t_calc = 0, RK4 at 10 ms. The catch is fragile: from the paper's
 /// start it swings up and LQR holds from 2.76 s, but starts 0.01 rad away reach
-/// the LQR region too fast to be held within 20 s (see the closing note).
+/// the LQR region too fast to be held within 20 s. For the same reason this is
+/// the one paper preset whose line search applies nothing when no trial meets
+/// the threshold (`Fallback::Nothing`): with the paper's fallback (apply the
+/// last trial if it did not raise the cost) it reaches the region at 2.52 s,
+/// too fast, and LQR never holds.
 pub(crate) fn acrobot_preset() -> Preset {
     Preset {
         name: "paper".into(),
@@ -371,6 +376,7 @@ pub(crate) fn acrobot_preset() -> Preset {
                 k_max: 4,
                 dj_min: 0.0,
                 dj_min_frac: -0.01,
+                fallback: Fallback::Nothing,
             },
             ..base_config()
         },

@@ -56,7 +56,7 @@
 //! length, so with zero control the energy m(ẋ² + ż²)/2 + m g z + Σ k(L₀ − L)²/2 is constant
 //! across events ([`Walker::energy`]).
 
-use sac_core::{Alpha, LineSearch, Location, Matrix, Model, SacConfig, TimeSearch, Vector};
+use sac_core::{Alpha, Fallback, LineSearch, Location, Matrix, Model, SacConfig, TimeSearch, Vector};
 
 use crate::build::{RegistryModel, positive};
 use crate::preset::{Preset, PresetError, ReferenceSpec, base_config};
@@ -392,6 +392,7 @@ pub(crate) fn paper_preset() -> Preset {
                 k_max: 4,
                 dj_min: 0.0,
                 dj_min_frac: -0.01,
+                fallback: Fallback::LastIfNoWorse,
             },
             ..base_config()
         },

@@ -85,6 +85,27 @@ pub struct CreateRequest {
     /// requests turned off (`record.allow_request`).
     #[serde(default)]
     pub record: Option<bool>,
+    /// Optional: how the client's plant keeps time. [`Clock::Lockstep`]
+    /// sessions never adapt t_calc (their actions depend on the states
+    /// alone, so two identical runs give identical actions; an explicit
+    /// `server.adapt_t_calc: true` is refused); [`Clock::RealTime`] and
+    /// `None` take the server's default (`timing.adapt_t_calc`) unless the
+    /// overrides set `server.adapt_t_calc`.
+    #[serde(default)]
+    pub clock: Option<Clock>,
+}
+
+/// How a client's plant keeps time ([`CreateRequest::clock`]); JSON
+/// `"lockstep"` or `"real_time"`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Clock {
+    /// The plant waits for each action before it advances (simulation,
+    /// tests, replays): plant time is not wall time.
+    Lockstep,
+    /// The plant runs on a wall clock and applies whatever action has
+    /// arrived: late actions are lost.
+    RealTime,
 }
 
 impl CreateRequest {
@@ -101,6 +122,7 @@ impl CreateRequest {
             action_format: None,
             model_text: None,
             record: None,
+            clock: None,
         }
     }
 }

@@ -5,7 +5,7 @@
 //! # Formats
 //!
 //! - [`Format::Bincode`], Zenoh encoding [`BINCODE_ENCODING`]
-//!   (`application/x-sac-bincode;v2`): the hot path ([`StateMsg`](crate::StateMsg),
+//!   (`application/x-sac-bincode;v3`): the hot path ([`StateMsg`](crate::StateMsg),
 //!   [`ActionMsg`](crate::ActionMsg)). The configuration is fixed:
 //!   `bincode::config::standard().with_little_endian().with_fixed_int_encoding().with_limit::<65536>()`,
 //!   i.e. little-endian, fixed-width integers (u16 = 2 bytes, u32 = 4, u64 = 8),
@@ -40,14 +40,15 @@ pub const ZENOH_RX_LIMIT_CLIENT: usize = 1 << 20;
 
 /// The Zenoh encoding of SAC bincode payloads: MIME-like type
 /// [`BINCODE_MIME`] with schema [`BINCODE_SCHEMA`].
-pub const BINCODE_ENCODING: &str = "application/x-sac-bincode;v2";
+pub const BINCODE_ENCODING: &str = "application/x-sac-bincode;v3";
 
 /// The type part of [`BINCODE_ENCODING`].
 pub const BINCODE_MIME: &str = "application/x-sac-bincode";
 
 /// The schema part of [`BINCODE_ENCODING`]: the version of the bincode
-/// layouts (`v` + [`PROTOCOL_VERSION`](crate::PROTOCOL_VERSION)).
-pub const BINCODE_SCHEMA: &str = "v2";
+/// layouts, bumped only when a bincode layout changes (`v3` since protocol
+/// version 4).
+pub const BINCODE_SCHEMA: &str = "v3";
 
 /// The Zenoh encoding of JSON payloads.
 pub const JSON_ENCODING: &str = "application/json";
@@ -128,7 +129,7 @@ fn bincode_config() -> impl bincode::config::Config {
 ///
 /// - `application/json` or `text/json`, with or without a `;schema` suffix:
 ///   [`Format::Json`].
-/// - [`BINCODE_ENCODING`] (`application/x-sac-bincode;v2`): [`Format::Bincode`];
+/// - [`BINCODE_ENCODING`] (`application/x-sac-bincode;v3`): [`Format::Bincode`];
 ///   `application/x-sac-bincode` with any other (or no) schema:
 ///   [`DecodeError::UnsupportedVersion`].
 /// - `zenoh/bytes` (Zenoh's default, what `z_put` and most CLIs send) or

@@ -38,7 +38,7 @@
 //! # Encodings
 //!
 //! The hot-path messages travel as bincode ([`BINCODE_ENCODING`],
-//! `application/x-sac-bincode;v2`: little-endian, fixed-width integers, u64
+//! `application/x-sac-bincode;v3`: little-endian, fixed-width integers, u64
 //! lengths, no field names) or, on request, JSON; everything else is JSON
 //! ([`JSON_ENCODING`]). A receiver picks the decoder from the Zenoh encoding
 //! with [`format_for_encoding`], sniffing untyped `zenoh/bytes` payloads.
@@ -88,6 +88,7 @@
 //!     u: vec![-3.5],
 //!     tau: 2.5625,
 //!     lambda: 0.0625,
+//!     tau_m: 2.5625,
 //!     j_init: 12.5,
 //!     j_pred: 11.75,
 //!     dj_dlambda: -24.0,
@@ -105,27 +106,29 @@ pub mod client_to_server;
 pub mod codec;
 pub mod keys;
 pub mod server_to_client;
+pub mod stats;
 pub mod value;
 
 #[cfg(test)]
 mod tests;
 
 /// The protocol version: sent in [`CreateRequest::version`] and every
-/// status/info message. Version 3 added model files (the `model` admin key,
+/// status/info message. Version 4 added `ActionMsg::tau_m` (so the bincode
+/// schema of [`BINCODE_ENCODING`] is `v3`) and `CreateRequest::clock`.
+/// Version 3 added model files (the `model` admin key,
 /// `CreateRequest::model_text`, `ModelInfo::origin`, `bad_model` and
-/// `model_exists`); the bincode layouts, and so the `v2` schema of
-/// [`BINCODE_ENCODING`], are those of version 2.
-pub const PROTOCOL_VERSION: u16 = 3;
+/// `model_exists`) with the bincode layouts of version 2.
+pub const PROTOCOL_VERSION: u16 = 4;
 
-pub use client_to_server::{ControlRequest, CreateRequest, ModelRequest, StateMsg};
+pub use client_to_server::{Clock, ControlRequest, CreateRequest, ModelRequest, StateMsg};
 pub use codec::{
     BINCODE_ENCODING, BINCODE_MIME, BINCODE_SCHEMA, DecodeError, Format, JSON_ENCODING, MAX_MESSAGE_BYTES,
     ZENOH_RX_LIMIT_CLIENT, ZENOH_RX_LIMIT_DAEMON, decode, encode, encode_into, format_for_encoding, to_json_string,
 };
 pub use keys::KeyError;
 pub use server_to_client::{
-    ActionMsg, ActionStatus, ControlInfo, ControlReply, Counters, ErrorCode, ErrorReply, LastStep, ModelInfo,
-    ModelList, ParamInfo, Percentiles, PresetInfo, RecordingStatus, ServerStatus, SessionInfo, SessionKeys,
-    SessionList, SessionStatus, SessionSummary, StateInfo,
+    ActionMsg, ActionStatus, ControlInfo, ControlReply, Counters, ErrorCode, ErrorReply, ModelInfo, ModelList,
+    ParamInfo, Percentiles, PresetInfo, RecordingStatus, ServerStatus, SessionInfo, SessionKeys, SessionList,
+    SessionStatus, SessionSummary, StateInfo,
 };
 pub use value::{Param, Value};

@@ -98,6 +98,14 @@ pub struct ActionMsg {
     /// `u` is empty.
     #[serde(with = "flex_f64")]
     pub lambda: f64,
+    /// The application time τ_m that the time search (eq. 17) chose, plant
+    /// seconds (`t0 + t_calc` with the search off). The window is fitted
+    /// around it and then moved to start no earlier than `t0 + t_calc` (and
+    /// to end within the horizon), so `tau` can differ from it. Set for
+    /// `deferred`, `no_improvement` and `no_descent` too (where the action
+    /// would have acted); NaN for `terminal`.
+    #[serde(with = "flex_f64")]
+    pub tau_m: f64,
     /// Predicted cost over the horizon without the action (cost units). NaN
     /// (JSON `"nan"`) when the terminal controller produced the action.
     #[serde(with = "flex_f64")]
@@ -121,6 +129,31 @@ pub struct ActionMsg {
 }
 
 impl ActionMsg {
+    /// Makes `self` a copy of `other`, reusing `self.u`'s allocation (a
+    /// `clone` would allocate a new vector).
+    pub fn copy_from(&mut self, other: &ActionMsg) {
+        let ActionMsg {
+            seq,
+            t0,
+            status,
+            u,
+            tau,
+            lambda,
+            tau_m,
+            j_init,
+            j_pred,
+            dj_dlambda,
+            t_calc,
+            compute_us,
+        } = other;
+        self.u.clear();
+        self.u.extend_from_slice(u);
+        (self.seq, self.t0, self.status, self.tau, self.lambda, self.tau_m) =
+            (*seq, *t0, *status, *tau, *lambda, *tau_m);
+        (self.j_init, self.j_pred, self.dj_dlambda) = (*j_init, *j_pred, *dj_dlambda);
+        (self.t_calc, self.compute_us) = (*t_calc, *compute_us);
+    }
+
     /// Plant time at which `u` starts to apply: `tau - 0.5 * lambda`.
     pub fn start(&self) -> f64 {
         self.tau - 0.5 * self.lambda
@@ -496,54 +529,6 @@ pub struct Percentiles {
     pub max: f64,
 }
 
-/// The last step of a session, as seen in [`SessionStatus::last`]: the
-/// fields of its [`ActionMsg`] (same meanings and units).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LastStep {
-    /// `seq` of the state answered.
-    pub seq: u64,
-    /// `t` of the state answered, plant seconds.
-    #[serde(with = "flex_f64")]
-    pub t0: f64,
-    /// What the step produced.
-    pub status: ActionStatus,
-    /// The control, empty when none.
-    #[serde(with = "flex_vec")]
-    pub u: Vec<f64>,
-    /// Centre of the window, plant seconds.
-    #[serde(with = "flex_f64")]
-    pub tau: f64,
-    /// Duration of the window, seconds.
-    #[serde(with = "flex_f64")]
-    pub lambda: f64,
-    /// Predicted cost without the action (NaN for the terminal controller).
-    #[serde(with = "flex_f64")]
-    pub j_init: f64,
-    /// Predicted cost with the action (NaN for the terminal controller).
-    #[serde(with = "flex_f64")]
-    pub j_pred: f64,
-    /// Mode insertion gradient at `tau`, cost units per second.
-    #[serde(with = "flex_f64")]
-    pub dj_dlambda: f64,
-}
-
-impl From<&ActionMsg> for LastStep {
-    fn from(a: &ActionMsg) -> Self {
-        LastStep {
-            seq: a.seq,
-            t0: a.t0,
-            status: a.status,
-            u: a.u.clone(),
-            tau: a.tau,
-            lambda: a.lambda,
-            j_init: a.j_init,
-            j_pred: a.j_pred,
-            dj_dlambda: a.dj_dlambda,
-        }
-    }
-}
-
 /// The reply to a get on [`keys::session_status`]. JSON.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -582,9 +567,10 @@ pub struct SessionStatus {
     /// before the first state.
     #[serde(with = "flex_f64")]
     pub idle_s: f64,
-    /// Optional: the last step computed (`null` before the first one).
+    /// Optional: the action of the last step computed, as it was published
+    /// (`null` before the first one).
     #[serde(default)]
-    pub last: Option<LastStep>,
+    pub last: Option<ActionMsg>,
     /// Optional: the session's recording on the server, when it is recorded
     /// (absent otherwise).
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -29,7 +29,7 @@ def main() -> None:
     with sac.Client(args.endpoint, namespace=args.namespace) as client:
         server = client.wait_for_server(timeout=10.0)
         print(f"server {server['server']}: {len(server['models'])} models")
-        with client.create("cart-pendulum", "paper-10hz", {"server.adapt_t_calc": False}) as session:
+        with client.create("cart-pendulum", "paper-10hz", clock="lockstep") as session:
             print(f"session {session.id} on {session.server}")
             plant = sac.Plant("cart-pendulum", "paper-10hz")
             local = sac.Controller("cart-pendulum", "paper-10hz")

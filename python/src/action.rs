@@ -27,6 +27,7 @@ pub struct Action {
     t0: f64,
     tau: f64,
     lambda: f64,
+    tau_m: f64,
     j_init: f64,
     j_pred: f64,
     dj_dlambda: f64,
@@ -50,6 +51,7 @@ impl Action {
             t0,
             tau,
             lambda,
+            tau_m: o.tau,
             j_init: o.j_init,
             j_pred: o.j_pred,
             dj_dlambda: o.dj_dlambda,
@@ -67,6 +69,7 @@ impl Action {
             t0: a.t0,
             tau: a.tau,
             lambda: a.lambda,
+            tau_m: a.tau_m,
             j_init: a.j_init,
             j_pred: a.j_pred,
             dj_dlambda: a.dj_dlambda,
@@ -120,6 +123,14 @@ impl Action {
     #[getter]
     fn lambda_(&self) -> f64 {
         self.lambda
+    }
+
+    /// τ_m: the application time the time search (eq. 17) chose, plant
+    /// seconds; the window is fitted around it and starts no earlier than
+    /// t0 + t_calc, so `tau` may differ. NaN when none was chosen.
+    #[getter]
+    fn tau_m(&self) -> f64 {
+        self.tau_m
     }
 
     /// τ − λ/2: where `u` starts to apply.

@@ -105,7 +105,8 @@ pub fn client(e: &ClientError) -> PyErr {
         }
         ClientError::Timeout { .. } => raise("Timeout", msg, None, None),
         ClientError::NoServer => raise("NoServer", msg, None, None),
-        ClientError::ServerGone { .. } => raise("ServerGone", msg, None, None),
+        ClientError::ServerGone { .. } | ClientError::UnknownSession { .. } => raise("ServerGone", msg, None, None),
+        ClientError::InvalidId { .. } => raise("ParameterError", msg, None, None),
         ClientError::Closed => raise("ClientError", msg, None, None),
         _ => raise("ClientError", msg, None, None),
     }

@@ -17,7 +17,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use sac_client::{ClientError, ConnectConfig, Event, Insertion, Mode, SessionRequest};
-use sac_proto::{Format, Param};
+use sac_proto::{Clock, Format, Param};
 use serde::Serialize;
 
 use crate::action::Action;
@@ -223,10 +223,13 @@ impl Client {
     /// instead of bincode on the session's keys, `record` to ask the server
     /// to record the session to an MCAP file (`True`), not to (`False`), or
     /// leave it to the server (`None`); `status()["recording"]` says where.
+    /// `clock` says how the plant keeps time: "lockstep" (it waits for each
+    /// action: the server never adapts t_calc, so identical runs give
+    /// identical actions) or "real_time"; None leaves it unsaid.
     ///
     /// Raises `UnknownModel`, `UnknownPreset`, `ParameterError`,
     /// `ModelFileError`, `NoServer`, `Rejected`.
-    #[pyo3(signature = (model, preset=None, overrides=None, *, server=None, lease_ms=None, model_text=None, json=false, record=None))]
+    #[pyo3(signature = (model, preset=None, overrides=None, *, server=None, lease_ms=None, model_text=None, json=false, record=None, clock=None))]
     fn create(
         &self,
         py: Python<'_>,
@@ -238,7 +241,18 @@ impl Client {
         model_text: Option<String>,
         json: bool,
         record: Option<bool>,
+        clock: Option<&str>,
     ) -> PyResult<Session> {
+        let clock = match clock {
+            None => None,
+            Some("lockstep") => Some(Clock::Lockstep),
+            Some("real_time") => Some(Clock::RealTime),
+            Some(other) => {
+                return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                    "clock must be \"lockstep\", \"real_time\" or None, not {other:?}"
+                )));
+            }
+        };
         let mut req = SessionRequest::new(model).overrides(proto_overrides(overrides)?);
         req.preset = preset;
         req.server = server;
@@ -246,6 +260,7 @@ impl Client {
         req.model_text = model_text;
         req.action_format = if json { Format::Json } else { Format::Bincode };
         req.record = record;
+        req.clock = clock;
         let s = wait(py, self.inner.create(req), None, "the create reply")?.map_err(|e| errors::client(&e))?;
         Ok(Session::new(self.inner.clone(), s))
     }

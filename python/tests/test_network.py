@@ -15,9 +15,10 @@ from conftest import REPO, Daemon, actions_digest, free_port, paper_case, wait_u
 def test_lockstep_through_sacd_gives_the_rust_runs_actions_bit_for_bit(daemon):
     row = paper_case("cp-1khz")
     with daemon.client() as client:
-        # Lockstep sessions must not adapt t_calc to the measured latency.
-        s = client.create("cart-pendulum-reduced", "paper-1khz", {"server.adapt_t_calc": False})
+        # A lockstep session never adapts t_calc to the measured latency.
+        s = client.create("cart-pendulum-reduced", "paper-1khz", clock="lockstep")
         assert s.nx == 2 and s.nu == 1 and s.server == daemon.id
+        assert s.parameters["server.adapt_t_calc"] is False
         assert s.parameters["sac.sample_time"] == 0.001
         plant = sac.Plant("cart-pendulum-reduced", "paper-1khz", metric_q=[1000.0, 10.0], metric_r=[0.3])
         schedule = sac.ActionSchedule(s.nu)
@@ -38,6 +39,20 @@ def test_lockstep_through_sacd_gives_the_rust_runs_actions_bit_for_bit(daemon):
         assert st["session"] == s.id and st["counters"]["states"] >= 10000
         s.close()
         s.close()  # closing twice does nothing
+
+
+def test_the_clock_is_checked_and_a_lockstep_session_refuses_to_adapt(daemon):
+    with daemon.client() as client:
+        with pytest.raises(ValueError):
+            client.create("cart-pendulum", "paper-10hz", clock="wall")
+        with pytest.raises(sac.ParameterError) as e:
+            client.create("cart-pendulum", "paper-10hz", {"server.adapt_t_calc": True}, clock="lockstep")
+        assert e.value.field == "server.adapt_t_calc"
+        with client.create("cart-pendulum", "paper-10hz", clock="real_time") as s:
+            assert s.parameters["server.adapt_t_calc"] is True
+            a = s.step(0.0, np.array([0.0, np.pi, 0.0, 0.0]), 0)
+            # τ_m, the time eq. 17 chose, travels beside the window.
+            assert a.tau_m == a.tau_m and a.t0 <= a.tau_m
 
 
 def test_models_servers_sessions_update_and_status_read_as_dicts(daemon):

@@ -64,11 +64,12 @@ pub const ACTION: Topic = Topic {
     name: "/sac/action",
     schema_name: "sac.ActionRecord",
     schema: r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"sac.ActionRecord","type":"object",
-"required":["seq","t0","status","u","tau","lambda","j_init","j_pred","dj_dlambda","t_calc","compute_us","published_ns"],
+"required":["seq","t0","status","u","tau","lambda","tau_m","j_init","j_pred","dj_dlambda","t_calc","compute_us","published_ns"],
 "properties":{"seq":{"type":"integer"},"t0":{"type":["number","string"]},
 "status":{"enum":["applied","deferred","no_improvement","no_descent","terminal"]},
 "u":{"type":"array","items":{"type":["number","string"]}},"tau":{"type":["number","string"]},
-"lambda":{"type":["number","string"]},"j_init":{"type":["number","string"]},"j_pred":{"type":["number","string"]},
+"lambda":{"type":["number","string"]},
+"tau_m":{"type":["number","string"],"description":"the application time eq. 17 chose (NaN: none)"},"j_init":{"type":["number","string"]},"j_pred":{"type":["number","string"]},
 "dj_dlambda":{"type":["number","string"]},"t_calc":{"type":["number","string"]},"compute_us":{"type":"integer"},
 "latency_us":{"type":["number","null"],"description":"state arrival to the action's put on the server, µs"},
 "published_ns":{"type":"integer","description":"ns since the Unix epoch"}}}"#,
@@ -193,6 +194,10 @@ pub struct ActionRecord {
     /// Window length, s.
     #[serde(with = "flex_f64")]
     pub lambda: f64,
+    /// The application time eq. 17 chose, plant s (NaN: none). Absent in
+    /// recordings from before protocol version 4: read as NaN.
+    #[serde(with = "flex_f64", default = "nan")]
+    pub tau_m: f64,
     /// Predicted cost without the action.
     #[serde(with = "flex_f64")]
     pub j_init: f64,
@@ -225,6 +230,7 @@ impl ActionRecord {
             u: a.u.clone(),
             tau: a.tau,
             lambda: a.lambda,
+            tau_m: a.tau_m,
             j_init: a.j_init,
             j_pred: a.j_pred,
             dj_dlambda: a.dj_dlambda,
@@ -244,6 +250,7 @@ impl ActionRecord {
             u: self.u.clone(),
             tau: self.tau,
             lambda: self.lambda,
+            tau_m: self.tau_m,
             j_init: self.j_init,
             j_pred: self.j_pred,
             dj_dlambda: self.dj_dlambda,
@@ -251,6 +258,10 @@ impl ActionRecord {
             compute_us: self.compute_us,
         }
     }
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 /// An error the session reported, or a step that failed.
@@ -357,6 +368,7 @@ mod tests {
             u: vec![-0.0, 1.0 / 3.0, f64::MIN_POSITIVE, 5e-324],
             tau: 1e300,
             lambda: 0.0,
+            tau_m: 0.1 + 0.2 + 1e-3,
             j_init: f64::NAN,
             j_pred: f64::NAN,
             dj_dlambda: -1.234_567_890_123_456_7e-17,
@@ -368,7 +380,7 @@ mod tests {
         let back: ActionRecord = serde_json::from_slice(&serde_json::to_vec(&a).unwrap()).unwrap();
         let bits = |r: &ActionRecord| {
             let mut v: Vec<u64> = r.u.iter().map(|x| x.to_bits()).collect();
-            v.extend([r.t0, r.tau, r.lambda, r.dj_dlambda, r.t_calc].map(f64::to_bits));
+            v.extend([r.t0, r.tau, r.lambda, r.tau_m, r.dj_dlambda, r.t_calc].map(f64::to_bits));
             v
         };
         assert_eq!(bits(&a), bits(&back));

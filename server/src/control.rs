@@ -258,7 +258,7 @@ async fn create(
         .await
         .map_err(z)?;
     let preset_name = preset.name.clone();
-    let params = convert::params_out(&preset);
+    let params = request::params_in_force(&preset, opts);
     let (nx, nu) = (controller.state_dim(), controller.control_dim());
     let rate_hz = request::state_rate_hz(&shared.cfg, preset.sac.sample_time);
     let (key, owner_token) = session_key();
@@ -307,7 +307,7 @@ async fn create(
         format,
         lease_ms,
         max_rate_hz: rate_hz,
-        adapt: opts.adapt,
+        opts,
         allowance_s: shared.cfg.timing.network_allowance_ms * 1e-3,
         step_deadline: Duration::from_secs_f64(shared.cfg.budget.step_deadline_ms * 1e-3),
         step_estimate_s: cost.step_s,
@@ -493,15 +493,15 @@ pub(crate) async fn control(shared: &Arc<Shared>, q: Query) {
 /// controller waits in `Session::update` and the compute thread swaps it in
 /// before its next step.
 fn update(shared: &Shared, s: &Session, overrides: &[Param]) -> Result<Vec<Param>, ErrorReply> {
-    let (preset, adapt, old_bytes) = {
+    let (preset, opts, old_bytes) = {
         let v = lock(&s.view);
-        (v.preset.clone(), v.adapt, v.memory_bytes)
+        (v.preset.clone(), v.opts, v.memory_bytes)
     };
-    let (preset, controller, opts) = request::prepare_update(&s.entry, &preset, adapt, overrides)?;
+    let (preset, controller, opts) = request::prepare_update(&s.entry, &preset, opts, overrides)?;
     let cost = request::Cost::of(&*controller, s.node_ns);
     let others = shared.memory_bytes.load(Ordering::Relaxed).saturating_sub(old_bytes);
     request::admit(cost, others, &shared.cfg.budget)?;
-    let params = convert::params_out(&preset);
+    let params = request::params_in_force(&preset, opts);
     let sac = preset.sac;
     let up = Update {
         controller,
@@ -529,7 +529,7 @@ fn update(shared: &Shared, s: &Session, overrides: &[Param]) -> Result<Vec<Param
         v.preset = preset;
         v.params = params.clone();
         v.t_calc = sac.t_calc;
-        v.adapt = opts.adapt;
+        v.opts = opts;
         v.step_estimate_s = cost.step_s;
         v.memory_bytes = cost.memory_bytes;
     }

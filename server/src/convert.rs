@@ -151,6 +151,7 @@ pub fn action_into(msg: &mut ActionMsg, seq: u64, t0: f64, o: &DynOutcome, t_cal
         msg.tau = 0.0;
         msg.lambda = 0.0;
     }
+    msg.tau_m = o.tau;
     msg.j_init = o.j_init;
     msg.j_pred = o.j_pred;
     msg.dj_dlambda = o.dj_dlambda;
@@ -167,6 +168,7 @@ pub fn empty_action() -> ActionMsg {
         u: Vec::with_capacity(8),
         tau: 0.0,
         lambda: 0.0,
+        tau_m: f64::NAN,
         j_init: 0.0,
         j_pred: 0.0,
         dj_dlambda: 0.0,

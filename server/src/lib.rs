@@ -430,7 +430,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
                 let expired: Vec<String> = shared
                     .all_sessions()
                     .into_iter()
-                    .filter(|s| s.idle(now) > Duration::from_millis(s.lease_ms as u64))
+                    .filter(|s| s.lease.expired(now))
                     .map(|s| s.id.clone())
                     .collect();
                 for sid in expired {

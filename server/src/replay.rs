@@ -149,7 +149,7 @@ pub fn replay(rec: &Recording, what_if: &[Param]) -> Result<Report, ReplayError>
     req.overrides.extend(what_if.iter().cloned());
     let cfg = ServerConfig::default();
     let prepared = request::prepare_create(&req, &cfg, entry.clone()).map_err(ReplayError::Build)?;
-    let (mut preset, mut controller, mut adapt) = (prepared.preset, prepared.controller, prepared.opts.adapt);
+    let (mut preset, mut controller, mut opts) = (prepared.preset, prepared.controller, prepared.opts);
     let mut t_calc = preset.sac.t_calc;
     // A what-if that sets t_calc keeps it; otherwise the recorded one rules.
     let follow_t_calc = !what_if.iter().any(|p| p.key == "sac.t_calc");
@@ -173,10 +173,10 @@ pub fn replay(rec: &Recording, what_if: &[Param]) -> Result<Report, ReplayError>
             Record::Update(u) => {
                 let mut overrides = u.overrides.clone();
                 overrides.extend(what_if.iter().cloned());
-                let (p, mut c, opts) =
-                    request::prepare_update(&entry, &preset, adapt, &overrides).map_err(ReplayError::Build)?;
+                let (p, mut c, o) =
+                    request::prepare_update(&entry, &preset, opts, &overrides).map_err(ReplayError::Build)?;
                 carry_schedule(&*controller, &mut *c);
-                (preset, controller, adapt) = (p, c, opts.adapt);
+                (preset, controller, opts) = (p, c, o);
                 t_calc = preset.sac.t_calc;
                 report.updates += 1;
                 continue;

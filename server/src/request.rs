@@ -8,17 +8,47 @@ use std::sync::{Arc, OnceLock};
 use sac_core::DynController;
 use sac_models::{ModelEntry, Preset};
 use sac_proto::codec::{self, Format};
-use sac_proto::{CreateRequest, ErrorCode, ErrorReply, PROTOCOL_VERSION, Param, StateMsg, Value, keys};
+use sac_proto::{Clock, CreateRequest, ErrorCode, ErrorReply, PROTOCOL_VERSION, Param, StateMsg, Value, keys};
 
 use crate::ServerConfig;
 use crate::catalogue::Catalogue;
 use crate::convert;
 
-/// Server-side session options; they travel as `server.*` overrides.
-#[derive(Clone, Copy, Debug)]
+/// Server-side session options; they travel as `server.*` overrides, except
+/// the clock, which the create request declares.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Options {
     /// Keep t_calc above the measured state-to-action latency.
     pub adapt: bool,
+    /// The client said its plant runs in lockstep ([`Clock::Lockstep`]):
+    /// t_calc never adapts, so the actions depend on the states alone.
+    pub lockstep: bool,
+}
+
+impl Options {
+    /// The options a create request starts from: the server's default
+    /// adaptation, off for a lockstep client.
+    pub fn for_clock(clock: Option<Clock>, cfg: &ServerConfig) -> Self {
+        let lockstep = clock == Some(Clock::Lockstep);
+        Options {
+            adapt: cfg.timing.adapt_t_calc && !lockstep,
+            lockstep,
+        }
+    }
+
+    /// The options as `server.*` parameters, listed with the preset's in
+    /// replies and status (so "the parameters in force" name them too).
+    pub fn params(&self) -> Vec<Param> {
+        vec![Param::new("server.adapt_t_calc", self.adapt)]
+    }
+}
+
+/// Every parameter in force, the preset's and the server's, as replies and
+/// status list them: sent back as overrides, they change nothing.
+pub fn params_in_force(preset: &Preset, opts: Options) -> Vec<Param> {
+    let mut params = convert::params_out(preset);
+    params.extend(opts.params());
+    params
 }
 
 /// Splits `server.*` options from the model's overrides.
@@ -27,6 +57,13 @@ pub fn split_overrides(params: &[Param], mut opts: Options) -> Result<(Vec<Param
     for p in params {
         match p.key.as_str() {
             "server.adapt_t_calc" => match p.value {
+                Value::Bool(true) if opts.lockstep => {
+                    return Err(ErrorReply::new(
+                        ErrorCode::InvalidParams,
+                        "a lockstep session (clock \"lockstep\") never adapts t_calc: its actions must depend on the states alone",
+                    )
+                    .with_field(&p.key));
+                }
                 Value::Bool(b) => opts.adapt = b,
                 _ => {
                     return Err(
@@ -118,12 +155,7 @@ pub fn prepare_create(req: &CreateRequest, cfg: &ServerConfig, entry: Arc<ModelE
         keys::validate_id(c)
             .map_err(|e| ErrorReply::new(ErrorCode::Malformed, format!("client id: {e}")).with_field("client"))?;
     }
-    let (overrides, opts) = split_overrides(
-        &req.overrides,
-        Options {
-            adapt: cfg.timing.adapt_t_calc,
-        },
-    )?;
+    let (overrides, opts) = split_overrides(&req.overrides, Options::for_clock(req.clock, cfg))?;
     let preset = entry
         .resolve(req.preset.as_deref(), &convert::overrides_in(&overrides))
         .map_err(|e| convert::preset_error(&e))?;
@@ -142,15 +174,15 @@ pub fn prepare_create(req: &CreateRequest, cfg: &ServerConfig, entry: Arc<ModelE
     })
 }
 
-/// An update's overrides on top of the parameters in force (`current`, with
-/// `adapt`), validated whole, and the controller they build.
+/// An update's overrides on top of the parameters and options in force
+/// (`current`, `opts`), validated whole, and the controller they build.
 pub fn prepare_update(
     entry: &ModelEntry,
     current: &Preset,
-    adapt: bool,
+    opts: Options,
     overrides: &[Param],
 ) -> Result<(Preset, Box<dyn DynController>, Options), ErrorReply> {
-    let (rest, opts) = split_overrides(overrides, Options { adapt })?;
+    let (rest, opts) = split_overrides(overrides, opts)?;
     let mut preset = current.clone();
     preset
         .apply(&convert::overrides_in(&rest))

@@ -17,14 +17,13 @@ use sac_core::{DynController, DynOutcome, SacError};
 use sac_models::{ModelEntry, Preset};
 use sac_proto::auth::{SessionKey, Signer};
 use sac_proto::codec::{self, Format};
-use sac_proto::{
-    ActionMsg, Counters, ErrorCode, ErrorReply, LastStep, Param, SessionStatus, SessionSummary, StateMsg, keys,
-};
+use sac_proto::{ActionMsg, Counters, ErrorCode, ErrorReply, Param, SessionStatus, SessionSummary, StateMsg, keys};
 use sac_record::{ActionRecord, EndRecord, ErrorRecord, Record, SessionRecorder, StateRecord, UpdateRecord, unix_ns};
 use zenoh::Wait;
 use zenoh::pubsub::Publisher;
 
 use crate::convert;
+use crate::request::Options;
 use crate::stats::{Bucket, Ring};
 
 /// Locks a mutex, recovering the data if a thread panicked while holding it:
@@ -132,6 +131,15 @@ impl Core {
     }
 }
 
+/// Keeps a copy of `a` as the session's last action, reusing the copy's
+/// vector: the compute threads must not allocate per action for the status.
+fn keep_last(last: &mut Option<ActionMsg>, a: &ActionMsg) {
+    match last {
+        Some(l) => l.copy_from(a),
+        None => *last = Some(a.clone()),
+    }
+}
+
 /// What an updated controller takes over from the one it replaces: the
 /// committed action schedule (so the plant's current action stands).
 pub fn carry_schedule(old: &dyn DynController, new: &mut dyn DynController) {
@@ -148,12 +156,58 @@ pub struct View {
     pub params: Vec<Param>,
     /// The t_calc in use.
     pub t_calc: f64,
-    /// Whether t_calc adapts.
-    pub adapt: bool,
+    /// The server-side options in force (whether t_calc adapts; the clock).
+    pub opts: Options,
     /// The admission estimate of one step, s.
     pub step_estimate_s: f64,
     /// The controller's memory, bytes.
     pub memory_bytes: usize,
+}
+
+/// An idle lease: the time of the last accepted state, lock-free, and the
+/// rule that ends the session after `lease` without one. Every method takes
+/// the time, so the rule is tested with made-up instants instead of sleeps.
+#[derive(Debug)]
+pub struct Lease {
+    /// The server's start: `last_ns` counts from it.
+    epoch: Instant,
+    /// Nanoseconds after `epoch` of the last accepted state (or the creation).
+    last_ns: AtomicU64,
+    /// How long without a state ends the session.
+    lease: Duration,
+}
+
+impl Lease {
+    /// A lease that starts at `now`.
+    pub fn new(epoch: Instant, now: Instant, lease: Duration) -> Self {
+        let l = Lease {
+            epoch,
+            last_ns: AtomicU64::new(0),
+            lease,
+        };
+        l.touch(now);
+        l
+    }
+
+    /// A state was accepted at `now`.
+    pub fn touch(&self, now: Instant) {
+        let ns = now
+            .saturating_duration_since(self.epoch)
+            .as_nanos()
+            .min(u64::MAX as u128) as u64;
+        self.last_ns.store(ns, Ordering::Relaxed);
+    }
+
+    /// How long since the last state, at `now`.
+    pub fn idle(&self, now: Instant) -> Duration {
+        let last = Duration::from_nanos(self.last_ns.load(Ordering::Relaxed));
+        now.saturating_duration_since(self.epoch).saturating_sub(last)
+    }
+
+    /// Whether the session has gone longer than its lease without a state.
+    pub fn expired(&self, now: Instant) -> bool {
+        self.idle(now) > self.lease
+    }
 }
 
 /// Counters, updated lock-free.
@@ -189,7 +243,7 @@ pub struct Recent {
     /// State arrival to action publication, µs.
     pub latency: Ring,
     /// The last step.
-    pub last: Option<LastStep>,
+    pub last: Option<ActionMsg>,
 }
 
 /// Why a session ended.
@@ -289,14 +343,12 @@ pub struct Session {
     pub format: Format,
     /// Lease without states, ms.
     pub lease_ms: u32,
+    /// When the last state came, against the lease.
+    pub lease: Lease,
     /// A step still running after this long is interrupted.
     pub step_deadline: Duration,
     /// Creation time.
     pub created: Instant,
-    /// Server start, for `last_state_ns`.
-    pub epoch: Instant,
-    /// Nanoseconds after `epoch` of the last accepted state.
-    pub last_state_ns: AtomicU64,
     /// In the work queue.
     pub queued: AtomicBool,
     /// Ended: no more work.
@@ -363,8 +415,8 @@ pub struct Spec {
     pub lease_ms: u32,
     /// Max state rate, Hz.
     pub max_rate_hz: f64,
-    /// Adaptive t_calc.
-    pub adapt: bool,
+    /// Server-side options (adaptive t_calc, clock).
+    pub opts: Options,
     /// Allowance, s.
     pub allowance_s: f64,
     /// Step deadline.
@@ -419,8 +471,7 @@ impl Session {
             lease_ms: spec.lease_ms,
             step_deadline: spec.step_deadline,
             created: now,
-            epoch,
-            last_state_ns: AtomicU64::new(now.saturating_duration_since(epoch).as_nanos() as u64),
+            lease: Lease::new(epoch, now, Duration::from_millis(u64::from(spec.lease_ms))),
             queued: AtomicBool::new(false),
             closed: AtomicBool::new(false),
             inbox: Mutex::new(Inbox {
@@ -430,10 +481,10 @@ impl Session {
                 spare: Vec::with_capacity(nx),
             }),
             view: Mutex::new(View {
-                params: convert::params_out(&spec.preset),
+                params: crate::request::params_in_force(&spec.preset, spec.opts),
                 preset: spec.preset,
                 t_calc,
-                adapt: spec.adapt,
+                opts: spec.opts,
                 step_estimate_s: spec.step_estimate_s,
                 memory_bytes: spec.memory_bytes,
             }),
@@ -447,7 +498,7 @@ impl Session {
                 buf: Vec::with_capacity(256),
                 t_calc_base: t_calc,
                 t_calc,
-                adapt: spec.adapt,
+                adapt: spec.opts.adapt,
             }),
             count: Count::default(),
             recent: Mutex::new(Recent::default()),
@@ -485,8 +536,7 @@ impl Session {
 
     /// Seconds since the last accepted state (or creation).
     pub fn idle(&self, now: Instant) -> Duration {
-        let last = Duration::from_nanos(self.last_state_ns.load(Ordering::Relaxed));
-        now.saturating_duration_since(self.epoch).saturating_sub(last)
+        self.lease.idle(now)
     }
 
     /// Accepts a decoded state into the inbox, or says why not. Returns whether
@@ -537,10 +587,7 @@ impl Session {
         }
         drop(inbox);
         self.count.states.fetch_add(1, Ordering::Relaxed);
-        self.last_state_ns.store(
-            now.saturating_duration_since(self.epoch).as_nanos() as u64,
-            Ordering::Relaxed,
-        );
+        self.lease.touch(now);
         Ok(!self.queued.swap(true, Ordering::AcqRel))
     }
 
@@ -609,7 +656,7 @@ impl Session {
             .error_pub
             .put(payload)
             .encoding(codec::JSON_ENCODING)
-            .attachment(tag.to_vec())
+            .attachment(tag)
             .wait()
         {
             tracing::warn!(session = %self.id, "cannot publish error: {err}");
@@ -702,11 +749,14 @@ impl Session {
                 unix_ns(),
             )));
         }
+        // Zenoh owns what it sends, so the payload is a copy of the reused
+        // encoding buffer (one allocation per action, and zenoh's own
+        // reference count; the 16-byte tag goes by value).
         let put = self
             .action_pub
-            .put(core.buf.clone())
+            .put(core.buf.as_slice())
             .encoding(self.format.encoding())
-            .attachment(tag.to_vec())
+            .attachment(tag)
             .timestamp(self.zenoh.new_timestamp())
             .wait();
         let latency = p.arrived.elapsed();
@@ -733,7 +783,7 @@ impl Session {
         let mut recent = lock(&self.recent);
         recent.compute.push(compute.as_secs_f64() as f32 * 1e6);
         recent.latency.push(latency.as_secs_f64() as f32 * 1e6);
-        recent.last = Some(LastStep::from(&core.action));
+        keep_last(&mut recent.last, &core.action);
         if core.adapt && recent.latency.count().is_multiple_of(32) {
             // Keep t_calc above the observed p99 latency plus the allowance; grow
             // at once, shrink only after a clear margin (no thrashing).
@@ -816,6 +866,96 @@ pub type SessionRef = Arc<Session>;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Counts this thread's allocations, so a test can tell that a path does
+    /// not allocate (other tests run on other threads).
+    #[allow(unsafe_code)] // a global allocator needs it; nothing else here does
+    mod counting {
+        use std::alloc::{GlobalAlloc, Layout, System};
+        use std::cell::Cell;
+
+        thread_local! {
+            static COUNT: Cell<u64> = const { Cell::new(0) };
+        }
+
+        struct Counting;
+
+        fn note() {
+            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+        }
+
+        // SAFETY: forwards every call to the system allocator unchanged.
+        unsafe impl GlobalAlloc for Counting {
+            unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+                note();
+                unsafe { System.alloc(l) }
+            }
+            unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+                unsafe { System.dealloc(p, l) }
+            }
+            unsafe fn realloc(&self, p: *mut u8, l: Layout, size: usize) -> *mut u8 {
+                note();
+                unsafe { System.realloc(p, l, size) }
+            }
+        }
+
+        #[global_allocator]
+        static ALLOCATOR: Counting = Counting;
+
+        pub fn allocations() -> u64 {
+            COUNT.with(|c| c.get())
+        }
+    }
+
+    #[test]
+    fn building_encoding_and_keeping_an_action_does_not_allocate() {
+        // The compute thread's own part of publishing an action: fill the
+        // reused message, encode it into the reused buffer, keep it as the
+        // status's last step. (It once cloned `u` for the status.)
+        let mut o = DynOutcome {
+            status: sac_core::StepStatus::Applied,
+            has_applied: true,
+            j_init: 2.0,
+            j_pred: 1.0,
+            tau: 0.5,
+            ..DynOutcome::default()
+        };
+        o.applied.u = vec![1.0, -2.0];
+        o.applied.tau = 0.5;
+        o.applied.lambda = 0.01;
+        for format in [Format::Bincode, Format::Json] {
+            let (mut msg, mut buf, mut last) = (convert::empty_action(), Vec::with_capacity(256), None);
+            let step = |k: u64, buf: &mut Vec<u8>, msg: &mut ActionMsg, last: &mut Option<ActionMsg>| {
+                convert::action_into(msg, k, k as f64 * 1e-3, &o, 1e-3, 7);
+                codec::encode_into(&*msg, format, buf);
+                keep_last(last, msg);
+            };
+            step(0, &mut buf, &mut msg, &mut last);
+            let before = counting::allocations();
+            for k in 1..200 {
+                step(k, &mut buf, &mut msg, &mut last);
+            }
+            assert_eq!(counting::allocations() - before, 0, "{format:?}");
+            assert_eq!(last.as_ref(), Some(&msg));
+            assert_eq!(last.unwrap().seq, 199);
+        }
+    }
+
+    #[test]
+    fn a_lease_ends_only_after_its_time_without_a_state() {
+        // Made-up instants: no sleeping, and no dependence on the machine's load.
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let l = Lease::new(t0, at(10), Duration::from_millis(300));
+        assert!(!l.expired(at(310)), "exactly the lease is not past it");
+        assert!(l.expired(at(311)));
+        l.touch(at(200));
+        assert_eq!(l.idle(at(450)), Duration::from_millis(250));
+        assert!(!l.expired(at(500)) && l.expired(at(501)));
+        // A clock read before the last state (another thread's older `now`)
+        // counts as no idle time, never as an overflow.
+        assert_eq!(l.idle(at(100)), Duration::ZERO);
+    }
 
     #[test]
     fn every_error_code_is_throttled_on_its_own() {

@@ -4,14 +4,16 @@
 use std::time::Instant;
 
 use sac_proto::Percentiles;
+use sac_proto::stats::LatencyRing;
 
-/// The last `N` samples of a quantity (µs), for percentiles on demand.
+/// The last [`RING`] samples of a quantity (µs), for percentiles on demand
+/// (nearest rank, `sac_proto::stats`). Pushing never allocates (it runs on
+/// the compute threads); the memory is the ring's `f32`s plus, once
+/// [`Ring::percentile`] was asked, a scratch copy of the same size.
 #[derive(Clone, Debug)]
 pub struct Ring {
-    samples: Vec<f32>,
-    next: usize,
-    count: u64,
-    max: f32,
+    samples: LatencyRing<f32>,
+    scratch: Vec<f32>,
 }
 
 /// Samples a ring keeps: enough for a stable p99, small enough to sort per query.
@@ -20,10 +22,8 @@ pub const RING: usize = 2048;
 impl Default for Ring {
     fn default() -> Self {
         Ring {
-            samples: Vec::with_capacity(RING),
-            next: 0,
-            count: 0,
-            max: 0.0,
+            samples: LatencyRing::new(RING),
+            scratch: Vec::new(),
         }
     }
 }
@@ -31,53 +31,24 @@ impl Default for Ring {
 impl Ring {
     /// Records one sample.
     pub fn push(&mut self, v: f32) {
-        if self.samples.len() < RING {
-            self.samples.push(v);
-        } else {
-            self.samples[self.next] = v;
-        }
-        self.next = (self.next + 1) % RING;
-        self.count += 1;
-        self.max = self.max.max(v);
+        self.samples.push(v);
     }
 
-    /// The p-th percentile (0–100) of the kept samples, 0 when empty.
-    pub fn percentile(&self, p: f64) -> f64 {
-        if self.samples.is_empty() {
-            return 0.0;
-        }
-        let mut v = self.samples.clone();
-        v.sort_unstable_by(f32::total_cmp);
-        v[((p / 100.0) * (v.len() - 1) as f64).round() as usize] as f64
+    /// The p-th percentile (0–100) of the kept samples, 0 when empty. The
+    /// first call allocates the scratch buffer; later ones do not.
+    pub fn percentile(&mut self, p: f64) -> f64 {
+        self.samples.percentile_with(p, &mut self.scratch).unwrap_or(0.0)
     }
 
     /// Summary for the wire: count over the whole life, percentiles over the
     /// kept window, max over the whole life.
     pub fn summary(&self) -> Percentiles {
-        if self.samples.is_empty() {
-            return Percentiles {
-                count: 0,
-                p50: 0.0,
-                p90: 0.0,
-                p99: 0.0,
-                max: 0.0,
-            };
-        }
-        let mut v = self.samples.clone();
-        v.sort_unstable_by(f32::total_cmp);
-        let at = |p: f64| v[((p / 100.0) * (v.len() - 1) as f64).round() as usize] as f64;
-        Percentiles {
-            count: self.count,
-            p50: at(50.0),
-            p90: at(90.0),
-            p99: at(99.0),
-            max: self.max as f64,
-        }
+        self.samples.lifetime_summary()
     }
 
     /// Samples recorded over the ring's life.
     pub fn count(&self) -> u64 {
-        self.count
+        self.samples.total()
     }
 }
 
@@ -129,13 +100,16 @@ mod tests {
         for i in 0..100 {
             r.push(i as f32);
         }
-        assert_eq!(r.percentile(50.0), 50.0);
+        // Nearest rank: the 50th of 0..=99 is 49 (the old round(p·(n−1)) index gave 50).
+        assert_eq!(r.percentile(50.0), 49.0);
+        assert_eq!(r.summary().p50, 49.0);
         assert_eq!(r.summary().max, 99.0);
         for _ in 0..RING {
             r.push(1.0);
         }
         assert_eq!(r.percentile(99.0), 1.0);
         assert_eq!(r.summary().count, 100 + RING as u64);
+        assert_eq!(r.summary().max, 99.0, "the max is over the whole life");
     }
 
     #[test]

@@ -18,9 +18,10 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
+use sac_cases::case::{Check, Limit};
 use sac_cases::{Case, StepRecord, Trace, Verdict};
 use sac_client::proto::{ActionMsg, ActionStatus, Percentiles};
-use sac_client::{ActionSchedule, Client, ClientError, Event, SessionRequest};
+use sac_client::{ActionSchedule, Client, ClientError, Clock, Event, SessionRequest};
 use sac_core::{ControlSource, DynPlant, StepStatus};
 use sac_models::{Metric, Value};
 
@@ -207,27 +208,6 @@ fn to_proto(v: &Value) -> sac_client::proto::Value {
     }
 }
 
-fn percentiles(mut v: Vec<f64>) -> Percentiles {
-    if v.is_empty() {
-        return Percentiles {
-            count: 0,
-            p50: 0.0,
-            p90: 0.0,
-            p99: 0.0,
-            max: 0.0,
-        };
-    }
-    v.sort_by(f64::total_cmp);
-    let at = |p: f64| v[((p / 100.0) * (v.len() - 1) as f64).round() as usize];
-    Percentiles {
-        count: v.len() as u64,
-        p50: at(50.0),
-        p90: at(90.0),
-        p99: at(99.0),
-        max: v[v.len() - 1],
-    }
-}
-
 /// Runs one plant against a server through `client`.
 pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport, SimError> {
     let started = Instant::now();
@@ -250,9 +230,12 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
     for (k, v) in &spec.overrides {
         req = req.set(k.clone(), to_proto(v));
     }
-    // t_calc is part of the math: a lockstep run keeps the preset's, so it is
-    // reproducible; a real-time plant lets the server keep it above its latency.
-    req = req.set("server.adapt_t_calc", spec.mode == Mode::RealTime);
+    // t_calc is part of the math: a lockstep session keeps the preset's, so it
+    // is reproducible; a real-time plant lets the server keep it above its latency.
+    req = match spec.mode {
+        Mode::Lockstep => req.clock(Clock::Lockstep),
+        Mode::RealTime => req.clock(Clock::RealTime).set("server.adapt_t_calc", true),
+    };
     if let Some(s) = &spec.server {
         req = req.server(s.clone());
     }
@@ -389,14 +372,23 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
         (Some(c), _) => Some(c.judge(&trace)),
         (None, Some(tol)) => {
             let e = sac_cases::case::final_error(&trace, &preset.goal);
-            Some(Verdict {
-                pass: e <= tol && errors == 0,
-                checks: vec![format!(
-                    "[{}] final error to the goal {e:.4} <= {tol} (angles wrapped), {errors} errors",
-                    if e <= tol && errors == 0 { "ok" } else { "FAIL" }
-                )],
-                final_error: e,
-            })
+            Some(Verdict::of(
+                vec![
+                    Check::bound(
+                        "final_error",
+                        e,
+                        Limit::AtMost(tol),
+                        format!("final error to the goal {e:.4} <= {tol} (angles wrapped)"),
+                    ),
+                    Check::bound(
+                        "errors",
+                        errors as f64,
+                        Limit::AtMost(0.0),
+                        format!("{errors} error samples from the server"),
+                    ),
+                ],
+                e,
+            ))
         }
         (None, None) => None,
     };
@@ -426,7 +418,7 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
         server,
         trace,
         verdict,
-        rtt_us: percentiles(rtts),
+        rtt_us: Percentiles::of_samples(rtts),
         applied,
         partly_late,
         late,

@@ -23,6 +23,25 @@ macro_rules! within {
     };
 }
 
+/// Polls `probe` until it yields a value — at once, then every 20 ms — for at
+/// most `secs` (a probe still running at the deadline is dropped): `None`
+/// when the deadline came first. Tests wait for a condition with this
+/// instead of sleeping a fixed time and hoping it holds by then; to show that
+/// something does *not* happen, wait for a later event that would come after
+/// it, then look.
+#[must_use = "a wait that timed out must fail the test"]
+pub async fn wait_until<T>(secs: f64, mut probe: impl AsyncFnMut() -> Option<T>) -> Option<T> {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(secs);
+    loop {
+        match tokio::time::timeout_at(deadline, probe()).await {
+            Ok(Some(v)) => return Some(v),
+            Ok(None) if tokio::time::Instant::now() < deadline => {}
+            _ => return None,
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
 /// The directory holding the workspace's built binaries (the test's profile).
 pub fn bin_dir() -> PathBuf {
     // Test executables live in target/<profile>/deps; binaries one level up.
@@ -205,22 +224,21 @@ impl Daemon {
     /// Waits until the daemon answers its status query through `z`.
     pub async fn wait_ready_on(&self, z: &zenoh::Session, secs: f64) {
         let key = sac_proto::keys::server_status(&self.ns, &self.id);
-        let deadline = Instant::now() + Duration::from_secs_f64(secs);
-        loop {
-            if let Ok(r) = z.get(&key).timeout(Duration::from_millis(500)).await {
-                while let Ok(reply) = r.recv_async().await {
-                    if reply.result().is_ok() {
-                        return;
-                    }
+        let ready = wait_until(secs, async || {
+            let r = z.get(&key).timeout(Duration::from_millis(500)).await.ok()?;
+            while let Ok(reply) = r.recv_async().await {
+                if reply.result().is_ok() {
+                    return Some(());
                 }
             }
-            assert!(
-                Instant::now() < deadline,
-                "sacd did not become ready; log:\n{}",
-                self.proc.log_text()
-            );
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
+            None
+        })
+        .await;
+        assert!(
+            ready.is_some(),
+            "sacd did not become ready; log:\n{}",
+            self.proc.log_text()
+        );
     }
 }
 
@@ -380,12 +398,10 @@ pub mod bystander {
     }
 
     impl Report {
-        /// The p-th percentile (0-100) of the round trips, ms.
+        /// The p-th percentile (0-100, nearest rank: `sac_proto::stats`) of
+        /// the round trips, ms; NaN when none was answered.
         pub fn rtt(&self, p: f64) -> f64 {
-            if self.rtt_ms.is_empty() {
-                return f64::NAN;
-            }
-            self.rtt_ms[((p / 100.0) * (self.rtt_ms.len() - 1) as f64).round() as usize]
+            sac_proto::stats::percentile(&self.rtt_ms, p).unwrap_or(f64::NAN)
         }
     }
 
@@ -435,7 +451,7 @@ pub mod bystander {
                     seq += 1;
                     tokio::time::sleep(pace).await;
                 }
-                r.rtt_ms.sort_by(f64::total_cmp);
+                sac_proto::stats::sort(&mut r.rtt_ms);
                 r
             });
             Bystander {
@@ -576,15 +592,9 @@ pub mod raw {
             overrides: Vec<Param>,
         ) -> Reply<SessionInfo> {
             let req = CreateRequest {
-                version: sac_proto::PROTOCOL_VERSION,
-                model: model.into(),
                 preset: preset.map(Into::into),
                 overrides,
-                client: None,
-                lease_ms: None,
-                action_format: None,
-                model_text: None,
-                record: None,
+                ..CreateRequest::new(model)
             };
             self.create_with(server, &req).await
         }
@@ -717,13 +727,23 @@ pub mod healthy {
     }
 
     impl Report {
-        /// The p-th percentile (0-100) of the round trips, ms.
+        /// The p-th percentile (0-100, nearest rank: `sac_proto::stats`) of
+        /// the round trips, ms; 0 when there were none.
         pub fn rtt(&self, p: f64) -> f64 {
-            if self.rtt_ms.is_empty() {
-                return 0.0;
-            }
-            let i = ((p / 100.0) * (self.rtt_ms.len() - 1) as f64).round() as usize;
-            self.rtt_ms[i]
+            sac_proto::stats::percentile(&self.rtt_ms, p).unwrap_or(0.0)
+        }
+    }
+
+    /// Whether the server's action `a` is, bit for bit, the one an
+    /// in-process controller fed the same states committed (`out`): the same
+    /// τ and u, or no action where it committed none.
+    pub fn same_action(a: &ActionMsg, out: &DynOutcome) -> bool {
+        if out.has_applied {
+            a.tau.to_bits() == out.applied.tau.to_bits()
+                && a.u.len() == out.applied.u.len()
+                && a.u.iter().zip(&out.applied.u).all(|(r, l)| r.to_bits() == l.to_bits())
+        } else {
+            a.u.is_empty()
         }
     }
 
@@ -797,13 +817,7 @@ pub mod healthy {
                             k + 1
                         ));
                     }
-                    let same = if out.has_applied {
-                        a.tau.to_bits() == out.applied.tau.to_bits()
-                            && a.u.iter().zip(&out.applied.u).all(|(r, l)| r.to_bits() == l.to_bits())
-                    } else {
-                        a.u.is_empty()
-                    };
-                    if !same {
+                    if !same_action(&a, &out) {
                         return Err(format!("healthy session: wrong action at step {k}"));
                     }
                     plant
@@ -814,7 +828,7 @@ pub mod healthy {
                     tokio::time::sleep(pace).await;
                 }
                 report.verified = k as usize;
-                report.rtt_ms.sort_by(f64::total_cmp);
+                sac_proto::stats::sort(&mut report.rtt_ms);
                 Ok(report)
             });
             Healthy {

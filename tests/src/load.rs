@@ -17,14 +17,11 @@ pub const PERIOD: Duration = Duration::from_millis(10);
 /// A level is sustained while fewer than this percentage of its actions are late.
 pub const LATE_LIMIT_PCT: f64 = 0.1;
 
-/// The `p`-th percentile of `v` (sorted in place), 0 if empty.
+/// The `p`-th percentile (0-100, nearest rank: `sac_proto::stats`) of `v`
+/// (sorted in place), 0 if empty.
 pub fn pct(v: &mut [f64], p: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() {
-        0.0
-    } else {
-        v[((p / 100.0) * (v.len() - 1) as f64).round() as usize]
-    }
+    sac_proto::stats::sort(v);
+    sac_proto::stats::percentile(v, p).unwrap_or(0.0)
 }
 
 /// CPU seconds (user + system) a process has used, from /proc.

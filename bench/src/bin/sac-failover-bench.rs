@@ -10,27 +10,48 @@
 //! after) with p50 and max, and whether the pendulum stayed inverted.
 
 use std::process::Command;
+use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
 use sac_client::Client;
 use sac_e2e::{Daemon, Proc, Router, bin, unique_ns};
 
+/// The exit codes and the log default, as `--help` ends (README.md,
+/// "Command-line conventions", has the table for every binary).
+const AFTER_HELP: &str = "\
+Logs: none of its own (no RUST_LOG); the report goes to stdout.
+
+Exit status:
+  0  success: the run completed (a benchmark reports its numbers and targets;
+     a missed target is printed as missed, it does not fail the run)
+  1  runtime failure: a process it starts does not come up, or the run panics
+  2  usage error: a bad flag or value";
+
 /// Failover gaps of a real-time plant through repeated daemon kills.
 #[derive(Parser, Debug)]
-#[command(version, about, long_about)]
+#[command(version, long_about, after_help = AFTER_HELP)]
 struct Args {
     /// Daemons to kill, one after another.
     #[arg(long, default_value_t = 10)]
     kills: usize,
     /// Seconds between kills (the first after one period plus the swing-up).
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, value_name = "S", default_value_t = 4.0)]
     period_s: f64,
 }
 
-#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
-async fn main() {
+fn main() -> ExitCode {
     let args = Args::parse();
+    // A panic is a runtime failure: exit 1, once unwinding has stopped the
+    // processes this run started (not Rust's 101).
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| measure(args))) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(_) => ExitCode::FAILURE,
+    }
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn measure(args: Args) {
     let ns = unique_ns("failover-bench");
     let router = Router::deployed();
     let mut daemons = Vec::new();
@@ -40,8 +61,16 @@ async fn main() {
     let duration = 3.0 + (args.kills as f64 + 1.0) * args.period_s;
     let mut cmd = Command::new(bin("sac-plant"));
     cmd.args(["--mode", "client", "--connect", &router.endpoint, "--namespace", &ns])
-        .args(["--case", "cp-1khz", "--run", "realtime", "--no-files", "--json"])
-        .args(["--duration", &duration.to_string()]);
+        .args([
+            "--case",
+            "cp-1khz",
+            "--run",
+            "realtime",
+            "--no-csv",
+            "--no-plot",
+            "--json",
+        ])
+        .args(["--duration-s", &duration.to_string()]);
     cmd.env("RUST_LOG", "error");
     let mut plant = Proc::spawn("plant", cmd);
     let client = Client::connect(router.client_config(&ns)).await.expect("connect");
@@ -87,7 +116,7 @@ async fn main() {
         println!(
             "{} failovers: gap p50 {:.1} ms, max {:.1} ms of plant time (t_s = 1 ms)",
             gaps.len(),
-            1e3 * gaps[gaps.len() / 2],
+            1e3 * sac_proto::stats::percentile(&gaps, 50.0).unwrap_or(f64::NAN),
             1e3 * gaps[gaps.len() - 1]
         );
     }
@@ -104,6 +133,10 @@ async fn main() {
         s["partly_late"]
     );
     for c in s["checks"].as_array().into_iter().flatten() {
-        println!("  {}", c.as_str().unwrap_or(""));
+        println!(
+            "  [{}] {}",
+            if c["pass"] == true { "ok" } else { "FAIL" },
+            c["detail"].as_str().unwrap_or("")
+        );
     }
 }

@@ -9,6 +9,7 @@
 //! It reports the share of probes that joined during the flood, and how long
 //! after the flood stopped the first probe joined again.
 
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use clap::{Parser, ValueEnum};
@@ -20,9 +21,20 @@ enum Link {
     Tls,
 }
 
+/// The exit codes and the log default, as `--help` ends (README.md,
+/// "Command-line conventions", has the table for every binary).
+const AFTER_HELP: &str = "\
+Logs: none of its own (no RUST_LOG); the report goes to stdout.
+
+Exit status:
+  0  success: the run completed (a benchmark reports its numbers and targets;
+     a missed target is printed as missed, it does not fail the run)
+  1  runtime failure: a process it starts does not come up, or the run panics
+  2  usage error: a bad flag or value";
+
 /// Failed-handshake floods against the secured router, per link.
 #[derive(Parser, Debug)]
-#[command(version, about, long_about)]
+#[command(version, long_about, after_help = AFTER_HELP)]
 struct Args {
     /// The link the router listens on; give it several times to compare.
     #[arg(long = "transport", value_enum, default_values_t = [Link::Quic, Link::Tls])]
@@ -31,10 +43,10 @@ struct Args {
     #[arg(long, default_value_t = 50.0)]
     rate: f64,
     /// How long the flood lasts, seconds.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, value_name = "S", default_value_t = 10.0)]
     flood_s: f64,
     /// Give up waiting for the router to accept again after this long, seconds.
-    #[arg(long, default_value_t = 90.0)]
+    #[arg(long, value_name = "S", default_value_t = 90.0)]
     give_up_s: f64,
 }
 
@@ -120,9 +132,18 @@ async fn run(link: Link, args: &Args) -> Outcome {
     }
 }
 
-#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
-async fn main() {
+fn main() -> ExitCode {
     let args = Args::parse();
+    // A panic is a runtime failure: exit 1, once unwinding has stopped the
+    // processes this run started (not Rust's 101).
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| measure(args))) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(_) => ExitCode::FAILURE,
+    }
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn measure(args: Args) {
     println!(
         "{:.0} failed handshakes/s for {:.0} s (certificate of another CA); a good plant tries to join every 200 ms\n",
         args.rate, args.flood_s

@@ -6,16 +6,17 @@
 //! loopback, and plants in this process ([`sac_e2e::load`]: cp-1khz sessions
 //! stepped at 100 Hz, placed by the SDK on the least-loaded daemon).
 //!
-//! - Ramp: levels of sessions, `--seconds` each, until more than 0.1% of
+//! - Ramp: levels of sessions, `--level-s` seconds each, until more than 0.1% of
 //!   actions are late (answer their state more than 10 ms after it was sent,
 //!   or never); the last level under is what the mesh sustains.
-//! - Soak (`--soak SECONDS`): one run at `--sessions N` (or `--fraction` of the
-//!   ramp's result), sampled every `--window` seconds: late actions, CPU and
+//! - Soak (`--soak-s SECONDS`): one run at `--sessions N` (or `--fraction` of the
+//!   ramp's result), sampled every `--window-s` seconds: late actions, CPU and
 //!   every daemon's RSS, printed as it goes, written to `soak.csv` and
 //!   `soak.svg` under `--out`, and summarised (RSS drift after warm-up).
 
 use std::io::Write;
 use std::path::PathBuf;
+use std::process::ExitCode;
 
 use clap::Parser;
 use sac_client::Client;
@@ -23,10 +24,21 @@ use sac_e2e::load::{self, Run, Window};
 use sac_e2e::secure::{Pki, Transport};
 use sac_e2e::{Daemon, Router, unique_ns};
 
+/// The exit codes and the log default, as `--help` ends (README.md,
+/// "Command-line conventions", has the table for every binary).
+const AFTER_HELP: &str = "\
+Logs: none of its own (no RUST_LOG); the report goes to stdout.
+
+Exit status:
+  0  success: the run completed (a benchmark reports its numbers and targets;
+     a missed target is printed as missed, it does not fail the run)
+  1  runtime failure: a process it starts does not come up, or the run panics
+  2  usage error: a bad flag or value";
+
 /// Sessions sustained by sacd behind a router (one daemon or a mesh), and a
 /// memory soak.
 #[derive(Parser, Debug)]
-#[command(version, about, long_about = None)]
+#[command(version, after_help = AFTER_HELP)]
 struct Args {
     /// Daemons behind the router (1 = one daemon; 3 = the mesh of deploy/README.md).
     #[arg(long, default_value_t = 1)]
@@ -35,11 +47,11 @@ struct Args {
     #[arg(long, value_delimiter = ',', default_values_t = [250, 500, 750, 1000, 1250, 1500, 1750, 2000, 2500])]
     levels: Vec<usize>,
     /// Seconds per ramp level.
-    #[arg(long, default_value_t = 5.0)]
-    seconds: f64,
+    #[arg(long = "level-s", alias = "seconds", value_name = "S", default_value_t = 5.0)]
+    level_s: f64,
     /// Soak for this many seconds after the ramp (0: no soak).
-    #[arg(long, default_value_t = 0.0)]
-    soak: f64,
+    #[arg(long = "soak-s", alias = "soak", value_name = "S", default_value_t = 0.0)]
+    soak_s: f64,
     /// Sessions in the soak (default: --fraction of what the ramp sustained).
     #[arg(long)]
     sessions: Option<usize>,
@@ -47,11 +59,11 @@ struct Args {
     #[arg(long, default_value_t = 0.8)]
     fraction: f64,
     /// Soak sampling window, seconds.
-    #[arg(long, default_value_t = 10.0)]
-    window: f64,
+    #[arg(long = "window-s", alias = "window", value_name = "S", default_value_t = 10.0)]
+    window_s: f64,
     /// Seconds of soak counted as warm-up in the RSS drift.
-    #[arg(long, default_value_t = 60.0)]
-    warmup: f64,
+    #[arg(long = "warmup-s", alias = "warmup", value_name = "S", default_value_t = 60.0)]
+    warmup_s: f64,
     /// sacd configuration of every daemon (default: deploy/mesh/sacd.json5,
     /// the mesh tests' own; its endpoints are replaced by the router's).
     #[arg(long)]
@@ -153,9 +165,18 @@ fn soak_files(out: &std::path::Path, run: &Run) -> Result<(), String> {
     )
 }
 
-#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
-async fn main() {
+fn main() -> ExitCode {
     let args = Args::parse();
+    // A panic is a runtime failure: exit 1, once unwinding has stopped the
+    // processes this run started (not Rust's 101).
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| measure(args))) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(_) => ExitCode::FAILURE,
+    }
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn measure(args: Args) {
     let config = args
         .sacd_config
         .clone()
@@ -201,15 +222,15 @@ async fn main() {
     );
     println!(
         "\nramp: cp-1khz sessions at 100 Hz, {} s per level; late = answered > 10 ms after the state, or never",
-        args.seconds
+        args.level_s
     );
     println!(
         "{:>8} {:>14} {:>9} {:>9} {:>8} {:>8} {:>8} {:>10} {:>10} {:>10}",
         "sessions", "per daemon", "states/s", "sent", "late %", "p50 ms", "p99 ms", "sacd cpu", "plant cpu", "RSS MiB"
     );
     let mut best = 0;
-    if args.sessions.is_none() || args.soak <= 0.0 {
-        let ramp = load::ramp(&client, &args.levels, args.seconds, &pids, print_level).await;
+    if args.sessions.is_none() || args.soak_s <= 0.0 {
+        let ramp = load::ramp(&client, &args.levels, args.level_s, &pids, print_level).await;
         best = ramp.sustained;
         match ramp.first_late {
             Some((n, p)) => println!(
@@ -222,21 +243,21 @@ async fn main() {
             ),
         }
     }
-    if args.soak > 0.0 {
+    if args.soak_s > 0.0 {
         let n = args
             .sessions
             .unwrap_or(((best as f64) * args.fraction).round() as usize)
             .max(1);
         println!(
             "\nsoak: {n} sessions for {} s, a line every {} s (RSS of each daemon in MiB)",
-            args.soak, args.window
+            args.soak_s, args.window_s
         );
         println!(
             "{:>7} {:>9} {:>8} {:>10} {:>10}  rss",
             "t s", "sent", "late %", "sacd cpu", "plant cpu"
         );
-        let run = load::run(&client, n, args.soak, args.window, &pids, print_window).await;
-        let warm: Vec<&Window> = run.windows.iter().filter(|w| w.t >= args.warmup).collect();
+        let run = load::run(&client, n, args.soak_s, args.window_s, &pids, print_window).await;
+        let warm: Vec<&Window> = run.windows.iter().filter(|w| w.t >= args.warmup_s).collect();
         println!(
             "soak total: {} states, late {:.4}%, round trip p50 {:.2} ms p99 {:.2} ms",
             run.total.sent,
@@ -250,7 +271,7 @@ async fn main() {
                 let (lo, hi) = (*v.iter().min().unwrap(), *v.iter().max().unwrap());
                 println!(
                     "sacd {i}: RSS after {:.0} s warm-up {:.1} MiB, at the end {:.1} MiB ({:+.2}%), range {:.1}..{:.1} MiB ({:.2}% of the first)",
-                    args.warmup,
+                    args.warmup_s,
                     mib(first),
                     mib(last),
                     100.0 * (last as f64 - first as f64) / first as f64,

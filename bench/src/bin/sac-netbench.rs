@@ -13,9 +13,10 @@
 //!    session recorded to an MCAP file (docs/recording.md) against one that
 //!    is not, in alternating blocks of the same run.
 
-use std::process::Command;
+use std::process::{Command, ExitCode};
 use std::time::{Duration, Instant};
 
+use clap::Parser;
 use sac_client::{Client, ConnectConfig, SessionRequest};
 use sac_e2e::load::{self, pct, states};
 use sac_e2e::{Proc, bin, free_port, unique_ns};
@@ -64,6 +65,7 @@ async fn latency(client: &Client, ns: &str, n: usize) {
         u: vec![25.0],
         tau: 0.0015,
         lambda: 0.001,
+        tau_m: 0.0015,
         j_init: 1.0,
         j_pred: 0.5,
         dj_dlambda: -1.0,
@@ -249,23 +251,65 @@ async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32) {
     println!("sustained with < 0.1% of actions later than 10 ms: {best} sessions (target >= 1000)");
 }
 
-#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
-async fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let has = |f: &str| args.iter().any(|a| a == f);
-    let value = |f: &str| args.iter().position(|a| a == f).and_then(|i| args.get(i + 1)).cloned();
-    if has("--help") {
-        println!(
-            "sac-netbench [--latency-only | --capacity-only] [--record] [--n ROUND_TRIPS] [--levels 100,200,...] [--seconds S] [--sacd-config FILE]\n\
-             --record: also compare a recorded session with an unrecorded one (round trip, sacd CPU per state)"
-        );
-        return;
+/// The exit codes and the log default, as `--help` ends (README.md,
+/// "Command-line conventions", has the table for every binary).
+const AFTER_HELP: &str = "\
+Logs: none of its own (no RUST_LOG); the report goes to stdout.
+
+Exit status:
+  0  success: the run completed (a benchmark reports its numbers and targets;
+     a missed target is printed as missed, it does not fail the run)
+  1  runtime failure: a process it starts does not come up, or the run panics
+  2  usage error: a bad flag or value";
+
+/// sacd's speed over real Zenoh on loopback: a bare ping-pong, the state →
+/// action round trip, and capacity in sessions.
+///
+/// Starts its own sacd (--bench-echo) as a separate process and measures
+/// between the same two processes: a bare Zenoh ping-pong of the state's and
+/// the action's payload sizes; the round trip of a cp-1khz session
+/// (lockstep); capacity: cp-1khz sessions stepped at 100 Hz, ramped through
+/// --levels until more than 0.1% of actions arrive later than 10 ms.
+#[derive(Parser, Debug)]
+#[command(version, long_about, after_help = AFTER_HELP)]
+struct Args {
+    /// Measure the round trips only (no capacity ramp).
+    #[arg(long, conflicts_with = "capacity_only")]
+    latency_only: bool,
+    /// Measure the capacity only (no round trips).
+    #[arg(long)]
+    capacity_only: bool,
+    /// Also compare a recorded session with an unrecorded one (round trip,
+    /// sacd CPU per state), in alternating blocks of the same run.
+    #[arg(long)]
+    record: bool,
+    /// Round trips per measurement.
+    #[arg(long = "n", value_name = "ROUND_TRIPS", default_value_t = 10_000)]
+    n: usize,
+    /// Session counts to ramp through, comma separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [100, 250, 500, 750, 1000, 1250, 1500, 2000])]
+    levels: Vec<usize>,
+    /// Seconds per ramp level.
+    #[arg(long = "level-s", alias = "seconds", value_name = "S", default_value_t = 5.0)]
+    level_s: f64,
+    /// sacd configuration file of the daemon it starts (its --config).
+    #[arg(long, value_name = "FILE")]
+    sacd_config: Option<std::path::PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    // A panic is a runtime failure: exit 1, once unwinding has stopped the
+    // processes this run started (not Rust's 101).
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| measure(args))) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(_) => ExitCode::FAILURE,
     }
-    let n: usize = value("--n").and_then(|v| v.parse().ok()).unwrap_or(10_000);
-    let seconds: f64 = value("--seconds").and_then(|v| v.parse().ok()).unwrap_or(5.0);
-    let levels: Vec<usize> = value("--levels")
-        .map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect())
-        .unwrap_or_else(|| vec![100, 250, 500, 750, 1000, 1250, 1500, 2000]);
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn measure(args: Args) {
+    let (n, seconds, levels) = (args.n, args.level_s, args.levels.clone());
 
     let ns = unique_ns("netbench");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
@@ -282,8 +326,8 @@ async fn main() {
         "--record-dir",
         rec_dir.to_str().expect("a UTF-8 temp dir"),
     ]);
-    if let Some(c) = value("--sacd-config") {
-        cmd.args(["--config", &c]);
+    if let Some(c) = &args.sacd_config {
+        cmd.arg("--config").arg(c);
     }
     cmd.env("RUST_LOG", "warn");
     let _sacd = Proc::spawn("sacd-bench", cmd);
@@ -295,13 +339,13 @@ async fn main() {
         "sac-netbench: sacd (pid {}) and this process on loopback, peer to peer",
         _sacd.pid()
     );
-    if !has("--capacity-only") {
+    if !args.capacity_only {
         latency(&client, &ns, n).await;
     }
-    if has("--record") {
+    if args.record {
         recording(&client, n, _sacd.pid()).await;
     }
-    if !has("--latency-only") {
+    if !args.latency_only {
         capacity(&client, &levels, seconds, _sacd.pid()).await;
     }
     let _ = client.close().await;

@@ -20,6 +20,7 @@
 //! eclipse-zenoh/zenoh#2557); under a burst the router drops links or aborts.
 //! `sac-secure-burst --transport tls` is the reproduction.
 
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use clap::{Parser, ValueEnum};
@@ -39,9 +40,20 @@ enum Link {
     Tcp,
 }
 
+/// The exit codes and the log default, as `--help` ends (README.md,
+/// "Command-line conventions", has the table for every binary).
+const AFTER_HELP: &str = "\
+Logs: none of its own (no RUST_LOG); the report goes to stdout.
+
+Exit status:
+  0  success: the run completed (a benchmark reports its numbers and targets;
+     a missed target is printed as missed, it does not fail the run)
+  1  runtime failure: a process it starts does not come up, or the run panics
+  2  usage error: a bad flag or value";
+
 /// Query bursts against a secured mesh, round by round, with a bystander plant.
 #[derive(Parser, Debug)]
-#[command(version, about, long_about)]
+#[command(version, long_about, after_help = AFTER_HELP)]
 struct Args {
     /// The link the mesh runs on; give it several times to compare.
     #[arg(long = "transport", value_enum, default_values_t = [Link::Quic, Link::Tls, Link::Tcp])]
@@ -122,10 +134,7 @@ struct Tally {
 }
 
 fn pct(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((p / 100.0) * (sorted.len() - 1) as f64).round() as usize]
+    sac_proto::stats::percentile(sorted, p).unwrap_or(f64::NAN)
 }
 
 /// One round; `gets == 0` is the baseline.
@@ -217,9 +226,18 @@ async fn round(link: Link, gets: usize, mixed: bool, t: &mut Tally) {
     let _ = mesh.daemon.proc.wait_exit(5.0);
 }
 
-#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
-async fn main() {
+fn main() -> ExitCode {
     let args = Args::parse();
+    // A panic is a runtime failure: exit 1, once unwinding has stopped the
+    // processes this run started (not Rust's 101).
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| measure(args))) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(_) => ExitCode::FAILURE,
+    }
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn measure(args: Args) {
     let what = if !args.status_only {
         "sac/models + sac/srv/*/status"
     } else {

@@ -1,8 +1,9 @@
 //! `paper-cases`: runs the SAC paper's cases in process and reports them.
 //!
 //! Prints a table (case, pass, cost, final error, steps, compute, per-step
-//! p50/p99), writes each trajectory as CSV and an SVG plot per case, and with
-//! `--json` prints one JSON object per case instead of the table.
+//! p50/p99), writes each trajectory as CSV and an SVG plot per case (unless
+//! `--no-csv`, `--no-plot`), and with `--json` prints one JSON object per case
+//! instead of the table.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -12,29 +13,81 @@ use sac_cases::report::{self, Row};
 use sac_cases::{case, cases, plot, sweep};
 use sac_models::Value;
 
+/// The exit codes and the log default, as `--help` ends (README.md,
+/// "Command-line conventions", has the table for every binary).
+const AFTER_HELP: &str = "\
+Logs: none (no RUST_LOG); progress goes to stderr, except with --json.
+
+Exit status:
+  0  success: every case run passes (a case known not to reproduce as printed
+     is reported, not failed)
+  1  criterion not met: a case fails its checks, or its run ends in an error
+  2  usage error: a bad flag, value or configuration (an unknown case, a
+     malformed --set, an override a case does not take, a model file that
+     does not compile); or no verdict: the --out directory cannot be created";
+
+/// The runs that are not one registry case: the sweeps and the mass-1d
+/// analysis, each with the registry case it follows in the default order.
+const EXTRA: [(&str, &str); 3] = [
+    ("cp-740", "cp-1khz"),
+    ("mass-1d", "acrobot"),
+    ("slip-random", "slip-paper"),
+];
+
+/// Every case a run without --case runs, in order: the registry's cases
+/// (`sac_cases::cases()`), with the sweeps and mass-1d after their kin.
+fn all_cases() -> Vec<String> {
+    let mut out = Vec::new();
+    for c in cases() {
+        out.push(c.id.to_string());
+        out.extend(
+            EXTRA
+                .iter()
+                .filter(|(_, after)| *after == c.id)
+                .map(|(id, _)| id.to_string()),
+        );
+    }
+    // One whose anchor left the registry still runs, last.
+    for (id, _) in EXTRA {
+        if !out.iter().any(|o| o == id) {
+            out.push(id.to_string());
+        }
+    }
+    out
+}
+
+/// The command's long description, with every case it runs (from the registry).
+fn long_about() -> String {
+    format!(
+        "Run the paper's cases (its section III) and report pass/fail, cost and compute.\n\n\
+         Cases (all of them, in this order, without --case): {}. cp-740 is the \
+         740-point initial-condition sweep (cp-740/I/J runs one point), slip-random \
+         the {} seeded SLIP trials (slip-random/I runs one); `--list` describes each. \
+         Parameters come from the model registry's presets; `--set` overrides them \
+         for experiments.",
+        all_cases().join(", "),
+        case::SLIP_TRIALS
+    )
+}
+
 /// Run the paper's cases (its section III) and report pass/fail, cost and compute.
-///
-/// Cases: cp-10hz, cp-1khz, cp-740 (the 740-point initial-condition sweep),
-/// pendubot, acrobot, mass-1d, ball-up, ball-down (each also with the smooth
-/// adjoint), slip, slip-paper, slip-random (25 seeded trials), walker, and the
-/// extra diff-drive tracking case (`--list` shows them). Parameters come from
-/// the model registry's presets; `--set` overrides them for experiments.
 #[derive(Parser, Debug)]
-#[command(version, about, long_about)]
+#[command(version, long_about = long_about(), after_help = AFTER_HELP)]
 struct Args {
-    /// Run only this case (repeatable). `cp-740/I/J` runs one grid point.
+    /// Run only this case (repeatable). `cp-740/I/J` runs one grid point,
+    /// `slip-random/I` one trial.
     #[arg(long = "case", value_name = "ID")]
     cases: Vec<String>,
     /// Print one JSON object per case (an array) instead of the table.
     #[arg(long)]
     json: bool,
     /// Directory for CSVs and plots.
-    #[arg(long, default_value = "out/paper-cases")]
+    #[arg(long, value_name = "DIR", default_value = "out/paper-cases")]
     out: PathBuf,
-    /// Skip the SVG plots.
-    #[arg(long)]
-    no_plots: bool,
-    /// Skip the CSV files.
+    /// Write no SVG plot.
+    #[arg(long, alias = "no-plots")]
+    no_plot: bool,
+    /// Write no CSV.
     #[arg(long)]
     no_csv: bool,
     /// Run this many grid points of cp-740 (a fixed subsample spread over the
@@ -42,10 +95,10 @@ struct Args {
     #[arg(long, value_name = "N")]
     ic: Option<usize>,
     /// Worker threads for the cp-740 sweep (0 = every core).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, value_name = "N", default_value_t = 0)]
     jobs: usize,
-    /// Override a preset field of every case run, e.g. `--set sac.dt=0.02`
-    /// (numbers, true/false, names, or lists like `[1,0,0]`).
+    /// Override a preset field of every case run, KEY=VALUE (repeatable;
+    /// VALUE is a number, true/false, [a,b,…] or a name), e.g. `--set sac.dt=0.02`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
     /// List the cases and exit.
@@ -60,25 +113,37 @@ struct Args {
     model_file: Option<PathBuf>,
 }
 
-fn parse_value(v: &str) -> Value {
-    match v {
-        "true" | "false" => Value::Bool(v == "true"),
-        _ => {
-            if let Ok(x) = v.parse::<f64>() {
-                Value::Num(x)
-            } else if let Some(inner) = v.strip_prefix('[').and_then(|s| s.strip_suffix(']')) {
-                Value::List(
-                    inner
-                        .split(',')
-                        .filter(|s| !s.trim().is_empty())
-                        .filter_map(|s| s.trim().parse().ok())
-                        .collect(),
-                )
-            } else {
-                Value::Text(v.to_string())
-            }
-        }
+/// One `--set KEY=VALUE`, parsed strictly: the rules of
+/// `sac_proto::Param::parse_assignment` (which `sac replay --set` and
+/// `sac-plant --set` use; this crate does not depend on sac-proto), so a
+/// malformed item is an error naming it, never dropped.
+fn parse_set(s: &str) -> Result<(String, Value), String> {
+    let (k, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("expected KEY=VALUE, got {s:?}"))?;
+    let (k, v) = (k.trim(), v.trim());
+    if k.is_empty() {
+        return Err(format!("expected KEY=VALUE, got {s:?}: the key is empty"));
     }
+    let value = match v {
+        "true" | "false" => Value::Bool(v == "true"),
+        _ => match (v.parse::<f64>(), v.strip_prefix('[').and_then(|i| i.strip_suffix(']'))) {
+            (Ok(x), _) => Value::Num(x),
+            (Err(_), Some(inner)) => Value::List(
+                inner
+                    .split(',')
+                    .map(str::trim)
+                    .filter(|e| !e.is_empty())
+                    .map(|e| {
+                        e.parse::<f64>()
+                            .map_err(|_| format!("{k}: {e:?} in {v} is not a number"))
+                    })
+                    .collect::<Result<_, _>>()?,
+            ),
+            (Err(_), None) => Value::Text(v.to_string()),
+        },
+    };
+    Ok((k.to_string(), value))
 }
 
 fn main() -> ExitCode {
@@ -104,30 +169,16 @@ fn main() -> ExitCode {
     }
     let mut overrides = Vec::new();
     for s in &args.sets {
-        let Some((k, v)) = s.split_once('=') else {
-            eprintln!("--set takes KEY=VALUE, got {s:?}");
-            return ExitCode::from(2);
-        };
-        overrides.push((k.to_string(), parse_value(v)));
+        match parse_set(s) {
+            Ok(kv) => overrides.push(kv),
+            Err(e) => {
+                eprintln!("--set: {e}");
+                return ExitCode::from(2);
+            }
+        }
     }
     let mut wanted: Vec<String> = if args.cases.is_empty() {
-        vec![
-            "cp-10hz".into(),
-            "cp-1khz".into(),
-            "cp-740".into(),
-            "pendubot".into(),
-            "acrobot".into(),
-            "mass-1d".into(),
-            "ball-up".into(),
-            "ball-up-smooth".into(),
-            "ball-down".into(),
-            "ball-down-smooth".into(),
-            "slip".into(),
-            "slip-paper".into(),
-            "slip-random".into(),
-            "walker".into(),
-            "diff-drive".into(),
-        ]
+        all_cases()
     } else {
         args.cases.clone()
     };
@@ -184,11 +235,12 @@ fn main() -> ExitCode {
             }
         }
     }
-    if (!args.no_plots || !args.no_csv)
+    if (!args.no_plot || !args.no_csv)
         && let Err(e) = std::fs::create_dir_all(&args.out)
     {
+        // No verdict: exit 2, not 1 (1 is "a case fails").
         eprintln!("cannot create {}: {e}", args.out.display());
-        return ExitCode::FAILURE;
+        return ExitCode::from(2);
     }
     let mut rows = Vec::new();
     for id in &wanted {
@@ -230,7 +282,7 @@ fn main() -> ExitCode {
                     Err(e) => eprintln!("{id}: cannot write CSV: {e}"),
                 }
             }
-            if !args.no_plots {
+            if !args.no_plot {
                 let p = args.out.join(format!("{file_id}.svg"));
                 let title = format!(
                     "{} — {} ({})",
@@ -381,7 +433,7 @@ fn run_sweep(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sac_case
             row.csv = Some(p);
         }
     }
-    if !args.no_plots {
+    if !args.no_plot {
         let shown: Vec<_> = results.iter().step_by((n / 40).max(1)).collect();
         let series = shown.iter().map(|r| (String::new(), r.theta.clone())).collect();
         let p = args.out.join("cp-740.svg");
@@ -452,7 +504,7 @@ fn run_slip_trials(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sa
         csv: None,
         plot: None,
     };
-    if !args.no_plots {
+    if !args.no_plot {
         let series = results.iter().map(|r| (String::new(), r.path.clone())).collect();
         let p = args.out.join("slip-random.svg");
         let title = format!("slip-random: body height over x in {n} trials ({ok}/{n} climb)");
@@ -490,7 +542,7 @@ fn run_mass_1d(args: &Args) -> Row {
         csv: None,
         plot: None,
     };
-    if !args.no_plots {
+    if !args.no_plot {
         let p = args.out.join("mass-1d.svg");
         let v = &m.variations;
         let panels = vec![

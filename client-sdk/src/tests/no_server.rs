@@ -82,9 +82,15 @@ async fn queries_without_a_server_end_quickly() {
         assert!(c.servers().await.unwrap().is_empty());
         assert!(c.sessions().await.unwrap().is_empty());
         assert!(c.session_statuses().await.unwrap().is_empty());
+        // Nobody hosts it: said so at once, not as a timeout to retry.
         assert!(matches!(
             c.session_status("s-1").await,
-            Err(ClientError::Timeout { .. })
+            Err(ClientError::UnknownSession { session }) if session == "s-1"
+        ));
+        // A mistyped id is refused before anything is sent, as what it is.
+        assert!(matches!(
+            c.session_status("s 1").await,
+            Err(ClientError::InvalidId { what: "session", .. })
         ));
         assert!(matches!(
             c.server_status("srv-1").await,
@@ -92,7 +98,7 @@ async fn queries_without_a_server_end_quickly() {
         ));
         assert!(matches!(
             c.close_session("s-1", &"0123".repeat(16)).await,
-            Err(ClientError::Timeout { .. })
+            Err(ClientError::UnknownSession { .. })
         ));
         // A capability that is not a session key is refused before anything is sent.
         assert!(matches!(

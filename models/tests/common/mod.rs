@@ -1,6 +1,6 @@
 //! What the math tests share: one SAC configuration, varied per test.
 
-use sac_core::{AdjointKind, Alpha, ApplyWindow, LineSearch, SacConfig, Saturation, TimeSearch};
+use sac_core::{AdjointKind, Alpha, ApplyWindow, Fallback, LineSearch, SacConfig, Saturation, TimeSearch};
 
 /// Acting at t₀ (no time search), 10 ms samples, γ = −10, a line search from
 /// 0.1 s with six halvings accepting any decrease, the hybrid adjoint.
@@ -18,6 +18,7 @@ pub fn config(horizon: f64, dt: f64) -> SacConfig {
             k_max: 6,
             dj_min: 0.0,
             dj_min_frac: 0.0,
+            fallback: Fallback::LastIfNoWorse,
         },
         saturation: Saturation::Elementwise,
         apply: ApplyWindow::Sample,

@@ -15,8 +15,8 @@ pub(crate) const STATE_BINCODE: [u8; 58] = [
     0x00, 0x00, // q = 0
 ];
 
-/// bincode of [`golden_action`]: 88 bytes.
-pub(crate) const ACTION_BINCODE: [u8; 88] = [
+/// bincode of [`golden_action`]: 96 bytes.
+pub(crate) const ACTION_BINCODE: [u8; 96] = [
     0x2a, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, // seq = 42
     0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x04, 0x40, // t0 = 2.5
     0x00, 0x00, 0x00, 0x00, // status = 0 (applied)
@@ -24,6 +24,7 @@ pub(crate) const ACTION_BINCODE: [u8; 88] = [
     0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x0c, 0xc0, // u[0] = -3.5
     0x00, 0x00, 0x00, 0x00, 0x00, 0x80, 0x04, 0x40, // tau = 2.5625
     0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xb0, 0x3f, // lambda = 0.0625
+    0x00, 0x00, 0x00, 0x00, 0x00, 0x80, 0x04, 0x40, // tau_m = 2.5625
     0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x29, 0x40, // j_init = 12.5
     0x00, 0x00, 0x00, 0x00, 0x00, 0x80, 0x27, 0x40, // j_pred = 11.75
     0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x38, 0xc0, // dj_dlambda = -24.0
@@ -33,9 +34,9 @@ pub(crate) const ACTION_BINCODE: [u8; 88] = [
 
 pub(crate) const STATE_JSON: &str = r#"{"seq":42,"t":2.5,"x":[0.25,-0.5,3.0,1.5],"q":0}"#;
 
-pub(crate) const ACTION_JSON: &str = r#"{"seq":42,"t0":2.5,"status":"applied","u":[-3.5],"tau":2.5625,"lambda":0.0625,"j_init":12.5,"j_pred":11.75,"dj_dlambda":-24.0,"t_calc":0.015625,"compute_us":850}"#;
+pub(crate) const ACTION_JSON: &str = r#"{"seq":42,"t0":2.5,"status":"applied","u":[-3.5],"tau":2.5625,"lambda":0.0625,"tau_m":2.5625,"j_init":12.5,"j_pred":11.75,"dj_dlambda":-24.0,"t_calc":0.015625,"compute_us":850}"#;
 
-pub(crate) const TERMINAL_JSON: &str = r#"{"seq":43,"t0":2.5625,"status":"terminal","u":[1.25],"tau":2.59375,"lambda":0.0625,"j_init":"nan","j_pred":"nan","dj_dlambda":"nan","t_calc":0.015625,"compute_us":12}"#;
+pub(crate) const TERMINAL_JSON: &str = r#"{"seq":43,"t0":2.5625,"status":"terminal","u":[1.25],"tau":2.59375,"lambda":0.0625,"tau_m":"nan","j_init":"nan","j_pred":"nan","dj_dlambda":"nan","t_calc":0.015625,"compute_us":12}"#;
 
 #[test]
 fn state_bincode_is_golden() {
@@ -184,11 +185,17 @@ fn param_and_request_json() {
     let req = CreateRequest::new("cart-pendulum");
     assert_eq!(
         to_json_string(&req),
-        r#"{"version":3,"model":"cart-pendulum","preset":null,"overrides":[],"client":null,"lease_ms":null,"action_format":null,"model_text":null,"record":null}"#
+        r#"{"version":4,"model":"cart-pendulum","preset":null,"overrides":[],"client":null,"lease_ms":null,"action_format":null,"model_text":null,"record":null,"clock":null}"#
     );
     // Optional fields may be left out.
-    let min: CreateRequest = decode(br#"{"version":3,"model":"cart-pendulum"}"#, Format::Json).unwrap();
+    let min: CreateRequest = decode(br#"{"version":4,"model":"cart-pendulum"}"#, Format::Json).unwrap();
     assert_eq!(min, req);
+    // The clock's names.
+    let lock: CreateRequest = decode(br#"{"version":4,"model":"m","clock":"lockstep"}"#, Format::Json).unwrap();
+    assert_eq!(lock.clock, Some(Clock::Lockstep));
+    let rt: CreateRequest = decode(br#"{"version":4,"model":"m","clock":"real_time"}"#, Format::Json).unwrap();
+    assert_eq!(rt.clock, Some(Clock::RealTime));
+    assert!(decode::<CreateRequest>(br#"{"version":4,"model":"m","clock":"wall"}"#, Format::Json).is_err());
     // Required ones may not.
     assert!(decode::<CreateRequest>(br#"{"model":"cart-pendulum"}"#, Format::Json).is_err());
     assert!(decode::<CreateRequest>(br#"{"version":1}"#, Format::Json).is_err());

@@ -106,16 +106,26 @@ fn status() -> impl Strategy<Value = ActionStatus> {
 fn action() -> impl Strategy<Value = ActionMsg> {
     (
         (any::<u64>(), float(), status(), floats()),
-        (float(), float(), float(), float(), float(), float(), any::<u32>()),
+        (
+            float(),
+            float(),
+            float(),
+            float(),
+            float(),
+            float(),
+            float(),
+            any::<u32>(),
+        ),
     )
         .prop_map(
-            |((seq, t0, status, u), (tau, lambda, j_init, j_pred, dj_dlambda, t_calc, compute_us))| ActionMsg {
+            |((seq, t0, status, u), (tau, lambda, tau_m, j_init, j_pred, dj_dlambda, t_calc, compute_us))| ActionMsg {
                 seq,
                 t0,
                 status,
                 u,
                 tau,
                 lambda,
+                tau_m,
                 j_init,
                 j_pred,
                 dj_dlambda,
@@ -136,18 +146,22 @@ fn create() -> impl Strategy<Value = CreateRequest> {
         proptest::option::of(prop_oneof![Just(Format::Bincode), Just(Format::Json)]),
         proptest::option::of(text()),
         proptest::option::of(any::<bool>()),
+        proptest::option::of(prop_oneof![Just(Clock::Lockstep), Just(Clock::RealTime)]),
     )
         .prop_map(
-            |(version, model, preset, overrides, client, lease_ms, action_format, model_text, record)| CreateRequest {
-                version,
-                model,
-                preset,
-                overrides,
-                client,
-                lease_ms,
-                action_format,
-                model_text,
-                record,
+            |(version, model, preset, overrides, client, lease_ms, action_format, model_text, record, clock)| {
+                CreateRequest {
+                    version,
+                    model,
+                    preset,
+                    overrides,
+                    client,
+                    lease_ms,
+                    action_format,
+                    model_text,
+                    record,
+                    clock,
+                }
             },
         )
 }
@@ -202,6 +216,7 @@ proptest! {
             u: canon_vec(&a.u),
             tau: canon(a.tau),
             lambda: canon(a.lambda),
+            tau_m: canon(a.tau_m),
             j_init: canon(a.j_init),
             j_pred: canon(a.j_pred),
             dj_dlambda: canon(a.dj_dlambda),
@@ -209,7 +224,7 @@ proptest! {
             ..a.clone()
         };
         prop_assert!(same_bits(&via_json(&a), &expected));
-        prop_assert_eq!(encode(&a, Format::Bincode).len(), 80 + 8 * a.u.len());
+        prop_assert_eq!(encode(&a, Format::Bincode).len(), 88 + 8 * a.u.len());
     }
 
     #[test]

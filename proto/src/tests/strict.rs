@@ -190,13 +190,14 @@ fn encodings_pick_the_decoder() {
     }
     assert_eq!(format_for_encoding(BINCODE_ENCODING, json), Ok(Format::Bincode));
     assert_eq!(
-        format_for_encoding("application/x-sac-bincode;v2", bin),
+        format_for_encoding("application/x-sac-bincode;v3", bin),
         Ok(Format::Bincode)
     );
     assert_eq!(Format::Bincode.encoding(), BINCODE_ENCODING);
     assert_eq!(Format::Json.encoding(), JSON_ENCODING);
     assert_eq!(format!("{BINCODE_MIME};{BINCODE_SCHEMA}"), BINCODE_ENCODING);
     for enc in [
+        "application/x-sac-bincode;v2",
         "application/x-sac-bincode;v1",
         "application/x-sac-bincode;v0",
         "application/x-sac-bincode",

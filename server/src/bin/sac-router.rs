@@ -13,9 +13,24 @@ use std::process::ExitCode;
 use clap::Parser;
 use tracing_subscriber::EnvFilter;
 
+/// The exit codes and the log default, as `--help` ends (README.md,
+/// "Command-line conventions", has the table for every binary).
+const AFTER_HELP: &str = "\
+Logs go to stderr, filtered by RUST_LOG (default: info,zenoh=warn).
+
+Exit status:
+  0  success: stopped by SIGINT or SIGTERM
+  1  runtime failure: the router cannot start (e.g. an endpoint is taken)
+  2  usage error: a bad flag, value or configuration";
+
 /// A Zenoh router for SAC deployments, configured like zenohd.
+///
+/// Without --config: mode router, no multicast scouting, messages larger
+/// than SAC sends refused, and every message routed as droppable (a client
+/// that stops reading cannot block the others). The short flags are
+/// zenohd's.
 #[derive(Parser, Debug)]
-#[command(version, about, long_about)]
+#[command(version, long_about, after_help = AFTER_HELP)]
 struct Args {
     /// A zenohd-style JSON5 configuration file.
     #[arg(long, short, value_name = "FILE")]

@@ -5,9 +5,29 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use clap::Parser;
+use clap::{Parser, ValueEnum};
 use sac_server::ServerConfig;
 use tracing_subscriber::EnvFilter;
+
+/// The exit codes and the log default, as `--help` ends (README.md,
+/// "Command-line conventions", has the table for every binary).
+const AFTER_HELP: &str = "\
+Logs go to stderr, filtered by RUST_LOG (default: info,zenoh=warn,cranelift=warn).
+
+Exit status:
+  0    success: stopped by SIGINT or SIGTERM
+  1    runtime failure: the Zenoh session cannot open, the server stops on an error
+  2    usage error: a bad flag, value or configuration (or a model file that does not compile)
+  130  a second SIGINT or SIGTERM while stopping: exited at once";
+
+/// The Zenoh mode (`--mode`); the same values as every SAC tool's `--mode`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum ZenohMode {
+    /// A Zenoh peer: talks to the others directly, no router needed.
+    Peer,
+    /// A Zenoh client: everything goes through the routers in --connect.
+    Client,
+}
 
 /// sacd hosts Sequential Action Control sessions over Zenoh.
 ///
@@ -16,9 +36,9 @@ use tracing_subscriber::EnvFilter;
 /// on `<ns>/ses/<id>/action`. Status is JSON on `<ns>/srv/<id>/status` and
 /// `<ns>/ses/<id>/status`, readable with any Zenoh `get`. With no arguments
 /// sacd runs as a Zenoh peer listening on tcp/127.0.0.1:7447; no router is
-/// needed. Logs go to stderr, filtered by RUST_LOG (default: info).
+/// needed.
 #[derive(Parser, Debug)]
-#[command(version, about, long_about)]
+#[command(version, long_about, after_help = AFTER_HELP)]
 struct Args {
     /// Configuration file (JSON5; any subset of the defaults, see --print-config).
     #[arg(long, short, value_name = "FILE", env = "SACD_CONFIG")]
@@ -26,7 +46,8 @@ struct Args {
     /// Print the built-in default configuration, with comments, and exit.
     #[arg(long)]
     print_config: bool,
-    /// Print the configuration in effect (defaults + file + flags) and exit.
+    /// Print the configuration in effect (defaults + file + flags) and exit;
+    /// the model files are compiled first, to check them.
     #[arg(long)]
     check_config: bool,
     /// Server id (default: sacd-<host>-<pid>).
@@ -35,9 +56,11 @@ struct Args {
     /// Key-expression namespace shared with clients (default: sac).
     #[arg(long, env = "SAC_NAMESPACE")]
     namespace: Option<String>,
-    /// Zenoh mode: peer (default) or client (through routers).
-    #[arg(long)]
-    mode: Option<String>,
+    /// Zenoh mode: "peer" (the default) listens and talks to clients directly,
+    /// no router needed; "client" goes through the routers in --connect and
+    /// fails if none is reachable (default: the config's zenoh.mode).
+    #[arg(long, value_enum)]
+    mode: Option<ZenohMode>,
     /// Endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; replaces the config's list).
     #[arg(long, value_name = "ENDPOINT")]
     listen: Vec<String>,
@@ -81,8 +104,12 @@ fn config(args: &Args) -> Result<ServerConfig> {
     if let Some(v) = &args.namespace {
         c.namespace = v.clone();
     }
-    if let Some(v) = &args.mode {
-        c.zenoh.mode = v.clone();
+    if let Some(v) = args.mode {
+        c.zenoh.mode = match v {
+            ZenohMode::Peer => "peer",
+            ZenohMode::Client => "client",
+        }
+        .to_string();
     }
     if !args.listen.is_empty() {
         c.zenoh.listen = args.listen.clone();
@@ -110,6 +137,11 @@ fn config(args: &Args) -> Result<ServerConfig> {
         c.record.dir = d.clone();
     }
     c.validate()?;
+    // A model file that does not compile is bad input (exit 2), found before
+    // the Zenoh session opens; the server compiles them again when it starts.
+    for path in sac_server::catalogue::model_files(&c.models.files)? {
+        sac_server::catalogue::load_file(&path)?;
+    }
     Ok(c)
 }
 
@@ -183,7 +215,10 @@ fn main() -> ExitCode {
         return ExitCode::SUCCESS;
     }
     tracing_subscriber::fmt()
-        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,zenoh=warn")))
+        // Cranelift logs every model file's compiled code at info: not by default.
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,zenoh=warn,cranelift=warn")),
+        )
         .with_writer(std::io::stderr)
         // Colour codes only on a terminal: not in journald, files or pipes.
         .with_ansi(std::io::stderr().is_terminal())

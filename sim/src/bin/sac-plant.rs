@@ -20,22 +20,49 @@ enum RunMode {
     Realtime,
 }
 
+/// The exit codes and the log default, as `--help` ends (README.md,
+/// "Command-line conventions", has the table for every binary).
+const AFTER_HELP: &str = "\
+Logs go to stderr, filtered by RUST_LOG (default: warn).
+
+Exit status:
+  0  success: every plant meets its criterion (its case's checks; without
+     --case: --goal-tolerance if given, else a run without errors)
+  1  criterion not met: a plant fails its checks, or its run ends in an error
+  2  usage error: a bad flag, value or configuration (an unknown case, a
+     malformed --set, a model file that does not compile); or no verdict:
+     no Zenoh session, or no server within --wait-s";
+
+/// Every id `--case` takes, for its help: built from the case registry, so
+/// it cannot miss one.
+fn case_help() -> String {
+    let ids: Vec<&str> = sac_cases::cases().iter().map(|c| c.id).collect();
+    format!(
+        "Paper case to run, judged like `paper-cases` does: {}; cp-740/I/J (one \
+         point of the initial-condition grid, I < {}, J < {}); slip-random/I (one \
+         of the {} seeded SLIP trials, I < {}). `paper-cases --list` describes them.",
+        ids.join(", "),
+        sac_cases::case::IC_THETA,
+        sac_cases::case::IC_OMEGA,
+        sac_cases::case::SLIP_TRIALS,
+        sac_cases::case::SLIP_TRIALS
+    )
+}
+
 /// Simulate a plant (a registry model with its own integrator) whose controller
 /// runs in sacd, over Zenoh.
 ///
-/// `--case ID` runs one of the paper's cases (cp-10hz, cp-1khz, pendubot,
-/// acrobot, diff-drive, cp-740/I/J) and judges it like `paper-cases`; or give
-/// `--model` (and `--preset`). The exit code is 0 only when every plant meets
-/// its case's success criterion (without a case: finishes without errors).
-/// Writes the trajectory as CSV and an SVG plot, and prints a summary with the
-/// state-to-action round-trip percentiles.
+/// `--case ID` runs one of the paper's cases (every id is under --case) and
+/// judges it like `paper-cases`; or give `--model` (and `--preset`). Writes the
+/// trajectory as CSV and an SVG plot (--no-csv, --no-plot), and prints a
+/// summary with the state-to-action round-trip percentiles.
 #[derive(Parser, Debug)]
-#[command(name = "sac-plant", version, about, long_about)]
+#[command(name = "sac-plant", version, long_about, after_help = AFTER_HELP)]
 struct Args {
     #[command(flatten)]
     common: CommonArgs,
     /// Paper case to run.
-    #[arg(long, conflicts_with = "model")]
+    #[arg(long, value_name = "ID", conflicts_with = "model", long_help = case_help())]
     case: Option<String>,
     /// A model file (docs/models.md) to simulate and control: the session
     /// sends it inline, so the server needs no model of that name. Alone, it
@@ -53,16 +80,16 @@ struct Args {
     /// Preset of --model or --model-file (default: the model's first).
     #[arg(long)]
     preset: Option<String>,
-    /// Override a preset field for controller and plant, KEY=VALUE (repeatable),
-    /// e.g. `--set sac.horizon=0.3`.
+    /// Override a preset field for controller and plant, KEY=VALUE (repeatable;
+    /// VALUE is a number, true/false, [a,b,…] or a name), e.g. `--set sac.horizon=0.3`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
     /// Override a field for the plant only (robustness), e.g. `--plant-set params.h=2.1`.
     #[arg(long = "plant-set", value_name = "KEY=VALUE")]
     plant_sets: Vec<String>,
     /// Simulated seconds (default: the case's, or 10).
-    #[arg(long)]
-    duration: Option<f64>,
+    #[arg(long = "duration-s", alias = "duration", value_name = "S", value_parser = seconds_arg)]
+    duration_s: Option<f64>,
     /// Lockstep or real time.
     #[arg(long = "run", value_enum, default_value_t = RunMode::Lockstep)]
     run: RunMode,
@@ -73,20 +100,26 @@ struct Args {
     #[arg(long)]
     server: Option<String>,
     /// How long to wait for a server to appear, seconds.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, value_name = "S", default_value_t = 10.0, value_parser = seconds_arg)]
     wait_s: f64,
-    /// How long a lockstep step waits for its action, ms.
-    #[arg(long, default_value_t = 5000)]
+    /// How long a lockstep step waits for its action, milliseconds.
+    #[arg(long, value_name = "MS", default_value_t = 5000)]
     step_timeout_ms: u64,
     /// When the server goes, move the session to another live server within
-    /// this many ms and keep controlling (0: end the run with an error).
-    #[arg(long, default_value_t = 5000)]
+    /// this many milliseconds and keep controlling (0: end the run with an error).
+    #[arg(long, value_name = "MS", default_value_t = 5000)]
     failover_ms: u64,
     /// Directory for CSVs and plots.
-    #[arg(long, default_value = "out/sac-plant")]
+    #[arg(long, value_name = "DIR", default_value = "out/sac-plant")]
     out: PathBuf,
-    /// Write no CSV and no plot.
+    /// Write no CSV.
     #[arg(long)]
+    no_csv: bool,
+    /// Write no SVG plot.
+    #[arg(long)]
+    no_plot: bool,
+    /// The old spelling of --no-csv --no-plot.
+    #[arg(long, hide = true)]
     no_files: bool,
     /// Print the summary as JSON.
     #[arg(long)]
@@ -98,25 +131,28 @@ struct Args {
     record: bool,
 }
 
-fn parse_value(v: &str) -> Value {
-    match v {
-        "true" | "false" => Value::Bool(v == "true"),
-        _ => match v.parse::<f64>() {
-            Ok(x) => Value::Num(x),
-            Err(_) => match v.strip_prefix('[').and_then(|s| s.strip_suffix(']')) {
-                Some(inner) => Value::List(inner.split(',').filter_map(|s| s.trim().parse().ok()).collect()),
-                None => Value::Text(v.to_string()),
-            },
-        },
+/// A `-s` flag's value: seconds, a finite number >= 0 (else a usage error, exit 2).
+fn seconds_arg(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if Duration::try_from_secs_f64(x).is_ok() => Ok(x),
+        _ => Err(format!("expected seconds, a number >= 0, got {s:?}")),
     }
 }
 
+/// `--set` and `--plant-set` items, parsed strictly: a malformed one is an
+/// error naming it, never dropped.
 fn parse_sets(sets: &[String]) -> Result<Vec<(String, Value)>, String> {
+    use sac_client::proto::{Param, Value as Wire};
     sets.iter()
         .map(|s| {
-            s.split_once('=')
-                .map(|(k, v)| (k.to_string(), parse_value(v)))
-                .ok_or_else(|| format!("expected KEY=VALUE, got {s:?}"))
+            let Param { key, value } = Param::parse_assignment(s)?;
+            let value = match value {
+                Wire::Num(x) => Value::Num(x),
+                Wire::List(l) => Value::List(l),
+                Wire::Text(t) => Value::Text(t),
+                Wire::Bool(b) => Value::Bool(b),
+            };
+            Ok((key, value))
         })
         .collect()
 }
@@ -210,7 +246,7 @@ async fn run(args: Args) -> Result<bool, String> {
         c.overrides = spec.overrides.clone();
     }
     spec.plant_overrides = plant_sets;
-    if let Some(d) = args.duration {
+    if let Some(d) = args.duration_s {
         spec.duration = d;
         if let Some(c) = spec.case.as_mut() {
             c.duration = d;
@@ -261,13 +297,17 @@ async fn run(args: Args) -> Result<bool, String> {
             }
         };
         all_ok &= r.success();
-        if !args.no_files && (i == 0 || args.count <= 4) {
+        let (csv, svg) = (!args.no_csv && !args.no_files, !args.no_plot && !args.no_files);
+        if (csv || svg) && (i == 0 || args.count <= 4) {
             let id = match &args.case {
                 Some(c) => c.replace('/', "_"),
                 None => spec.model.clone(),
             };
             let id = if args.count > 1 { format!("{id}-{i}") } else { id };
-            if let Err(e) = report::write_csv(&args.out, &id, &r.trace) {
+            if let Err(e) = std::fs::create_dir_all(&args.out) {
+                eprintln!("plant {i}: cannot create {}: {e}", args.out.display());
+            }
+            if csv && let Err(e) = report::write_csv(&args.out, &id, &r.trace) {
                 eprintln!("plant {i}: cannot write CSV: {e}");
             }
             let title = format!(
@@ -275,7 +315,7 @@ async fn run(args: Args) -> Result<bool, String> {
                 mode,
                 if r.success() { "success" } else { "FAILED" }
             );
-            if let Err(e) = plot::trace(&args.out.join(format!("{id}.svg")), &title, &r.trace) {
+            if svg && let Err(e) = plot::trace(&args.out.join(format!("{id}.svg")), &title, &r.trace) {
                 eprintln!("plant {i}: cannot plot: {e}");
             }
         }
@@ -337,8 +377,9 @@ fn main() -> ExitCode {
     {
         Ok(rt) => rt,
         Err(e) => {
+            // No verdict: exit 2, not 1 (1 is "a criterion is not met").
             eprintln!("sac-plant: {e}");
-            return ExitCode::FAILURE;
+            return ExitCode::from(2);
         }
     };
     match rt.block_on(run(args)) {

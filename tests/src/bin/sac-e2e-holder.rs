@@ -2,20 +2,55 @@
 //! liveliness token, prints the session id, and then just lives until killed.
 //! Tests kill it to check that a vanished client frees its session.
 
+use std::process::ExitCode;
 use std::time::Duration;
 
+use clap::Parser;
 use sac_proto::codec::{self, Format};
 use sac_proto::{CreateRequest, SessionInfo, keys};
 
+/// The exit codes and the log default, as `--help` ends (README.md,
+/// "Command-line conventions", has the table for every binary).
+const AFTER_HELP: &str = "\
+Logs: none (no RUST_LOG).
+
+Exit status:
+  0  success
+  1  runtime failure: the Zenoh session or the create fails (a panic)
+  2  usage error: a bad flag or value";
+
+/// Test tool: creates a session bound to its liveliness token, prints the
+/// session id, then lives until killed (10 minutes at most).
+#[derive(Parser, Debug)]
+#[command(version, after_help = AFTER_HELP)]
+struct Args {
+    /// Zenoh endpoint to connect to (a client session).
+    endpoint: String,
+    /// SAC namespace.
+    namespace: String,
+    /// Server id to create the session on.
+    server: String,
+    /// Client id the session is bound to (its liveliness token).
+    client: String,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    // A panic is a runtime failure: exit 1, not Rust's 101.
+    match std::panic::catch_unwind(|| run(args)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(_) => ExitCode::FAILURE,
+    }
+}
+
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
-async fn main() {
-    let mut args = std::env::args().skip(1);
-    let (endpoint, ns, server, client) = (
-        args.next().expect("endpoint"),
-        args.next().expect("namespace"),
-        args.next().expect("server"),
-        args.next().expect("client id"),
-    );
+async fn run(args: Args) {
+    let Args {
+        endpoint,
+        namespace: ns,
+        server,
+        client,
+    } = args;
     let z = sac_e2e::client_session(&endpoint).await;
     let _token = z
         .liveliness()
@@ -23,15 +58,9 @@ async fn main() {
         .await
         .expect("token");
     let req = CreateRequest {
-        version: sac_proto::PROTOCOL_VERSION,
-        model: "cart-pendulum-reduced".into(),
-        preset: None,
-        overrides: vec![],
         client: Some(client),
         lease_ms: Some(600_000),
-        action_format: None,
-        model_text: None,
-        record: None,
+        ..CreateRequest::new("cart-pendulum-reduced")
     };
     let replies = z
         .get(keys::create(&ns, &server))

@@ -4,12 +4,44 @@
 //! subscribed to everything.
 
 use std::io::Write;
+use std::process::ExitCode;
 use std::time::Duration;
 
+use clap::Parser;
+
+/// The exit codes and the log default, as `--help` ends (README.md,
+/// "Command-line conventions", has the table for every binary).
+const AFTER_HELP: &str = "\
+Logs: none (no RUST_LOG).
+
+Exit status:
+  0  success
+  1  runtime failure: the Zenoh session or the subscriber fails (a panic)
+  2  usage error: a bad flag or value";
+
+/// Test tool: subscribes to a key expression, prints `listening` once
+/// declared, then lives until killed.
+#[derive(Parser, Debug)]
+#[command(version, after_help = AFTER_HELP)]
+struct Args {
+    /// Zenoh endpoint to connect to (a client session).
+    endpoint: String,
+    /// Key expression to subscribe to, e.g. `sac/**`.
+    key: String,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    // A panic is a runtime failure: exit 1, not Rust's 101.
+    match std::panic::catch_unwind(|| run(args)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(_) => ExitCode::FAILURE,
+    }
+}
+
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
-async fn main() {
-    let mut args = std::env::args().skip(1);
-    let (endpoint, key) = (args.next().expect("endpoint"), args.next().expect("key expression"));
+async fn run(args: Args) {
+    let Args { endpoint, key } = args;
     let z = sac_e2e::client_session(&endpoint).await;
     let _sub = z
         .declare_subscriber(key)

@@ -417,6 +417,7 @@ async fn an_eavesdropper_can_neither_drive_nor_answer_a_session() {
             u: vec![1e6],
             tau: 0.0,
             lambda: 1e6,
+            tau_m: 0.0,
             j_init: 0.0,
             j_pred: 0.0,
             dj_dlambda: 0.0,

@@ -12,6 +12,7 @@ mod lifecycle;
 mod mesh;
 mod model_files;
 mod ownership;
+mod params;
 mod plants;
 mod recording;
 mod secure_walkthrough;

@@ -8,7 +8,8 @@
 use std::process::Command;
 use std::time::Duration;
 
-use sac_client::{Client, SessionRequest};
+use sac_cases::case::Check;
+use sac_client::{Client, ClientError, SessionRequest};
 use sac_e2e::{Daemon, Proc, Router, bin, plant_summary, unique_ns};
 
 /// The failover test runs a real-time 1 kHz plant: keep the other mesh test
@@ -57,14 +58,14 @@ async fn one_listing_shows_every_daemon_and_requests_reach_their_host() {
     }
     let left: usize = client.sessions().await.unwrap().iter().map(|l| l.sessions.len()).sum();
     assert_eq!(left, 0);
-    // A session nobody hosts: with peers alive, nobody claims it is unknown...
-    let err = client
-        .close_session("00000000000000000000000000000000", &"0".repeat(64))
-        .await
-        .unwrap_err();
+    // A session nobody hosts: with peers alive no daemon may reject it as
+    // unknown (another might host it: `Shared::may_deny`), so none answers;
+    // the client reports that nobody hosts it, not a server's rejection.
+    let nobody = "00000000000000000000000000000000";
+    let err = client.close_session(nobody, &"0".repeat(64)).await.unwrap_err();
     assert!(
-        err.to_string().contains("unknown session") || err.to_string().contains("reply"),
-        "{err}"
+        matches!(&err, ClientError::UnknownSession { session } if session == nobody),
+        "{err:?}"
     );
 }
 
@@ -171,14 +172,17 @@ async fn a_restarted_router_is_rejoined_without_restarting_daemons_or_plants() {
     );
 }
 
-/// When the cart-pendulum's own check "inverted from t to the end" says its
-/// pendulum came up (plant time, s); `None` if it did not end inverted.
+/// When the cart-pendulum's own check `inverted_from` says its pendulum came
+/// up and stayed up to the end (plant time, s); `None` if it did not end
+/// inverted.
 fn inverted_since(summary: &serde_json::Value) -> Option<f64> {
-    summary["checks"].as_array()?.iter().find_map(|c| {
-        let rest = c.as_str()?.strip_prefix("[ok] inverted")?;
-        let t = rest.split("from t = ").nth(1)?.split(' ').next()?;
-        t.parse().ok()
-    })
+    let checks: Vec<Check> = serde_json::from_value(summary["checks"].clone())
+        .unwrap_or_else(|e| panic!("the summary's checks are typed: {e}: {summary:#}"));
+    let c = checks
+        .iter()
+        .find(|c| c.name == "inverted_from")
+        .expect("cp-1khz checks its inversion");
+    c.pass.then_some(c.value)
 }
 
 /// Inverted before the fault (the plant time of its first failover, else 3 s,

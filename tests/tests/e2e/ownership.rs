@@ -7,9 +7,22 @@
 use std::time::Duration;
 
 use sac_client::{Client, ClientError, ConnectConfig, SessionRequest};
+use sac_core::DynOutcome;
+use sac_e2e::healthy::same_action;
 use sac_e2e::raw::Raw;
-use sac_e2e::{Daemon, unique_ns};
-use sac_proto::{ControlRequest, ErrorCode, Param, SessionStatus, StateMsg, keys};
+use sac_e2e::{Daemon, unique_ns, wait_until};
+use sac_proto::{ActionMsg, ControlRequest, ErrorCode, Param, SessionStatus, StateMsg, keys};
+
+/// The session's status once its `not_owner` counter has reached `n`.
+async fn refused(raw: &Raw, ns: &str, id: &str, n: u64) -> SessionStatus {
+    let key = keys::session_status(ns, id);
+    wait_until(10.0, async || {
+        let st: SessionStatus = raw.get(&key, None).await?.ok()?;
+        (st.counters.not_owner >= n).then_some(st)
+    })
+    .await
+    .unwrap_or_else(|| panic!("the server did not count {n} refusals within 10 s"))
+}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn another_client_can_neither_drive_nor_update_nor_close_a_session() {
@@ -21,10 +34,19 @@ async fn another_client_can_neither_drive_nor_update_nor_close_a_session() {
     })
     .await
     .unwrap();
+    // A fixed t_calc, so the owner's actions can be checked bit for bit
+    // against a controller here fed only the owner's states.
     let session = owner
-        .create(SessionRequest::new("cart-pendulum-reduced").preset("paper-1khz"))
+        .create(
+            SessionRequest::new("cart-pendulum-reduced")
+                .preset("paper-1khz")
+                .set("server.adapt_t_calc", false),
+        )
         .await
         .unwrap();
+    let (entry, preset) = sac_models::resolve("cart-pendulum-reduced", Some("paper-1khz"), &[]).unwrap();
+    let mut local = entry.controller(&preset).unwrap();
+    let mut out = DynOutcome::default();
     let id = session.id().to_string();
     assert_eq!(session.info().owner.len(), 64);
     let a = session
@@ -32,6 +54,11 @@ async fn another_client_can_neither_drive_nor_update_nor_close_a_session() {
         .await
         .unwrap();
     assert_eq!(a.seq, 1);
+    local.step(0.0, &[3.0, 0.0], 0, &mut out).unwrap();
+    assert!(
+        same_action(&a, &out),
+        "step 1 differs from the local controller's: {a:?}"
+    );
 
     // A stranger with the id (listings show it) but not the capability.
     let stranger = Raw::connect(&d.endpoint, &ns).await;
@@ -46,7 +73,7 @@ async fn another_client_can_neither_drive_nor_update_nor_close_a_session() {
             q: 0,
         };
         stranger.put_state_as(&id, &s, owner_bytes).await;
-        tokio::time::sleep(Duration::from_millis(150)).await; // past the error throttle
+        refused(&stranger, &ns, &id, k as u64 + 1).await;
     }
     let e: sac_proto::ErrorReply = sac_proto::decode(
         &tokio::time::timeout(Duration::from_secs(5), errors.recv_async())
@@ -59,12 +86,33 @@ async fn another_client_can_neither_drive_nor_update_nor_close_a_session() {
     )
     .unwrap();
     assert_eq!(e.code, ErrorCode::NotOwner, "{e:?}");
-    // No action answered the stranger's states.
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    while let Ok(Some(s)) = actions.try_recv() {
-        let a: sac_proto::ActionMsg = sac_proto::decode(&s.payload().to_bytes(), sac_proto::Format::Bincode).unwrap();
-        assert!(a.seq < 100, "a stranger's state was computed: seq {}", a.seq);
+    // All three refused, none taken as a state.
+    let st = refused(&stranger, &ns, &id, 3).await;
+    assert_eq!((st.counters.not_owner, st.counters.states), (3, 1), "{:?}", st.counters);
+    // No action answered the stranger's states: had the server taken one, its
+    // action would come out before the answer to the owner's next state.
+    let a = session
+        .step(2, 0.001, &[3.0, 0.0], 0, Duration::from_secs(5))
+        .await
+        .unwrap();
+    assert_eq!(a.seq, 2);
+    loop {
+        let s = tokio::time::timeout(Duration::from_secs(5), actions.recv_async())
+            .await
+            .expect("the stranger's subscriber sees the owner's action 2")
+            .unwrap();
+        let seen: ActionMsg = sac_proto::decode(&s.payload().to_bytes(), sac_proto::Format::Bincode).unwrap();
+        assert!(seen.seq < 100, "a stranger's state was computed: seq {}", seen.seq);
+        if seen.seq == 2 {
+            break;
+        }
     }
+    local.step(0.001, &[3.0, 0.0], 0, &mut out).unwrap();
+    assert!(
+        same_action(&a, &out),
+        "step 2 differs from the local controller's: {a:?}"
+    );
+
     for owner_bytes in [None, Some(wrong)] {
         let r = stranger
             .control_as(&id, &ControlRequest::Close, owner_bytes)
@@ -89,7 +137,8 @@ async fn another_client_can_neither_drive_nor_update_nor_close_a_session() {
         r => panic!("a stranger's close: {r:?}"),
     }
 
-    // Counted, and the owner's session is untouched: same horizon, still stepping.
+    // Counted, and the owner's session is untouched: same horizon, and its
+    // next action still the local controller's, bit for bit.
     let st: SessionStatus = stranger
         .get(&keys::session_status(&ns, &id), None)
         .await
@@ -104,11 +153,15 @@ async fn another_client_can_neither_drive_nor_update_nor_close_a_session() {
         st.params
     );
     let a = session
-        .step(2, 0.001, &[3.0, 0.0], 0, Duration::from_secs(5))
+        .step(3, 0.002, &[3.0, 0.0], 0, Duration::from_secs(5))
         .await
         .unwrap();
-    assert_eq!(a.seq, 2);
-    assert!(!a.u.is_empty() || a.j_init.is_finite());
+    assert_eq!(a.seq, 3);
+    local.step(0.002, &[3.0, 0.0], 0, &mut out).unwrap();
+    assert!(
+        same_action(&a, &out),
+        "step 3 differs from the local controller's: {a:?}"
+    );
     // The owner can update and close.
     session.update(vec![Param::new("sac.horizon", 0.3)]).await.unwrap();
     session.close().await.unwrap();

@@ -11,7 +11,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use sac_client::{Client, SessionRequest};
-use sac_e2e::{Daemon, Proc, Router, bin, free_port, unique_ns, within};
+use sac_e2e::{Daemon, Proc, Router, bin, free_port, unique_ns, wait_until, within};
 use sac_record::Recording;
 
 fn tmp_dir(tag: &str) -> PathBuf {
@@ -31,28 +31,21 @@ fn plant(d: &Daemon, args: &[&str]) -> std::process::Output {
 
 /// The one recording in `dir`, once its last part is finished (the session's
 /// end closes it on the recorder thread).
-fn finished_recording(dir: &Path) -> (PathBuf, Recording) {
-    let deadline = Instant::now() + Duration::from_secs(15);
-    loop {
-        let files: Vec<PathBuf> = std::fs::read_dir(dir)
+async fn finished_recording(dir: &Path) -> (PathBuf, Recording) {
+    let mcaps = || -> Vec<PathBuf> {
+        std::fs::read_dir(dir)
             .unwrap()
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-            .collect();
-        if let [one] = &files[..]
-            && let Ok(r) = Recording::read_with_parts(one)
-            && r.complete
-            && r.end().is_some()
-        {
-            return (one.clone(), r);
-        }
-        assert!(
-            Instant::now() < deadline,
-            "no finished recording in {}: {files:?}",
-            dir.display()
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    }
+            .collect()
+    };
+    wait_until(15.0, async || {
+        let [one] = &mcaps()[..] else { return None };
+        let r = Recording::read_with_parts(one).ok()?;
+        (r.complete && r.end().is_some()).then(|| (one.clone(), r))
+    })
+    .await
+    .unwrap_or_else(|| panic!("no finished recording in {}: {:?}", dir.display(), mcaps()))
 }
 
 fn sac(args: &[&str]) -> std::process::Output {
@@ -76,7 +69,7 @@ async fn a_recorded_plant_run_replays_bit_for_bit_and_a_changed_weight_differs()
     assert_eq!(out.status.code(), Some(0), "{}", text(&out));
     let summary: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
     let steps = summary[0]["steps"].as_u64().unwrap() as usize;
-    let (file, rec) = finished_recording(&dir);
+    let (file, rec) = finished_recording(&dir).await;
 
     // Every state and action the loop exchanged is there, in order.
     assert_eq!(rec.session.model, "cart-pendulum-reduced");
@@ -166,22 +159,20 @@ async fn a_client_side_recording_replays_bit_for_bit_too() {
         "6",
     ]);
     let mut rec = Proc::spawn("sac-record", rec);
-    let deadline = Instant::now() + Duration::from_secs(15);
-    while !rec.log_text().contains("sac record: recording every session") {
-        assert!(
-            Instant::now() < deadline,
-            "sac record did not start:\n{}",
-            rec.log_text()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_until(15.0, async || {
+        rec.log_text()
+            .contains("sac record: recording every session")
+            .then_some(())
+    })
+    .await
+    .unwrap_or_else(|| panic!("sac record did not start:\n{}", rec.log_text()));
     // One second of the swing-up (too short for the case's criterion: its
     // verdict is not the point here).
     let out = plant(&d, &["--case", "cp-1khz", "--duration", "1"]);
     assert!(out.status.code().is_some(), "{}", text(&out));
     let status = rec.wait_exit(20.0).expect("sac record stops after --for");
     assert!(status.success(), "{}", rec.log_text());
-    let (file, r) = finished_recording(&dir);
+    let (file, r) = finished_recording(&dir).await;
     assert!(r.session.recorder.starts_with("sac record"), "{}", r.session.recorder);
     assert!(
         r.states().count() >= 1000 && r.actions().count() >= 1000,
@@ -297,18 +288,9 @@ async fn the_live_view_serves_states_and_actions_to_a_foxglove_client() {
 
     // Connect as the Foxglove app does: its subprotocol, then subscribe to
     // the channels the server advertises.
-    let deadline = Instant::now() + Duration::from_secs(15);
-    let stream = loop {
-        if let Ok(s) = TcpStream::connect(("127.0.0.1", port)) {
-            break s;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "sac view never listened:\n{}",
-            view.log_text()
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let stream = wait_until(15.0, async || TcpStream::connect(("127.0.0.1", port)).ok())
+        .await
+        .unwrap_or_else(|| panic!("sac view never listened:\n{}", view.log_text()));
     stream.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
     let mut req =
         tungstenite::client::IntoClientRequest::into_client_request(format!("ws://127.0.0.1:{port}")).unwrap();

@@ -4,8 +4,8 @@
 use std::process::Command;
 
 use sac_e2e::raw::Raw;
-use sac_e2e::{Daemon, bin, unique_ns};
-use sac_proto::{StateMsg, keys};
+use sac_e2e::{Daemon, bin, unique_ns, wait_until};
+use sac_proto::{SessionStatus, StateMsg, keys};
 use serde_json::Value;
 
 /// Every reply to a get on `selector`, as (key, JSON).
@@ -129,7 +129,14 @@ async fn the_sac_cli_lists_models_sessions_status_and_watch() {
         },
     )
     .await;
-    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    // The CLI must see the state counted: wait until the server has.
+    let status_key = keys::session_status(&ns, &a.session);
+    wait_until(10.0, async || {
+        let st: SessionStatus = raw.get(&status_key, None).await?.ok()?;
+        (st.counters.states == 1).then_some(())
+    })
+    .await
+    .expect("the server counts the state within 10 s");
 
     let (code, out) = sac(&d, &["models"]);
     assert_eq!(code, 0);
