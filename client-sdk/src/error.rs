@@ -61,10 +61,11 @@ pub enum ClientError {
         /// What is wrong with it.
         reason: String,
     },
-    /// No server hosts this session: the query ended before its timeout and
-    /// nobody answered (no server declares the session's keys). Not
-    /// transient: the id is wrong, or the session ended.
-    #[error("no server hosts session {session} (closed, expired, or a wrong id)")]
+    /// No server answered for this session: the query ended before its
+    /// timeout with no reply, so no server this client can reach declares the
+    /// session's keys. Not transient: the id is wrong, the session ended, or
+    /// (in a secured deployment) this client may not reach it.
+    #[error("no server answered for session {session} (closed, expired, a wrong id, or not reachable by this client)")]
     UnknownSession {
         /// The session id asked for.
         session: String,

@@ -4,7 +4,8 @@
 //! acceptance rule, determinism, and typed errors for bad input.
 
 use sac_core::{
-    Alpha, Bounds, ConfigError, Cost, Matrix, Model, Problem, Sac, SacError, Saturation, StepStatus, TimeSearch, Vector,
+    Alpha, Bounds, ConfigError, Cost, Fallback, Matrix, Model, Problem, Sac, SacError, Saturation, StepStatus,
+    TimeSearch, Vector,
 };
 use sac_models::cart_pendulum::{CartPendulum, CartPendulumReduced};
 use sac_models::diff_drive::{DiffDrive, circle};
@@ -241,6 +242,10 @@ fn u2_star_minimizes_l2_with_a_nonzero_nominal_control() {
 }
 
 fn cp1khz() -> Sac<CartPendulumReduced, 2, 1> {
+    cp1khz_with(Fallback::LastIfNoWorse)
+}
+
+fn cp1khz_with(fallback: Fallback) -> Sac<CartPendulumReduced, 2, 1> {
     let model = CartPendulumReduced {
         length: 2.0,
         gravity: 9.81,
@@ -263,6 +268,7 @@ fn cp1khz() -> Sac<CartPendulumReduced, 2, 1> {
     cfg.t_calc = 0.001;
     cfg.time_search = TimeSearch::PAPER;
     cfg.line_search.dj_min = -0.5;
+    cfg.line_search.fallback = fallback;
     Sac::new(problem, cfg).unwrap()
 }
 
@@ -301,41 +307,60 @@ fn closed_loop<P: Model<N, M> + Clone, const N: usize, const M: usize>(
 
 #[test]
 fn accepted_actions_lower_the_simulated_cost_by_at_least_dj_min() {
-    let mut sac = cp1khz();
-    let dj_min = sac.config().line_search.dj_min;
-    let (mut applied, mut none) = (0, 0);
-    closed_loop(
-        &mut sac,
-        Vector::<2>::new(std::f64::consts::PI, 0.0),
-        3000,
-        |before, out, t, x| match out.status {
-            StepStatus::Applied | StepStatus::Deferred => {
-                applied += 1;
-                assert!(
-                    out.j_pred - out.j_init < dj_min,
-                    "accepted without the required decrease: {out:?}"
-                );
-                // Re-simulate the accepted action independently of the line search.
-                let a = out.searched.unwrap();
-                let mut probe = before.clone();
-                probe.sensitivity(t, &x, 0).unwrap();
-                let j = probe.cost_with_action(a.start(), a.end(), &a.u).unwrap();
-                assert!(
-                    (j - out.j_pred).abs() <= 1e-9 * j.abs().max(1.0),
-                    "j_pred {} != re-simulated {j}",
-                    out.j_pred
-                );
-            }
-            StepStatus::NoImprovement => {
-                none += 1;
-                assert_eq!(out.applied, None);
-                assert_eq!(out.j_pred, out.j_init);
-            }
-            _ => {}
-        },
-    );
-    assert!(applied > 100, "the run must accept actions ({applied})");
-    let _ = none;
+    // With the paper's fallback an action that missed the threshold may stand
+    // if it is the last trial and did not raise the cost; with `Nothing`,
+    // every accepted action met the threshold and the rest apply nothing.
+    for fallback in [Fallback::LastIfNoWorse, Fallback::Nothing] {
+        let mut sac = cp1khz_with(fallback);
+        let ls = sac.config().line_search;
+        let (mut applied, mut fell_back, mut none) = (0, 0, 0);
+        closed_loop(
+            &mut sac,
+            Vector::<2>::new(std::f64::consts::PI, 0.0),
+            3000,
+            |before, out, t, x| match out.status {
+                StepStatus::Applied | StepStatus::Deferred => {
+                    applied += 1;
+                    if out.j_pred - out.j_init >= ls.dj_min {
+                        fell_back += 1;
+                        assert_eq!(
+                            fallback,
+                            Fallback::LastIfNoWorse,
+                            "accepted without the required decrease: {out:?}"
+                        );
+                        assert_eq!(
+                            out.iterations,
+                            ls.k_max + 1,
+                            "only the last trial may fall back: {out:?}"
+                        );
+                        assert!(out.j_pred <= out.j_init, "a fallback raised the cost: {out:?}");
+                    }
+                    // Re-simulate the accepted action independently of the line search.
+                    let a = out.searched.unwrap();
+                    let mut probe = before.clone();
+                    probe.sensitivity(t, &x, 0).unwrap();
+                    let j = probe.cost_with_action(a.start(), a.end(), &a.u).unwrap();
+                    assert!(
+                        (j - out.j_pred).abs() <= 1e-9 * j.abs().max(1.0),
+                        "j_pred {} != re-simulated {j}",
+                        out.j_pred
+                    );
+                }
+                StepStatus::NoImprovement => {
+                    none += 1;
+                    assert_eq!(out.applied, None);
+                    assert_eq!(out.j_pred, out.j_init);
+                }
+                _ => {}
+            },
+        );
+        assert!(applied > 100, "{fallback:?}: the run must accept actions ({applied})");
+        match fallback {
+            // The swing-up meets exhausted searches: the fallback is exercised.
+            Fallback::LastIfNoWorse => assert!(fell_back > 0, "no step fell back"),
+            Fallback::Nothing => assert!(fell_back == 0 && none > 0, "{fell_back} {none}"),
+        }
+    }
 }
 
 #[test]

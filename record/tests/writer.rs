@@ -58,7 +58,7 @@ fn action(i: u64) -> Record {
             u: vec![(i as f64).sin()],
             tau: i as f64 * 0.01 + 0.005,
             lambda: 0.01,
-            tau_m: f64::NAN,
+            tau_m: i as f64 * 0.01 + 0.004,
             j_init: 2.0 / (i as f64 + 1.0),
             j_pred: 1.0 / (i as f64 + 1.0),
             dj_dlambda: -0.5,

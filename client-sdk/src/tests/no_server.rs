@@ -128,7 +128,7 @@ async fn queries_without_a_server_end_quickly() {
         // An invalid server id is refused before anything is sent.
         assert!(matches!(
             c.create(SessionRequest::new("m").server("a/*")).await,
-            Err(ClientError::Decode(_))
+            Err(ClientError::InvalidId { what: "server", .. })
         ));
 
         // Closing the client removes its token.

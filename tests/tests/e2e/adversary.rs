@@ -626,14 +626,14 @@ async fn a_plant_time_too_large_for_its_grid_is_an_error_not_silence() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_client_of_the_old_protocol_gets_a_clear_error() {
     let r = rig("adv-v1", "{}").await;
-    for version in [1, 2] {
+    for version in [1, 2, 3] {
         let req = CreateRequest {
             version,
             ..CreateRequest::new("cart-pendulum-reduced")
         };
         let e = r.raw.create_with(&r.d.id, &req).await.expect_err("an old version");
         assert_eq!(e.code, ErrorCode::UnsupportedVersion, "{e}");
-        assert!(e.message.contains("this server speaks 3"), "{e}");
+        assert!(e.message.contains("this server speaks 4"), "{e}");
     }
     // A version-1 bincode state (schema v1) on a live session, correctly tagged.
     let info = r.create("cart-pendulum-reduced", &[]).await.unwrap();

@@ -166,8 +166,10 @@ async fn roles_limit_plants_and_operators_to_their_rights() {
         r => panic!("an operator created a session: {:?}", r.map(|s| s.id().to_string())),
     }
     // ... and controls nothing, even holding the owner capability.
+    // (The router drops the denied query: no server answers, as for a session
+    // nobody hosts.)
     match op.control(&id, &owner, &ControlRequest::Close).await {
-        Err(ClientError::Timeout { .. } | ClientError::NoServer) => {}
+        Err(ClientError::Timeout { .. } | ClientError::NoServer | ClientError::UnknownSession { .. }) => {}
         r => panic!("an operator's close went through: {r:?}"),
     }
 
@@ -305,7 +307,7 @@ async fn roles_limit_plants_and_operators_to_their_rights() {
         "plant-2 read plant-1's status"
     );
     match other.control(&id, &owner, &ControlRequest::Close).await {
-        Err(ClientError::Timeout { .. } | ClientError::NoServer) => {}
+        Err(ClientError::Timeout { .. } | ClientError::NoServer | ClientError::UnknownSession { .. }) => {}
         r => panic!("plant-2's close of plant-1's session went through: {r:?}"),
     }
     session
