@@ -307,8 +307,12 @@ pub async fn run_plant(client: &Client, spec: &PlantSpec) -> Result<PlantReport,
                 let tick = epoch + Duration::from_secs_f64(t);
                 x.copy_from_slice(plant.state());
                 let q = plant.location();
+                // Timed before the publish: an action can arrive while the
+                // publish is still being awaited, and a clock read after it
+                // would leave that wait out of the round trip.
+                let sent_at = Instant::now();
                 session.publish(k + 1, t, &x, q).await?;
-                sent.push_back((k + 1, Instant::now(), x.clone(), q));
+                sent.push_back((k + 1, sent_at, x.clone(), q));
                 if sent.len() > 256 {
                     sent.pop_front();
                 }

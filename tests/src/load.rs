@@ -157,9 +157,14 @@ pub async fn run(
                         if at >= end { break; }
                         k += 1;
                         let x = &xs[(k as usize + i) % xs.len()];
+                        // Timed before the publish, whose await can outlast the
+                        // answer itself under load: a clock read after it leaves
+                        // that wait out, and the round trip can look shorter than
+                        // the server's own state-to-action latency.
+                        let sent_at = Instant::now();
                         if s.publish(k, k as f64 * late, x, 0).await.is_ok() {
                             c.sent.fetch_add(1, Ordering::Relaxed);
-                            pending.insert(k, Instant::now());
+                            pending.insert(k, sent_at);
                         }
                         // A state unanswered for a second is lost: count it now
                         // (a soak's windows must not wait for the end).
