@@ -126,8 +126,7 @@ impl Trace {
             return 0.0;
         }
         v.sort_unstable();
-        let i = ((p / 100.0) * (v.len() - 1) as f64).round() as usize;
-        v[i] as f64 * 1e-3
+        v[nearest_rank(p, v.len()) - 1] as f64 * 1e-3
     }
 
     /// The last plant sample.
@@ -158,4 +157,20 @@ impl Trace {
     pub fn actions(&self) -> Vec<(Vec<f64>, f64, f64)> {
         self.steps.iter().filter_map(|s| s.action.clone()).collect()
     }
+}
+
+/// The 1-based rank of the p-th percentile (0–100) of `n` sorted samples:
+/// nearest rank, ⌈p/100 · n⌉ held to 1..=n, a rank within 1e-9 of a whole
+/// number counting as that number. The same definition as the wire side's
+/// `sac_proto::stats::rank` (this crate is on the algorithm side and does not
+/// depend on it); 1 for `n == 0`, which callers check first.
+pub fn nearest_rank(p: f64, n: usize) -> usize {
+    let x = p.clamp(0.0, 100.0) * n as f64 / 100.0;
+    let whole = x.round();
+    let r = if (x - whole).abs() <= 1e-9 * whole.max(1.0) {
+        whole
+    } else {
+        x.ceil()
+    };
+    (r as usize).clamp(1, n.max(1))
 }

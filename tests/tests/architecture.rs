@@ -461,3 +461,19 @@ fn collect(dir: &Path, out: &mut String) {
         }
     }
 }
+
+/// The algorithm side (`sac-cases`) cannot use the wire side's percentile, so
+/// it has its own copy of the one definition: they must agree everywhere.
+#[test]
+fn the_two_sides_rank_percentiles_alike() {
+    for n in 1..=300 {
+        for p in [0.0, 1.0, 7.0, 10.0, 25.0, 50.0, 90.0, 99.0, 99.9, 100.0, 33.3] {
+            assert_eq!(
+                sac_cases::trace::nearest_rank(p, n),
+                sac_proto::stats::rank(p, n),
+                "p{p} of {n}"
+            );
+        }
+    }
+    assert_eq!(sac_cases::trace::nearest_rank(50.0, 10), 5);
+}

@@ -368,7 +368,7 @@ fn run_sweep(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sac_case
         if ns.is_empty() {
             0.0
         } else {
-            ns[((p / 100.0) * (ns.len() - 1) as f64).round() as usize] as f64 * 1e-3
+            ns[sac_cases::trace::nearest_rank(p, ns.len()) - 1] as f64 * 1e-3
         }
     };
     let slowest = results.iter().filter_map(|r| r.settle_s).fold(0.0, f64::max);
@@ -468,7 +468,7 @@ fn run_slip_trials(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sa
         if ns.is_empty() {
             0.0
         } else {
-            ns[((p / 100.0) * (ns.len() - 1) as f64).round() as usize] as f64 * 1e-3
+            ns[sac_cases::trace::nearest_rank(p, ns.len()) - 1] as f64 * 1e-3
         }
     };
     let mut checks = vec![
