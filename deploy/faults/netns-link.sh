@@ -68,7 +68,7 @@ in_h2 "$bin/sacd" --config "$mesh" --id host2 --namespace "$ns" --connect "$ep" 
 pids+=($!)
 
 plant_args=(--mode client --connect "$ep" --namespace "$ns" --case cp-1khz --run realtime
-            --duration 20 --no-files --json --wait-s 20)
+            --duration-s 20 --no-csv --no-plot --json --wait-s 20)
 "$bin/sac-plant" "${plant_args[@]}" --server host1 >"$out/p1.json" 2>"$out/p1.log" &
 p1=$!
 pids+=($p1)

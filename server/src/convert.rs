@@ -1,5 +1,7 @@
 //! Conversions between the wire (`sac-proto`) and the algorithm (`sac-core`,
-//! `sac-models`). This is the only module that names both.
+//! `sac-models`): values, parameters, model descriptions, errors, actions.
+//! The server's other modules that name both (`request`, `session`,
+//! `replay`) convert through these; ARCHITECTURE.md lists every such file.
 
 use sac_core::{DynOutcome, StepStatus};
 use sac_models::{Preset, PresetError};
