@@ -7,6 +7,7 @@ use sac_core::variation::needle;
 use sac_core::{Bounds, Cost, Matrix, Node, Problem, Sac, Vector};
 use sac_models::bouncing::BouncingMass;
 
+use crate::case::{Check, Limit};
 use crate::plot::Series;
 
 /// Everything the mass-1d analysis measures, with the series for its plots.
@@ -172,30 +173,42 @@ pub fn mass_1d() -> Mass1d {
 }
 
 impl Mass1d {
-    /// The judged lines (the tests in `sac-models` assert the same).
-    pub fn checks(&self) -> Vec<(bool, String)> {
+    /// The judged checks (the tests in `sac-models` assert the same).
+    pub fn checks(&self) -> Vec<Check> {
         let pi_err = (self.pi - self.pi_expected).norm();
+        let ratio = self.first_order_err.1 / self.first_order_err.0;
         vec![
-            (
-                (self.nu_tf - 4.0).abs() < 0.05,
+            Check::bound(
+                "nu_tf",
+                self.nu_tf,
+                Limit::Within { target: 4.0, tol: 0.05 },
                 format!("nu(t_f) = {:.3} with t_f = {} s (paper: 4)", self.nu_tf, self.tf),
             ),
-            (
-                self.inner_dev <= 1e-6,
+            Check::bound(
+                "inner_product_deviation",
+                self.inner_dev,
+                Limit::AtMost(1e-6),
                 format!(
                     "rho_bar . Psi_bar constant after tau: largest relative deviation {:.1e}",
                     self.inner_dev
                 ),
             ),
-            (
-                (self.impact_shift + 0.04).abs() <= 0.002,
+            Check::bound(
+                "impact_shift",
+                self.impact_shift,
+                Limit::Within {
+                    target: -0.04,
+                    tol: 0.002,
+                },
                 format!(
                     "impact moves by {:.4} s to first order (paper -0.04 s; simulated {:.4} s) from {:.4} s",
                     self.impact_shift, self.impact_shift_real, self.impact
                 ),
             ),
-            (
-                pi_err < 1e-9,
+            Check::bound(
+                "pi_error",
+                pi_err,
+                Limit::Below(1e-9),
                 format!(
                     "Pi = [[{:.3}, {:.3}], [{:.3}, {:.3}]] is eq. 34's (error {pi_err:.1e})",
                     self.pi[(0, 0)],
@@ -204,16 +217,20 @@ impl Mass1d {
                     self.pi[(1, 1)]
                 ),
             ),
-            (
-                self.first_order_err.1 < self.first_order_err.0 / 30.0,
+            Check::bound(
+                "first_order_ratio",
+                ratio,
+                Limit::Below(1.0 / 30.0),
                 format!(
                     "first-order model vs simulation away from impacts: {:.4} m at eps = 0.1 s, {:.6} m at 0.01 s (second order)",
                     self.first_order_err.0, self.first_order_err.1
                 ),
             ),
-            (
+            Check::flag(
+                "sensitivity_sign_change",
                 self.sign_change,
-                "the needle's sensitivity is positive before the impact, negative after (Fig. 12)".into(),
+                f64::from(u8::from(self.sign_change)),
+                "the needle's sensitivity is positive before the impact, negative after (Fig. 12)",
             ),
         ]
     }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::case::{Case, Verdict};
+use crate::case::{Case, Check, Verdict};
 use crate::trace::Trace;
 
 /// One row of the report: a case with what it showed and what it cost.
@@ -33,10 +33,13 @@ pub struct Row {
     pub step_p50_us: f64,
     /// 99th-percentile step compute time, in µs.
     pub step_p99_us: f64,
-    /// Each check with its measured value, as printed (`[ok] …`, `[FAIL] …`):
-    /// [`Verdict::lines`] for a single run. The typed checks are the
-    /// verdict's ([`crate::case::Check`]).
-    pub checks: Vec<String>,
+    /// Each check, typed (name, pass, measured value, limit, detail): the
+    /// verdict's for a single run, the sweep's own for cp-740 and
+    /// slip-random, the analysis's for mass-1d.
+    pub checks: Vec<Check>,
+    /// Further lines for people under the checks (a sweep's worst cases,
+    /// its compute, the trials that failed).
+    pub notes: Vec<String>,
     /// [`Trace::actions_digest`] of a single run, as 16 hex digits: another
     /// implementation of the same loop (the Python package, a networked
     /// plant) compares its actions with it bit for bit. `None` for sweeps.
@@ -63,7 +66,8 @@ impl Row {
             wall_s: trace.wall_s,
             step_p50_us: trace.step_percentile_us(50.0),
             step_p99_us: trace.step_percentile_us(99.0),
-            checks: verdict.lines(),
+            checks: verdict.checks.clone(),
+            notes: Vec::new(),
             actions_digest: Some(format!("{:016x}", trace.actions_digest())),
             paper: case.paper.to_string(),
             csv: None,
@@ -106,6 +110,9 @@ pub fn details(rows: &[Row]) -> String {
         let _ = writeln!(s, "{} — {}\n  paper: {}", r.id, r.title, r.paper);
         for c in &r.checks {
             let _ = writeln!(s, "  {c}");
+        }
+        for n in &r.notes {
+            let _ = writeln!(s, "  {n}");
         }
         if let Some(p) = &r.plot {
             let _ = writeln!(s, "  plot: {}", p.display());

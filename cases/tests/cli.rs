@@ -237,3 +237,43 @@ fn the_old_spellings_still_parse() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--wait-s"));
 }
+
+#[test]
+fn the_json_report_carries_typed_checks() {
+    // mass-1d (an analysis) and cp-1khz (a run): each check is an object a
+    // script reads by name, not a line of prose.
+    let out = paper_cases(&[
+        "--case",
+        "mass-1d",
+        "--case",
+        "cp-1khz",
+        "--json",
+        "--no-plot",
+        "--no-csv",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let rows: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let checks = |id: &str| {
+        rows.as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["id"] == id)
+            .unwrap_or_else(|| panic!("no row {id}"))["checks"]
+            .as_array()
+            .unwrap()
+            .clone()
+    };
+    let m = checks("mass-1d");
+    assert_eq!(m.len(), 6);
+    let nu = m.iter().find(|c| c["name"] == "nu_tf").expect("nu_tf");
+    assert_eq!(nu["pass"], true);
+    assert!((nu["value"].as_f64().unwrap() - 4.0).abs() < 0.05);
+    let cost = checks("cp-1khz")
+        .into_iter()
+        .find(|c| c["name"] == "cost")
+        .expect("cost");
+    assert!(
+        cost["value"].as_f64().unwrap() < 2660.0 && cost["limit"].is_object(),
+        "{cost}"
+    );
+}

@@ -155,8 +155,11 @@ fn the_exported_csv_rescores_to_the_reported_cost() {
 #[test]
 fn mass_1d_variation_adjoint_reset_and_sensitivity() {
     let m = sac_cases::analysis::mass_1d();
-    for (ok, line) in m.checks() {
-        assert!(ok, "mass-1d: {line}");
+    let checks = m.checks();
+    assert_eq!(checks.len(), 6);
+    for c in &checks {
+        assert!(c.pass, "mass-1d: {c}");
+        assert_eq!(c.limit.map_or(c.pass, |l| l.holds(c.value)), c.pass, "{}", c.name);
     }
 }
 

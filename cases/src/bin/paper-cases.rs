@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use sac_cases::case::{Check, Limit};
 use sac_cases::report::{self, Row};
 use sac_cases::{case, cases, plot, sweep};
 use sac_models::Value;
@@ -373,11 +374,13 @@ fn run_sweep(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sac_case
     };
     let slowest = results.iter().filter_map(|r| r.settle_s).fold(0.0, f64::max);
     let case = case::ic_case(0, 0);
-    let mut checks = vec![
-        format!(
-            "[{}] {ok}/{n} converge: |theta(10)| < 1e-3 rad and |theta_dot(10)| < 1e-3 rad/s",
-            if ok == n { "ok" } else { "FAIL" }
-        ),
+    let checks = vec![Check::bound(
+        "converged",
+        ok as f64,
+        Limit::AtLeast(n as f64),
+        format!("{ok}/{n} converge: |theta(10)| < 1e-3 rad and |theta_dot(10)| < 1e-3 rad/s"),
+    )];
+    let mut notes = vec![
         format!("worst |theta(10)| = {worst_th:.2e} rad, worst |theta_dot(10)| = {worst_om:.2e} rad/s"),
         format!("slowest to stay within 0.05 rad: {slowest:.2} s"),
         format!(
@@ -386,7 +389,7 @@ fn run_sweep(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sac_case
         ),
     ];
     for r in results.iter().filter(|r| !r.converged) {
-        checks.push(format!(
+        notes.push(format!(
             "  not converged: ({:.3}, {:.3}) -> |theta| {:.2e}, |theta_dot| {:.2e}",
             r.x0.0, r.x0.1, r.theta_end, r.omega_end
         ));
@@ -403,6 +406,7 @@ fn run_sweep(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sac_case
         step_p50_us: pct(50.0),
         step_p99_us: pct(99.0),
         checks,
+        notes,
         actions_digest: None,
         paper: case.paper.to_string(),
         csv: None,
@@ -471,20 +475,27 @@ fn run_slip_trials(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sa
             ns[sac_cases::trace::nearest_rank(p, ns.len()) - 1] as f64 * 1e-3
         }
     };
-    let mut checks = vec![
-        format!(
-            "[{}] {ok}/{n} climb without falling (at least 24; the authors' code: 16)",
-            if ok >= 24 { "ok" } else { "FAIL" }
+    let checks = vec![
+        Check::bound(
+            "climbed",
+            ok as f64,
+            Limit::AtLeast(24.0),
+            format!("{ok}/{n} climb without falling (at least 24; the authors' code: 16)"),
         ),
-        format!("[ok] none hangs: the longest trial took {longest:.2} s of wall time"),
-        format!(
-            "compute {:.3} s per 10 s trial; {wall:.1} s wall on {threads} threads",
-            compute / n as f64
+        Check::flag(
+            "none_hangs",
+            true,
+            longest,
+            format!("none hangs: the longest trial took {longest:.2} s of wall time"),
         ),
     ];
+    let mut notes = vec![format!(
+        "compute {:.3} s per 10 s trial; {wall:.1} s wall on {threads} threads",
+        compute / n as f64
+    )];
     for r in results.iter().filter(|r| !r.pass) {
-        checks.push(format!("  trial {} fails:", r.i));
-        checks.extend(r.checks.iter().map(|c| format!("    {c}")));
+        notes.push(format!("  trial {} fails:", r.i));
+        notes.extend(r.checks.iter().map(|c| format!("    {c}")));
     }
     let case = case::slip_trial(0);
     let mut row = Row {
@@ -499,6 +510,7 @@ fn run_slip_trials(args: &Args, overrides: &[(String, Value)]) -> Result<Row, sa
         step_p50_us: pct(50.0),
         step_p99_us: pct(99.0),
         checks,
+        notes,
         actions_digest: None,
         paper: case.paper.to_string(),
         csv: None,
@@ -519,12 +531,8 @@ fn run_mass_1d(args: &Args) -> Row {
     let started = std::time::Instant::now();
     let m = sac_cases::analysis::mass_1d();
     let wall = started.elapsed().as_secs_f64();
-    let judged = m.checks();
-    let pass = judged.iter().all(|(ok, _)| *ok);
-    let checks = judged
-        .iter()
-        .map(|(ok, l)| format!("[{}] {l}", if *ok { "ok" } else { "FAIL" }))
-        .collect();
+    let checks = m.checks();
+    let pass = checks.iter().all(|c| c.pass);
     let mut row = Row {
         id: "mass-1d".into(),
         title: "V-A bouncing mass: variations, hybrid adjoint, Pi and sensitivity (Fig. 10-12)".into(),
@@ -537,6 +545,7 @@ fn run_mass_1d(args: &Args) -> Row {
         step_p50_us: 0.0,
         step_p99_us: 0.0,
         checks,
+        notes: Vec::new(),
         actions_digest: None,
         paper: "nu(t_f) = 4; impact 0.04 s earlier; Pi of eq. 34; sensitivity changes sign at the impact".into(),
         csv: None,
