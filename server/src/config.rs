@@ -137,6 +137,8 @@ pub struct Limits {
     /// `unknown_session` errors per second for states of sessions not hosted,
     /// over all ids.
     pub unknown_session_errors_per_s: f64,
+    /// Error samples per code per session at most this often, ms (0: all).
+    pub error_interval_ms: u32,
 }
 
 /// The compute and memory budget: what a session may cost.

@@ -310,6 +310,7 @@ async fn create(
         opts,
         allowance_s: shared.cfg.timing.network_allowance_ms * 1e-3,
         step_deadline: Duration::from_secs_f64(shared.cfg.budget.step_deadline_ms * 1e-3),
+        error_interval: Duration::from_millis(u64::from(shared.cfg.limits.error_interval_ms)),
         step_estimate_s: cost.step_s,
         memory_bytes: cost.memory_bytes,
         recording,

@@ -271,28 +271,38 @@ impl EndReason {
     }
 }
 
-/// Error samples per code per session at most this often (a flood of bad
-/// states must not become a flood of errors).
-const ERROR_INTERVAL: Duration = Duration::from_millis(100);
-
 /// When each error code was last reported: one slot per code of
-/// [`ErrorCode::ALL`], indexed by its number (1 to 20).
+/// [`ErrorCode::ALL`], indexed by its number (1 to 20), and how long a code
+/// stays quiet after it was reported (`limits.error_interval_ms`: a flood of
+/// bad states must not become a flood of errors).
 #[derive(Debug)]
-pub struct ErrorThrottle(Mutex<[Option<Instant>; ErrorCode::ALL.len() + 1]>);
+pub struct ErrorThrottle {
+    interval: Duration,
+    last: Mutex<[Option<Instant>; ErrorCode::ALL.len() + 1]>,
+}
 
 impl Default for ErrorThrottle {
+    /// The default interval, 100 ms.
     fn default() -> Self {
-        ErrorThrottle(Mutex::new([None; ErrorCode::ALL.len() + 1]))
+        ErrorThrottle::new(Duration::from_millis(100))
     }
 }
 
 impl ErrorThrottle {
+    /// A throttle that reports each code at most once per `interval`.
+    pub fn new(interval: Duration) -> Self {
+        ErrorThrottle {
+            interval,
+            last: Mutex::new([None; ErrorCode::ALL.len() + 1]),
+        }
+    }
+
     /// Whether an error of `code` may be reported at `now`, recording it if so.
     pub fn may_report(&self, code: ErrorCode, now: Instant) -> bool {
-        let mut last = lock(&self.0);
+        let mut last = lock(&self.last);
         let slot = &mut last[code.code() as usize];
         match slot {
-            Some(t) if now.saturating_duration_since(*t) < ERROR_INTERVAL => false,
+            Some(t) if now.saturating_duration_since(*t) < self.interval => false,
             _ => {
                 *slot = Some(now);
                 true
@@ -421,6 +431,8 @@ pub struct Spec {
     pub allowance_s: f64,
     /// Step deadline.
     pub step_deadline: Duration,
+    /// Error samples per code at most this often.
+    pub error_interval: Duration,
     /// Admission estimate of a step, s.
     pub step_estimate_s: f64,
     /// Controller memory, bytes.
@@ -502,7 +514,7 @@ impl Session {
             }),
             count: Count::default(),
             recent: Mutex::new(Recent::default()),
-            errors: ErrorThrottle::default(),
+            errors: ErrorThrottle::new(spec.error_interval),
             action_pub,
             error_pub,
             state_sub: Mutex::new(None),
@@ -961,17 +973,21 @@ mod tests {
     fn every_error_code_is_throttled_on_its_own() {
         // The slots were once clamped to 18, so `timeout` (17) silenced
         // `over_budget`, `bad_model` and `model_exists` for 100 ms.
-        let t = ErrorThrottle::default();
+        let interval = Duration::from_millis(100);
+        let t = ErrorThrottle::new(interval);
         let now = Instant::now();
         for code in ErrorCode::ALL {
             assert!(t.may_report(code, now), "{code:?} was silenced by another code");
         }
         for code in ErrorCode::ALL {
-            assert!(!t.may_report(code, now + ERROR_INTERVAL / 2), "{code:?} not throttled");
+            assert!(!t.may_report(code, now + interval / 2), "{code:?} not throttled");
             assert!(
-                t.may_report(code, now + ERROR_INTERVAL),
+                t.may_report(code, now + interval),
                 "{code:?} throttled past the interval"
             );
         }
+        // An interval of 0 (limits.error_interval_ms) reports every error.
+        let all = ErrorThrottle::new(Duration::ZERO);
+        assert!((0..5).all(|_| all.may_report(ErrorCode::Malformed, now)));
     }
 }

@@ -9,6 +9,10 @@ use sac_e2e::{Daemon, unique_ns, within};
 use sac_proto::codec::{self, Format};
 use sac_proto::{ErrorCode, ErrorReply, Param, ServerStatus, StateMsg, Value, keys};
 
+/// A daemon that publishes every error sample (no 100 ms throttle per code),
+/// so one bad input after another each gets its own without waiting.
+const EVERY_ERROR: &str = "{ limits: { error_interval_ms: 0 } }";
+
 struct Setup {
     d: Daemon,
     raw: Raw,
@@ -68,18 +72,16 @@ async fn next_error(errors: &sac_e2e::raw::Sub) -> ErrorReply {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_payloads_get_malformed() {
-    let s = setup("malformed", None).await;
+    let s = setup("malformed", Some(EVERY_ERROR)).await;
     let (info, errors) = s.victim().await;
     s.raw
         .put_raw(&info.keys.state, vec![1, 2, 3], codec::BINCODE_ENCODING)
         .await;
     assert_eq!(next_error(&errors).await.code, ErrorCode::Malformed);
-    tokio::time::sleep(Duration::from_millis(150)).await; // past the error throttle
     s.raw
         .put_raw(&info.keys.state, b"{\"seq\": 1, \"t\": ".to_vec(), codec::JSON_ENCODING)
         .await;
     assert_eq!(next_error(&errors).await.code, ErrorCode::Malformed);
-    tokio::time::sleep(Duration::from_millis(150)).await;
     s.raw.put_raw(&info.keys.state, b"hello".to_vec(), "text/plain").await;
     assert_eq!(next_error(&errors).await.code, ErrorCode::UnsupportedEncoding);
     s.finish().await;
@@ -87,7 +89,7 @@ async fn malformed_payloads_get_malformed() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn wrong_dimensions_get_dimension_mismatch() {
-    let s = setup("dimension", None).await;
+    let s = setup("dimension", Some(EVERY_ERROR)).await;
     let (info, errors) = s.victim().await;
     s.raw
         .put_state(
@@ -103,7 +105,6 @@ async fn wrong_dimensions_get_dimension_mismatch() {
     let e = next_error(&errors).await;
     assert_eq!(e.code, ErrorCode::DimensionMismatch);
     assert_eq!(e.seq, Some(1));
-    tokio::time::sleep(Duration::from_millis(150)).await;
     s.raw
         .put_state(
             &info.session,
@@ -121,7 +122,7 @@ async fn wrong_dimensions_get_dimension_mismatch() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn nan_and_infinite_states_get_non_finite() {
-    let s = setup("nan", None).await;
+    let s = setup("nan", Some(EVERY_ERROR)).await;
     let (info, errors) = s.victim().await;
     let actions = s.raw.subscribe(&info.keys.action).await;
     s.raw
@@ -136,7 +137,6 @@ async fn nan_and_infinite_states_get_non_finite() {
         )
         .await;
     assert_eq!(next_error(&errors).await.code, ErrorCode::NonFinite);
-    tokio::time::sleep(Duration::from_millis(150)).await;
     s.raw
         .put_state(
             &info.session,
