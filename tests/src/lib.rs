@@ -368,6 +368,7 @@ pub fn client_config(endpoint: &str) -> zenoh::Config {
     c
 }
 
+pub mod help;
 pub mod load;
 pub mod secure;
 

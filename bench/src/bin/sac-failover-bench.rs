@@ -15,18 +15,8 @@ use std::time::Duration;
 
 use clap::Parser;
 use sac_client::Client;
+use sac_e2e::help::BENCH_AFTER_HELP as AFTER_HELP;
 use sac_e2e::{Daemon, Proc, Router, bin, unique_ns};
-
-/// The exit codes and the log default, as `--help` ends (README.md,
-/// "Command-line conventions", has the table for every binary).
-const AFTER_HELP: &str = "\
-Logs: none of its own (no RUST_LOG); the report goes to stdout.
-
-Exit status:
-  0  success: the run completed (a benchmark reports its numbers and targets;
-     a missed target is printed as missed, it does not fail the run)
-  1  runtime failure: a process it starts does not come up, or the run panics
-  2  usage error: a bad flag or value";
 
 /// Failover gaps of a real-time plant through repeated daemon kills.
 #[derive(Parser, Debug)]

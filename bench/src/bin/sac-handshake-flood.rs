@@ -13,6 +13,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use clap::{Parser, ValueEnum};
+use sac_e2e::help::BENCH_AFTER_HELP as AFTER_HELP;
 use sac_e2e::secure::{Pki, Transport, open};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -20,17 +21,6 @@ enum Link {
     Quic,
     Tls,
 }
-
-/// The exit codes and the log default, as `--help` ends (README.md,
-/// "Command-line conventions", has the table for every binary).
-const AFTER_HELP: &str = "\
-Logs: none of its own (no RUST_LOG); the report goes to stdout.
-
-Exit status:
-  0  success: the run completed (a benchmark reports its numbers and targets;
-     a missed target is printed as missed, it does not fail the run)
-  1  runtime failure: a process it starts does not come up, or the run panics
-  2  usage error: a bad flag or value";
 
 /// Failed-handshake floods against the secured router, per link.
 #[derive(Parser, Debug)]

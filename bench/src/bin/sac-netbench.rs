@@ -18,6 +18,7 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use sac_client::{Client, ConnectConfig, SessionRequest};
+use sac_e2e::help::BENCH_AFTER_HELP as AFTER_HELP;
 use sac_e2e::load::{self, pct, states};
 use sac_e2e::{Proc, bin, free_port, unique_ns};
 use sac_proto::codec::{self, Format};
@@ -250,17 +251,6 @@ async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32) {
     let best = ramp.sustained;
     println!("sustained with < 0.1% of actions later than 10 ms: {best} sessions (target >= 1000)");
 }
-
-/// The exit codes and the log default, as `--help` ends (README.md,
-/// "Command-line conventions", has the table for every binary).
-const AFTER_HELP: &str = "\
-Logs: none of its own (no RUST_LOG); the report goes to stdout.
-
-Exit status:
-  0  success: the run completed (a benchmark reports its numbers and targets;
-     a missed target is printed as missed, it does not fail the run)
-  1  runtime failure: a process it starts does not come up, or the run panics
-  2  usage error: a bad flag or value";
 
 /// sacd's speed over real Zenoh on loopback: a bare ping-pong, the state →
 /// action round trip, and capacity in sessions.

@@ -26,6 +26,7 @@ use std::time::{Duration, Instant};
 use clap::{Parser, ValueEnum};
 use sac_client::Client;
 use sac_e2e::bystander::Bystander;
+use sac_e2e::help::BENCH_AFTER_HELP as AFTER_HELP;
 use sac_e2e::secure::{Pki, Transport};
 use sac_e2e::{Daemon, Router, client_session};
 use zenoh::sample::SampleKind;
@@ -39,17 +40,6 @@ enum Link {
     /// Plain TCP, no TLS and no ACL (the baseline).
     Tcp,
 }
-
-/// The exit codes and the log default, as `--help` ends (README.md,
-/// "Command-line conventions", has the table for every binary).
-const AFTER_HELP: &str = "\
-Logs: none of its own (no RUST_LOG); the report goes to stdout.
-
-Exit status:
-  0  success: the run completed (a benchmark reports its numbers and targets;
-     a missed target is printed as missed, it does not fail the run)
-  1  runtime failure: a process it starts does not come up, or the run panics
-  2  usage error: a bad flag or value";
 
 /// Query bursts against a secured mesh, round by round, with a bystander plant.
 #[derive(Parser, Debug)]

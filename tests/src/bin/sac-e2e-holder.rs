@@ -6,18 +6,9 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
+use sac_e2e::help::TOOL_AFTER_HELP as AFTER_HELP;
 use sac_proto::codec::{self, Format};
 use sac_proto::{CreateRequest, SessionInfo, keys};
-
-/// The exit codes and the log default, as `--help` ends (README.md,
-/// "Command-line conventions", has the table for every binary).
-const AFTER_HELP: &str = "\
-Logs: none (no RUST_LOG).
-
-Exit status:
-  0  success
-  1  runtime failure: the Zenoh session or the create fails (a panic)
-  2  usage error: a bad flag or value";
 
 /// Test tool: creates a session bound to its liveliness token, prints the
 /// session id, then lives until killed (10 minutes at most).

@@ -8,16 +8,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
-
-/// The exit codes and the log default, as `--help` ends (README.md,
-/// "Command-line conventions", has the table for every binary).
-const AFTER_HELP: &str = "\
-Logs: none (no RUST_LOG).
-
-Exit status:
-  0  success
-  1  runtime failure: the Zenoh session or the subscriber fails (a panic)
-  2  usage error: a bad flag or value";
+use sac_e2e::help::TOOL_AFTER_HELP as AFTER_HELP;
 
 /// Test tool: subscribes to a key expression, prints `listening` once
 /// declared, then lives until killed.
