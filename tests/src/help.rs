@@ -1,6 +1,17 @@
-//! The end of `--help` the benchmarks (`bench/`) and the suite's own tools
-//! share: their log default and exit codes (README.md, "Command-line
-//! conventions", has the table for every binary).
+//! What the benchmarks (`bench/`) and the suite's own tools share of the
+//! command-line conventions (README.md, "Command-line conventions"): the end
+//! of their `--help` (log default, exit codes) and the exit status of a run.
+
+use std::process::ExitCode;
+
+/// Runs `run`, exiting 1 if it panics (a runtime failure, not Rust's 101),
+/// once unwinding has stopped the processes the run started; 0 otherwise.
+pub fn exit_status(run: impl FnOnce()) -> ExitCode {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(_) => ExitCode::FAILURE,
+    }
+}
 
 /// A benchmark's: it judges nothing.
 pub const BENCH_AFTER_HELP: &str = "\

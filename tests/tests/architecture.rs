@@ -71,14 +71,19 @@ struct Package {
     other: BTreeSet<String>,
 }
 
-fn packages() -> Vec<Package> {
+/// `cargo metadata --no-deps` of the workspace.
+fn metadata() -> serde_json::Value {
     let out = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
         .args(["metadata", "--no-deps", "--format-version", "1", "--offline"])
         .current_dir(workspace())
         .output()
         .expect("cargo metadata runs");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn packages() -> Vec<Package> {
+    let v = metadata();
     v["packages"]
         .as_array()
         .unwrap()
@@ -382,26 +387,27 @@ fn only_the_codec_calls_bincode_and_serde_json_in_the_wire_crate() {
 /// feature pins), and the `[workspace.dependencies]` no member uses.
 #[test]
 fn every_dependency_is_used() {
-    let out = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-        .args(["metadata", "--no-deps", "--format-version", "1", "--offline"])
-        .current_dir(workspace())
-        .output()
-        .expect("cargo metadata runs");
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = metadata();
+    let root = workspace();
+    let sources = sources();
     let mut unused = Vec::new();
     let mut used_anywhere = BTreeSet::new();
     for p in v["packages"].as_array().unwrap() {
         let name = p["name"].as_str().unwrap();
-        let dir = Path::new(p["manifest_path"].as_str().unwrap())
-            .parent()
-            .unwrap()
-            .to_path_buf();
+        let manifest = Path::new(p["manifest_path"].as_str().unwrap());
+        let dir = manifest.parent().unwrap().strip_prefix(&root).unwrap();
+        let prefix = format!("{}/", dir.to_string_lossy().replace('\\', "/"));
         let ignored: BTreeSet<&str> = p["metadata"]["cargo-machete"]["ignored"]
             .as_array()
             .map(|a| a.iter().filter_map(|x| x.as_str()).collect())
             .unwrap_or_default();
-        let mut text = String::new();
-        collect(&dir, &mut text);
+        // No member sits inside another, so its sources are those under its folder.
+        let text: String = sources
+            .iter()
+            .filter(|(path, _)| path.starts_with(&prefix))
+            .map(|(_, t)| t.as_str())
+            .collect::<Vec<_>>()
+            .join("\n");
         for d in p["dependencies"].as_array().unwrap() {
             let dep = d["name"].as_str().unwrap();
             used_anywhere.insert(dep.to_string());
@@ -439,27 +445,6 @@ fn every_dependency_is_used() {
         orphans.is_empty(),
         "[workspace.dependencies] no member uses: {orphans:?}"
     );
-}
-
-/// All `.rs` text under `dir` (comments removed), skipping nested packages'
-/// `target/` and hidden folders.
-fn collect(dir: &Path, out: &mut String) {
-    for e in std::fs::read_dir(dir).unwrap() {
-        let path = e.unwrap().path();
-        let name = path.file_name().unwrap().to_string_lossy().to_string();
-        if name.starts_with('.') || name == "target" {
-            continue;
-        }
-        if path.is_dir() {
-            if path.join("Cargo.toml").exists() {
-                continue; // another package
-            }
-            collect(&path, out);
-        } else if name.ends_with(".rs") {
-            out.push_str(&strip_comments(&std::fs::read_to_string(&path).unwrap()));
-            out.push('\n');
-        }
-    }
 }
 
 /// The algorithm side (`sac-cases`) cannot use the wire side's percentile, so

@@ -218,12 +218,7 @@ async fn round(link: Link, gets: usize, mixed: bool, t: &mut Tally) {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    // A panic is a runtime failure: exit 1, once unwinding has stopped the
-    // processes this run started (not Rust's 101).
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| measure(args))) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(_) => ExitCode::FAILURE,
-    }
+    sac_e2e::help::exit_status(|| measure(args))
 }
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]

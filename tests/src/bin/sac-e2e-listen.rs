@@ -23,11 +23,7 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    // A panic is a runtime failure: exit 1, not Rust's 101.
-    match std::panic::catch_unwind(|| run(args)) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(_) => ExitCode::FAILURE,
-    }
+    sac_e2e::help::exit_status(|| run(args))
 }
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
