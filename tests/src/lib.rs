@@ -66,6 +66,85 @@ pub fn bin(name: &str) -> PathBuf {
     p
 }
 
+/// The `sacd` the kit starts: `$SACD_BIN` when set (a benchmark comparing
+/// with a daemon built from another commit, in the same run), else this
+/// build's.
+pub fn sacd_bin() -> PathBuf {
+    if let Some(p) = SACD.get() {
+        return p.clone();
+    }
+    match std::env::var_os("SACD_BIN") {
+        Some(p) => PathBuf::from(p),
+        None => bin("sacd"),
+    }
+}
+
+static SACD: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+
+/// Starts `path` as `sacd` from now on (a benchmark's `--sacd`).
+pub fn use_sacd(path: PathBuf) {
+    let _ = SACD.set(path);
+}
+
+/// CPUs (a `taskset -c` list) the daemons the kit starts are pinned to
+/// (unset: not pinned). See [`pin_daemons`].
+static DAEMON_CPUS: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
+/// Pins every daemon started after this to `cpus` (a `taskset -c` list such
+/// as `"0"`), so a benchmark's figures are per daemon core.
+pub fn pin_daemons(cpus: &str) {
+    let _ = DAEMON_CPUS.set(cpus.to_string());
+}
+
+/// `cmd` (a daemon) run under `taskset -c <cpus>` when daemons are pinned,
+/// else as is.
+pub fn pinned(cmd: Command) -> Command {
+    let Some(cpus) = DAEMON_CPUS.get() else {
+        return cmd;
+    };
+    let mut t = Command::new("taskset");
+    t.args(["-c", cpus]).arg(cmd.get_program()).args(cmd.get_args());
+    if let Some(dir) = cmd.get_current_dir() {
+        t.current_dir(dir);
+    }
+    for (k, v) in cmd.get_envs() {
+        match v {
+            Some(v) => t.env(k, v),
+            None => t.env_remove(k),
+        };
+    }
+    t
+}
+
+/// Pins this process (every thread it has and will have) and the processes
+/// it starts from now on to `cpus`, with `taskset`; daemons pinned by
+/// [`pin_daemons`] go where they are told. Call it before any thread starts.
+///
+/// # Errors
+/// When `taskset` is missing or refuses.
+pub fn pin_self(cpus: &str) -> Result<(), String> {
+    let pid = std::process::id().to_string();
+    let out = Command::new("taskset")
+        .args(["-a", "-c", "-p", cpus, &pid])
+        .output()
+        .map_err(|e| format!("cannot run taskset (util-linux): {e}"))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "taskset -c {cpus}: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
+    }
+}
+
+/// The machine's load averages over 1, 5 and 15 minutes, from /proc/loadavg.
+pub fn load_average() -> String {
+    let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let v: Vec<&str> = text.split_whitespace().take(3).collect();
+    if v.len() == 3 { v.join(" ") } else { "unknown".into() }
+}
+
 /// The workspace root.
 pub fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -199,7 +278,7 @@ impl Daemon {
 
     /// Spawns `sacd` without waiting for it.
     pub fn spawn(ns: &str, endpoint: &str, id: &str, extra: &[&str]) -> Daemon {
-        let mut cmd = Command::new(bin("sacd"));
+        let mut cmd = Command::new(sacd_bin());
         cmd.args(["--namespace", ns, "--id", id, "--listen", endpoint])
             .args(extra);
         cmd.env(
@@ -207,7 +286,7 @@ impl Daemon {
             std::env::var("SACD_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()),
         );
         Daemon {
-            proc: Proc::spawn("sacd", cmd),
+            proc: Proc::spawn("sacd", pinned(cmd)),
             endpoint: endpoint.to_string(),
             ns: ns.to_string(),
             id: id.to_string(),
@@ -757,11 +836,25 @@ pub mod healthy {
         /// Like [`Healthy::start`], through a client of the caller's (a
         /// secured session, say).
         pub async fn start_with(raw: Raw, server: &str, pace: Duration) -> Healthy {
-            let (entry, preset) = sac_models::resolve("cart-pendulum-reduced", Some("paper-1khz"), &[]).unwrap();
-            let over = vec![Param {
+            Self::start_tuned(raw, server, pace, &[]).await
+        }
+
+        /// Like [`Healthy::start_with`], with numeric preset overrides (a
+        /// finer grid for dearer steps, say) on both sides.
+        pub async fn start_tuned(raw: Raw, server: &str, pace: Duration, tuning: &[(&str, f64)]) -> Healthy {
+            let local: Vec<(String, sac_models::Value)> = tuning
+                .iter()
+                .map(|(k, v)| (k.to_string(), sac_models::Value::Num(*v)))
+                .collect();
+            let (entry, preset) = sac_models::resolve("cart-pendulum-reduced", Some("paper-1khz"), &local).unwrap();
+            let mut over = vec![Param {
                 key: "server.adapt_t_calc".into(),
                 value: Value::Bool(false),
             }];
+            over.extend(tuning.iter().map(|(k, v)| Param {
+                key: (*k).into(),
+                value: Value::Num(*v),
+            }));
             let info = raw
                 .create(server, "cart-pendulum-reduced", Some("paper-1khz"), over)
                 .await

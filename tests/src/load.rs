@@ -88,6 +88,8 @@ pub struct Run {
     pub p50_ms: f64,
     /// See `p50_ms`.
     pub p99_ms: f64,
+    /// See `p50_ms`.
+    pub p999_ms: f64,
     /// The windows, in order.
     pub windows: Vec<Window>,
     /// Sessions per server at the start (placement).
@@ -95,6 +97,14 @@ pub struct Run {
 }
 
 impl Run {
+    /// CPU time per state sent, µs: of the daemons, and of this process (the
+    /// plants: the SDK and the load generator).
+    pub fn cpu_us_per_state(&self) -> (f64, f64) {
+        let rate = self.total.sent as f64 / self.total.t.max(1e-9);
+        let per = |cores: f64| cores / rate.max(1.0) * 1e6;
+        (per(self.total.daemons_cpu), per(self.total.own_cpu))
+    }
+
     /// Late actions as a percentage of states sent.
     pub fn late_pct(&self) -> f64 {
         100.0 * self.total.late as f64 / self.total.sent.max(1) as f64
@@ -274,6 +284,7 @@ pub async fn run(
         total,
         p50_ms: pct(&mut v, 50.0),
         p99_ms: pct(&mut v, 99.0),
+        p999_ms: pct(&mut v, 99.9),
         windows,
         placement,
     }

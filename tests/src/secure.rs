@@ -240,7 +240,7 @@ impl Pki {
     /// Like [`Pki::daemon`], with extra arguments.
     pub async fn daemon_with(&self, router: &Router, extra: &[&str]) -> Daemon {
         let id = format!("srv{}", NEXT.fetch_add(1, Ordering::Relaxed));
-        let mut cmd = Command::new(bin("sacd"));
+        let mut cmd = Command::new(crate::sacd_bin());
         cmd.args(["--namespace", "sac", "--id", &id, "--mode", "client"])
             .args(extra)
             .args(["--connect", &router.endpoint])
@@ -252,7 +252,7 @@ impl Pki {
             std::env::var("SACD_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()),
         );
         let d = Daemon {
-            proc: Proc::spawn("sacd-secure", cmd),
+            proc: Proc::spawn("sacd-secure", crate::pinned(cmd)),
             endpoint: router.endpoint.clone(),
             ns: "sac".into(),
             id,

@@ -20,6 +20,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use sac_client::Client;
+use sac_e2e::healthy::Healthy;
 use sac_e2e::help::BENCH_AFTER_HELP as AFTER_HELP;
 use sac_e2e::load::{self, Run, Window};
 use sac_e2e::secure::{Pki, Transport};
@@ -66,6 +67,15 @@ struct Args {
     /// may hold any number of untenanted sessions) to compare with plain TCP.
     #[arg(long, value_enum)]
     secure: Option<SecureLink>,
+    /// Pin the daemons to CPU 0 and this process (the plants) and the router
+    /// to CPU 1 (taskset), so figures are per daemon core and less at the
+    /// mercy of the load generator.
+    #[arg(long)]
+    pin: bool,
+    /// The sacd binary to start (default: this build's; e.g. a copy built
+    /// from another commit, to compare in one run).
+    #[arg(long, value_name = "FILE")]
+    sacd: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -82,8 +92,9 @@ fn print_level(r: &Run) {
     let l = &r.total;
     let rate = l.sent as f64 / l.t;
     let placement: Vec<String> = r.placement.iter().map(|(_, n)| n.to_string()).collect();
+    let (sacd_us, plant_us) = r.cpu_us_per_state();
     println!(
-        "{:>8} {:>14} {:>9.0} {:>9} {:>8.3} {:>8.2} {:>8.2} {:>9.0}% {:>9.0}% {:>10.1}",
+        "{:>8} {:>14} {:>9.0} {:>9} {:>8.3} {:>8.2} {:>8.2} {:>8.2} {:>9.0}% {:>9.0}% {:>8.1} {:>8.1} {:>10.1} {:>15}",
         r.sessions,
         placement.join("/"),
         rate,
@@ -91,21 +102,26 @@ fn print_level(r: &Run) {
         r.late_pct(),
         r.p50_ms,
         r.p99_ms,
+        r.p999_ms,
         100.0 * l.daemons_cpu,
         100.0 * l.own_cpu,
-        mib(l.rss_kib.iter().sum())
+        sacd_us,
+        plant_us,
+        mib(l.rss_kib.iter().sum()),
+        sac_e2e::load_average()
     );
 }
 
 fn print_window(w: &Window) {
     let rss: Vec<String> = w.rss_kib.iter().map(|&k| format!("{:.1}", mib(k))).collect();
     println!(
-        "{:>7.0} {:>9} {:>8.3} {:>9.0}% {:>9.0}%  {}",
+        "{:>7.0} {:>9} {:>8.3} {:>9.0}% {:>9.0}% {:>15}  {}",
         w.t,
         w.sent,
         100.0 * w.late as f64 / w.sent.max(1) as f64,
         100.0 * w.daemons_cpu,
         100.0 * w.own_cpu,
+        sac_e2e::load_average(),
         rss.join(" ")
     );
     let _ = std::io::stdout().flush();
@@ -157,6 +173,17 @@ fn soak_files(out: &std::path::Path, run: &Run) -> Result<(), String> {
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    if let Some(p) = &args.sacd {
+        sac_e2e::use_sacd(p.clone());
+    }
+    if args.pin {
+        // Before the runtime starts its threads: they inherit the mask.
+        if let Err(e) = sac_e2e::pin_self("1") {
+            eprintln!("sac-loadbench: --pin: {e}");
+            return ExitCode::from(2);
+        }
+        sac_e2e::pin_daemons("0");
+    }
     sac_e2e::help::exit_status(|| measure(args))
 }
 
@@ -168,9 +195,9 @@ async fn measure(args: Args) {
         .unwrap_or_else(|| sac_e2e::deploy_file("mesh/sacd.json5"));
     let config = config.display().to_string();
     let mut daemons = Vec::new();
+    let ns = unique_ns("loadbench");
     let (router, client, _pki) = match args.secure {
         None => {
-            let ns = unique_ns("loadbench");
             let router = Router::deployed();
             for _ in 0..args.daemons.max(1) {
                 daemons.push(Daemon::behind(&ns, &router.endpoint, &["--config", &config]).await);
@@ -200,18 +227,38 @@ async fn measure(args: Args) {
     };
     let pids: Vec<u32> = daemons.iter().map(|d| d.proc.pid()).collect();
     println!(
-        "sac-loadbench: {} sacd ({config}) behind sac-router (pid {}) on loopback; plants in this process (pid {})",
+        "sac-loadbench: {} sacd ({config}, {}) behind sac-router (pid {}) on loopback; plants in this process (pid {}){}; load average {}",
         daemons.len(),
+        sac_e2e::sacd_bin().display(),
         router.proc.pid(),
-        std::process::id()
+        std::process::id(),
+        if args.pin {
+            "; sacd pinned to CPU 0, the plants and the router to CPU 1"
+        } else {
+            ""
+        },
+        sac_e2e::load_average()
     );
     println!(
         "\nramp: cp-1khz sessions at 100 Hz, {} s per level; late = answered > 10 ms after the state, or never",
         args.level_s
     );
     println!(
-        "{:>8} {:>14} {:>9} {:>9} {:>8} {:>8} {:>8} {:>10} {:>10} {:>10}",
-        "sessions", "per daemon", "states/s", "sent", "late %", "p50 ms", "p99 ms", "sacd cpu", "plant cpu", "RSS MiB"
+        "{:>8} {:>14} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>10} {:>10} {:>8} {:>8} {:>10} {:>15}",
+        "sessions",
+        "per daemon",
+        "states/s",
+        "sent",
+        "late %",
+        "p50 ms",
+        "p99 ms",
+        "p99.9 ms",
+        "sacd cpu",
+        "plant cpu",
+        "sacd us",
+        "plant us",
+        "RSS MiB",
+        "load 1/5/15 m"
     );
     let mut best = 0;
     if args.sessions.is_none() || args.soak_s <= 0.0 {
@@ -238,17 +285,40 @@ async fn measure(args: Args) {
             args.soak_s, args.window_s
         );
         println!(
-            "{:>7} {:>9} {:>8} {:>10} {:>10}  rss",
-            "t s", "sent", "late %", "sacd cpu", "plant cpu"
+            "{:>7} {:>9} {:>8} {:>10} {:>10} {:>15}  rss",
+            "t s", "sent", "late %", "sacd cpu", "plant cpu", "load 1/5/15 m"
         );
+        // One more session, in lockstep from its own Zenoh session through the
+        // router, every action checked bit for bit against an in-process
+        // controller (plain TCP only: it speaks Zenoh without the PKI).
+        let bystander = match args.secure {
+            None => Some(Healthy::start(&router.endpoint, &ns, &daemons[0].id, load::PERIOD).await),
+            Some(_) => None,
+        };
         let run = load::run(&client, n, args.soak_s, args.window_s, &pids, print_window).await;
+        if let Some(b) = bystander {
+            match b.finish_result().await {
+                Ok(r) => println!(
+                    "bystander (one more session on sacd 0, lockstep at 100 Hz): {} actions verified bit for bit against in-process, round trip p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+                    r.verified,
+                    r.rtt(50.0),
+                    r.rtt(99.0),
+                    r.rtt(100.0)
+                ),
+                Err(e) => println!("bystander FAILED: {e}"),
+            }
+        }
         let warm: Vec<&Window> = run.windows.iter().filter(|w| w.t >= args.warmup_s).collect();
         println!(
-            "soak total: {} states, late {:.4}%, round trip p50 {:.2} ms p99 {:.2} ms",
+            "soak total: {} states, late {:.4}%, round trip p50 {:.2} ms p99 {:.2} ms p99.9 {:.2} ms; CPU per state: sacd {:.1} µs, plants {:.1} µs; load average {}",
             run.total.sent,
             run.late_pct(),
             run.p50_ms,
-            run.p99_ms
+            run.p99_ms,
+            run.p999_ms,
+            run.cpu_us_per_state().0,
+            run.cpu_us_per_state().1,
+            sac_e2e::load_average()
         );
         for i in 0..pids.len() {
             let v: Vec<u64> = warm.iter().map(|w| w.rss_kib[i]).collect();

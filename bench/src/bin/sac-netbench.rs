@@ -7,7 +7,8 @@
 //! 2. the state → action round trip of a cp-1khz session (lockstep);
 //! 3. capacity: cp-1khz sessions stepped at 100 Hz by plants in this process
 //!    ([`sac_e2e::load`]), ramped until more than 0.1% of actions arrive later
-//!    than 10 ms. `sac-loadbench` does the same through a router, for one
+//!    than 10 ms, beside a bystander session whose every action is checked
+//!    bit for bit against an in-process controller. `sac-loadbench` does the same through a router, for one
 //!    daemon or a mesh, and soaks;
 //! 4. with `--record`: the round trip and the daemon's CPU per state of a
 //!    session recorded to an MCAP file (docs/recording.md) against one that
@@ -18,9 +19,10 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use sac_client::{Client, ConnectConfig, SessionRequest};
+use sac_e2e::healthy::Healthy;
 use sac_e2e::help::BENCH_AFTER_HELP as AFTER_HELP;
 use sac_e2e::load::{self, pct, states};
-use sac_e2e::{Proc, bin, free_port, unique_ns};
+use sac_e2e::{Proc, free_port, unique_ns};
 use sac_proto::codec::{self, Format};
 use sac_proto::{ActionMsg, ActionStatus, StateMsg};
 
@@ -104,8 +106,8 @@ async fn latency(client: &Client, ns: &str, n: usize) {
     let bare50 = pct(&mut bare_state, 50.0).max(pct(&mut bare_action, 50.0));
     println!("\nlatency over loopback, {n} round trips each after 1000 warm-up (µs)");
     println!(
-        "{:<34} {:>7} {:>8} {:>8} {:>8} {:>8}",
-        "path", "bytes", "min", "p50", "p99", "max"
+        "{:<34} {:>7} {:>8} {:>8} {:>8} {:>8} {:>8}",
+        "path", "bytes", "min", "p50", "p99", "p99.9", "max"
     );
     for (name, bytes, v) in [
         ("bare zenoh ping-pong (state size)", sb.len(), &mut bare_state),
@@ -115,16 +117,20 @@ async fn latency(client: &Client, ns: &str, n: usize) {
         let mn = v.iter().copied().fold(f64::INFINITY, f64::min);
         let mx = v.iter().copied().fold(0.0, f64::max);
         println!(
-            "{:<34} {:>7} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
+            "{:<34} {:>7} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
             name,
             bytes,
             mn,
             pct(v, 50.0),
             pct(v, 99.0),
+            pct(v, 99.9),
             mx
         );
     }
-    println!("one SAC step in the daemon (p50 of the session's compute times): {step:.1} µs");
+    println!(
+        "one SAC step in the daemon (p50 of the session's compute times): {step:.1} µs; load average {}",
+        sac_e2e::load_average()
+    );
     let target = bare50 + step + 20.0;
     println!(
         "target p50 <= bare p50 + step + 20 = {target:.1} µs: measured {p50:.1} µs ({}); target p99 <= 2 x p50 = {:.1}: measured {p99:.1} ({})",
@@ -215,10 +221,13 @@ recording off vs on: cp-1khz lockstep, {} round trips each in alternating blocks
     );
 }
 
-async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32) {
+async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32, endpoint: &str, ns: &str) {
     println!("\ncapacity: cp-1khz sessions stepped at 100 Hz by plants in this process, {seconds} s per level");
+    // One more session throughout, in lockstep from its own Zenoh session,
+    // every action checked bit for bit against an in-process controller.
+    let bystander = Healthy::start(endpoint, ns, "bench", load::PERIOD).await;
     println!(
-        "{:>8} {:>10} {:>10} {:>10} {:>8} {:>9} {:>9} {:>10} {:>11} {:>12}",
+        "{:>8} {:>10} {:>10} {:>10} {:>8} {:>9} {:>9} {:>9} {:>10} {:>11} {:>13} {:>14} {:>15}",
         "sessions",
         "states/s",
         "sent",
@@ -226,15 +235,19 @@ async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32) {
         "late %",
         "p50 ms",
         "p99 ms",
+        "p99.9 ms",
         "sacd cpu",
         "plants cpu",
-        "sacd us/state"
+        "sacd us/state",
+        "plant us/state",
+        "load 1/5/15 m"
     );
     let ramp = load::ramp(client, levels, seconds, &[sacd], |r| {
         let l = &r.total;
         let rate = l.sent as f64 / l.t;
+        let (sacd_us, plant_us) = r.cpu_us_per_state();
         println!(
-            "{:>8} {:>10.0} {:>10} {:>10} {:>8.3} {:>9.2} {:>9.2} {:>9.0}% {:>10.0}% {:>12.1}",
+            "{:>8} {:>10.0} {:>10} {:>10} {:>8.3} {:>9.2} {:>9.2} {:>9.2} {:>9.0}% {:>10.0}% {:>13.1} {:>14.1} {:>15}",
             r.sessions,
             rate,
             l.sent,
@@ -242,14 +255,27 @@ async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32) {
             r.late_pct(),
             r.p50_ms,
             r.p99_ms,
+            r.p999_ms,
             100.0 * l.daemons_cpu,
             100.0 * l.own_cpu,
-            l.daemons_cpu / rate.max(1.0) * 1e6
+            sacd_us,
+            plant_us,
+            sac_e2e::load_average()
         );
     })
     .await;
     let best = ramp.sustained;
     println!("sustained with < 0.1% of actions later than 10 ms: {best} sessions (target >= 1000)");
+    match bystander.finish_result().await {
+        Ok(r) => println!(
+            "bystander (one more cp-1khz session, lockstep at 100 Hz through every level): {} actions verified bit for bit against in-process, round trip p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+            r.verified,
+            r.rtt(50.0),
+            r.rtt(99.0),
+            r.rtt(100.0)
+        ),
+        Err(e) => println!("bystander FAILED: {e}"),
+    }
 }
 
 /// sacd's speed over real Zenoh on loopback: a bare ping-pong, the state →
@@ -285,10 +311,34 @@ struct Args {
     /// sacd configuration file of the daemon it starts (its --config).
     #[arg(long, value_name = "FILE")]
     sacd_config: Option<std::path::PathBuf>,
+    /// Pin the daemon to CPU 0 and this process (the plants) to CPU 1
+    /// (taskset), so figures are per daemon core and less at the mercy of
+    /// the load generator.
+    #[arg(long)]
+    pin: bool,
+    /// A Zenoh configuration file for this process's session (e.g. the
+    /// low-latency transport, which both ends must use).
+    #[arg(long, value_name = "FILE")]
+    zenoh_config: Option<std::path::PathBuf>,
+    /// The sacd binary to start (default: this build's; e.g. a copy built
+    /// from another commit, to compare in one run).
+    #[arg(long, value_name = "FILE")]
+    sacd: Option<std::path::PathBuf>,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    if let Some(p) = &args.sacd {
+        sac_e2e::use_sacd(p.clone());
+    }
+    if args.pin {
+        // Before the runtime starts its threads: they inherit the mask.
+        if let Err(e) = sac_e2e::pin_self("1") {
+            eprintln!("sac-netbench: --pin: {e}");
+            return ExitCode::from(2);
+        }
+        sac_e2e::pin_daemons("0");
+    }
     sac_e2e::help::exit_status(|| measure(args))
 }
 
@@ -299,7 +349,7 @@ async fn measure(args: Args) {
     let ns = unique_ns("netbench");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let rec_dir = std::env::temp_dir().join(format!("sac-netbench-{}", std::process::id()));
-    let mut cmd = Command::new(bin("sacd"));
+    let mut cmd = Command::new(sac_e2e::sacd_bin());
     cmd.args([
         "--namespace",
         &ns,
@@ -314,15 +364,23 @@ async fn measure(args: Args) {
     if let Some(c) = &args.sacd_config {
         cmd.arg("--config").arg(c);
     }
-    cmd.env("RUST_LOG", "warn");
-    let _sacd = Proc::spawn("sacd-bench", cmd);
+    cmd.env("RUST_LOG", std::env::var("SACD_LOG").unwrap_or_else(|_| "warn".into()));
+    let _sacd = Proc::spawn("sacd-bench", sac_e2e::pinned(cmd));
     let mut cfg = ConnectConfig::endpoint(&endpoint);
     cfg.namespace = ns.clone();
+    cfg.zenoh_config = args.zenoh_config.clone();
     let client = Client::connect(cfg).await.expect("connect");
     client.wait_for_server(Duration::from_secs(20)).await.expect("sacd up");
     println!(
-        "sac-netbench: sacd (pid {}) and this process on loopback, peer to peer",
-        _sacd.pid()
+        "sac-netbench: sacd ({}, pid {}) and this process on loopback, peer to peer{}; load average {}",
+        sac_e2e::sacd_bin().display(),
+        _sacd.pid(),
+        if args.pin {
+            "; sacd pinned to CPU 0, this process to CPU 1"
+        } else {
+            ""
+        },
+        sac_e2e::load_average()
     );
     if !args.capacity_only {
         latency(&client, &ns, n).await;
@@ -331,7 +389,7 @@ async fn measure(args: Args) {
         recording(&client, n, _sacd.pid()).await;
     }
     if !args.latency_only {
-        capacity(&client, &levels, seconds, _sacd.pid()).await;
+        capacity(&client, &levels, seconds, _sacd.pid(), &endpoint, &ns).await;
     }
     let _ = client.close().await;
     let _ = std::fs::remove_dir_all(&rec_dir);
