@@ -12,7 +12,6 @@ use sac_proto::{
     SessionStatus, StateMsg, keys,
 };
 use zenoh::bytes::Encoding;
-use zenoh::handlers::{FifoChannel, FifoChannelHandler};
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::{Sample, SampleKind};
@@ -23,6 +22,26 @@ use crate::error::{ClientError, Result, ends_session};
 /// Capacity of the action and error channels: a plant that stops reading
 /// actions stalls its Zenoh session once this many are queued.
 const CHANNEL_CAPACITY: usize = 1024;
+
+/// A sample for a session, by the key it came on.
+enum Incoming {
+    Action(Sample),
+    Error(Sample),
+    Alive(Sample),
+}
+
+/// The callback of one of a session's subscribers: queues the sample. One
+/// queue for the three (rather than a channel each) makes waiting for the
+/// next event one registration instead of three, which is most of what a
+/// process hosting many plants spends per action outside Zenoh. A full queue
+/// (the application stopped reading) waits for room, as Zenoh's own FIFO
+/// handler does: nothing is lost.
+fn enqueue(tx: &flume::Sender<Incoming>, wrap: fn(Sample) -> Incoming) -> impl Fn(Sample) + Send + Sync + 'static {
+    let tx = tx.clone();
+    move |s| {
+        let _ = tx.send(wrap(s));
+    }
+}
 
 /// How many round-trip latencies [`Session::latency_stats`] summarises.
 pub const LATENCY_WINDOW: usize = 4096;
@@ -68,9 +87,12 @@ pub struct Session {
     state_format: Format,
     state_encoding: Encoding,
     bincode_encoding: Encoding,
-    actions: Subscriber<FifoChannelHandler<Sample>>,
-    errors: Subscriber<FifoChannelHandler<Sample>>,
-    alive: Subscriber<FifoChannelHandler<Sample>>,
+    /// Its actions, errors and the server's liveliness, in arrival order,
+    /// fed by the three subscribers below.
+    events: flume::Receiver<Incoming>,
+    actions: Subscriber<()>,
+    errors: Subscriber<()>,
+    alive: Subscriber<()>,
     /// Reused state message, so publishing allocates only the payload.
     scratch: Mutex<StateMsg>,
     /// Tags states; checks the server's actions and errors (the session key
@@ -133,14 +155,15 @@ impl Session {
             .encoding(state_encoding.clone())
             .await
             .map_err(|e| ClientError::zenoh(format!("declare publisher on {}", k.state), e))?;
+        let (tx, events) = flume::bounded(CHANNEL_CAPACITY);
         let actions = z
             .declare_subscriber(k.action.clone())
-            .with(FifoChannel::new(CHANNEL_CAPACITY))
+            .callback(enqueue(&tx, Incoming::Action))
             .await
             .map_err(|e| ClientError::zenoh(format!("declare subscriber on {}", k.action), e))?;
         let errors = z
             .declare_subscriber(k.error.clone())
-            .with(FifoChannel::new(CHANNEL_CAPACITY))
+            .callback(enqueue(&tx, Incoming::Error))
             .await
             .map_err(|e| ClientError::zenoh(format!("declare subscriber on {}", k.error), e))?;
         let alive_key = keys::server_alive(client.namespace(), &info.server);
@@ -148,6 +171,7 @@ impl Session {
             .liveliness()
             .declare_subscriber(alive_key.clone())
             .history(true)
+            .callback(enqueue(&tx, Incoming::Alive))
             .await
             .map_err(|e| ClientError::zenoh(format!("declare liveliness subscriber on {alive_key}"), e))?;
         let scratch = Mutex::new(StateMsg {
@@ -169,6 +193,7 @@ impl Session {
             state_format,
             state_encoding,
             bincode_encoding: Encoding::from(sac_proto::BINCODE_ENCODING),
+            events,
             actions,
             errors,
             alive,
@@ -328,37 +353,27 @@ impl Session {
     /// Once the server is gone, every call returns the actions still queued,
     /// then [`Event::ServerGone`] at once.
     pub async fn next_event(&self) -> Result<Event> {
-        enum Raw {
-            Action(Sample),
-            Error(Sample),
-            Alive(Sample),
-        }
         loop {
             if self.gone.load(Ordering::Acquire) {
                 return loop {
-                    match self.actions.try_recv() {
-                        Ok(Some(s)) if tagged(&self.action_sig, &s) => {
+                    match self.events.try_recv() {
+                        Ok(Incoming::Action(s)) if tagged(&self.action_sig, &s) => {
                             break Ok(Event::Action(self.decode_action(&s)?));
                         }
-                        Ok(Some(_)) => {
+                        Ok(Incoming::Action(_)) => {
                             self.forged.fetch_add(1, Ordering::Relaxed);
                         }
-                        _ => break Ok(Event::ServerGone),
+                        Ok(_) => {}
+                        Err(_) => break Ok(Event::ServerGone),
                     }
                 };
             }
-            let raw = tokio::select! {
-                biased;
-                r = self.actions.recv_async() => r.map(Raw::Action),
-                r = self.errors.recv_async() => r.map(Raw::Error),
-                r = self.alive.recv_async() => r.map(Raw::Alive),
-            }
-            .map_err(|_| ClientError::Closed)?;
+            let raw = self.events.recv_async().await.map_err(|_| ClientError::Closed)?;
             match raw {
-                Raw::Action(s) if !tagged(&self.action_sig, &s) => self.dropped(&s),
-                Raw::Error(s) if !tagged(&self.error_sig, &s) => self.dropped(&s),
-                Raw::Action(s) => return Ok(Event::Action(self.decode_action(&s)?)),
-                Raw::Error(s) => {
+                Incoming::Action(s) if !tagged(&self.action_sig, &s) => self.dropped(&s),
+                Incoming::Error(s) if !tagged(&self.error_sig, &s) => self.dropped(&s),
+                Incoming::Action(s) => return Ok(Event::Action(self.decode_action(&s)?)),
+                Incoming::Error(s) => {
                     self.error_samples.fetch_add(1, Ordering::Relaxed);
                     let e: ErrorReply = decode_sample(s.encoding(), &s.payload().to_bytes())?;
                     if ends_session(e.code) {
@@ -367,11 +382,11 @@ impl Session {
                     }
                     return Ok(Event::Error(e));
                 }
-                Raw::Alive(s) if s.kind() == SampleKind::Delete => {
+                Incoming::Alive(s) if s.kind() == SampleKind::Delete => {
                     tracing::debug!(server = %self.info.server, "server liveliness token deleted");
                     self.gone.store(true, Ordering::Release);
                 }
-                Raw::Alive(_) => {}
+                Incoming::Alive(_) => {}
             }
         }
     }
