@@ -14,9 +14,10 @@ use sac_cases::{case, run_in_process};
 use sac_core::{DynController, DynOutcome, StepStatus};
 use sac_models::Value;
 
-/// (label, case, overrides): every case as it runs, plus the hybrid ones with
-/// the authors' line search (200 ms, four halvings) for comparison.
-const CASES: [(&str, &str, Overrides); 12] = [
+/// (label, case, overrides): every case as it runs, the ball over the
+/// authors' wavy floor, and the hybrid ones with the authors' line search
+/// (200 ms, four halvings) for comparison.
+const CASES: [(&str, &str, Overrides); 13] = [
     ("cp-10hz", "cp-10hz", &[]),
     ("cp-1khz", "cp-1khz", &[]),
     ("cp-740", "cp-740", &[]),
@@ -25,6 +26,7 @@ const CASES: [(&str, &str, Overrides); 12] = [
     ("diff-drive", "diff-drive", &[]),
     ("ball-up", "ball-up", &[]),
     ("ball-down", "ball-down", &[]),
+    ("ball-wavy", "ball-wavy", &[]),
     ("slip", "slip", &[]),
     ("slip-ls5", "slip", AUTHORS_SEARCH),
     ("walker", "walker", &[]),
@@ -43,10 +45,15 @@ struct Replay {
 }
 
 fn replay(id: &str, extra: &[(&str, f64)]) -> Replay {
-    let mut c = if id == "cp-740" {
-        case::ic_case(6, 20)
-    } else {
-        case(id).unwrap()
+    let mut c = match id {
+        "cp-740" => case::ic_case(6, 20),
+        // The authors' own variant (a floor 0.3 cos 8x), run like ball-up.
+        "ball-wavy" => {
+            let mut c = case("ball-up").unwrap();
+            c.preset = "wavy";
+            c
+        }
+        _ => case(id).unwrap(),
     };
     c.overrides
         .extend(extra.iter().map(|(k, v)| (k.to_string(), Value::Num(*v))));
@@ -69,9 +76,30 @@ fn replay(id: &str, extra: &[(&str, f64)]) -> Replay {
     }
 }
 
+/// Per model, over its replayed states: line-search trials per step, and the
+/// share of steps whose every trial was rejected (no improvement).
+static SEARCH: std::sync::Mutex<Vec<(&str, f64, f64)>> = std::sync::Mutex::new(Vec::new());
+
+fn search_profile(label: &'static str, r: &Replay) {
+    let mut c = (r.fresh)();
+    let mut out = DynOutcome::default();
+    let (mut trials, mut rejected) = (0u64, 0u64);
+    for (t, x, q) in &r.states {
+        c.step(*t, x, *q, &mut out).unwrap();
+        trials += u64::from(out.iterations);
+        rejected += u64::from(out.status == StepStatus::NoImprovement);
+    }
+    let n = r.states.len().max(1) as f64;
+    SEARCH
+        .lock()
+        .unwrap()
+        .push((label, trials as f64 / n, rejected as f64 / n));
+}
+
 fn benches(c: &mut Criterion) {
     for (label, id, extra) in CASES {
         let mut r = replay(id, extra);
+        search_profile(label, &r);
         let mut out = DynOutcome::default();
         let mut g = c.benchmark_group(label);
         let mut k = 0;
@@ -115,12 +143,25 @@ fn main() {
     step();
     Criterion::default().configure_from_args().final_summary();
     println!(
-        "\n{:<11} {:>12} {:>12} {:>8}",
-        "model", "step us", "rollout us", "ratio"
+        "\n{:<11} {:>12} {:>12} {:>8} {:>13} {:>15}",
+        "model", "step us", "rollout us", "ratio", "trials/step", "all rejected"
     );
+    let search = SEARCH.lock().unwrap().clone();
     for (label, _, _) in CASES {
         if let (Some(s), Some(r)) = (mean_ns(label, "step"), mean_ns(label, "rollout")) {
-            println!("{:<11} {:>12.2} {:>12.2} {:>8.2}", label, s * 1e-3, r * 1e-3, s / r);
+            let (trials, rejected) = search
+                .iter()
+                .find(|(l, _, _)| *l == label)
+                .map_or((f64::NAN, f64::NAN), |(_, t, r)| (*t, *r));
+            println!(
+                "{:<11} {:>12.2} {:>12.2} {:>8.2} {:>13.2} {:>14.0}%",
+                label,
+                s * 1e-3,
+                r * 1e-3,
+                s / r,
+                trials,
+                100.0 * rejected
+            );
         }
     }
 }
