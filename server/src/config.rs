@@ -147,10 +147,6 @@ pub struct Limits {
 pub struct Budget {
     /// A step is interrupted after this long (error `timeout`), ms.
     pub step_deadline_ms: f64,
-    /// Steps estimated to fit this run on the thread that received their
-    /// state; one that runs longer there is handed to the compute threads,
-    /// with its session. µs; 0: every step on the compute threads.
-    pub inline_step_us: f64,
     /// Admission: the estimated worst step must fit this, ms (over_budget).
     pub max_step_estimate_ms: f64,
     /// Admission: one session's controller memory, MiB (over_budget).
@@ -257,12 +253,6 @@ impl ServerConfig {
             if !(v.is_finite() && v > 0.0) {
                 bail!("{name} must be a positive number, got {v}");
             }
-        }
-        if !(b.inline_step_us.is_finite() && b.inline_step_us >= 0.0 && b.inline_step_us <= 1e3 * b.step_deadline_ms) {
-            bail!(
-                "budget.inline_step_us must be 0 to budget.step_deadline_ms (in µs), got {}",
-                b.inline_step_us
-            );
         }
         if self.models.max_text_bytes == 0 || self.models.max_text_bytes > sac_modelfile::compile::MAX_FILE_BYTES {
             bail!(
@@ -463,22 +453,5 @@ mod tests {
         assert!(ServerConfig::from_json5("{ limits: { max_sessions: 0 } }").is_err());
         assert!(ServerConfig::from_json5("{ namespace: 'a/*' }").is_err());
         assert!(ServerConfig::from_json5("{ zenoh: { mode: 'satellite' } }").is_err());
-    }
-
-    #[test]
-    fn the_inline_limit_is_zero_to_the_step_deadline() {
-        let err = |text: &str| ServerConfig::from_json5(text).unwrap_err().to_string();
-        for ok in [
-            "{ budget: { inline_step_us: 0 } }",
-            "{ budget: { step_deadline_ms: 1, inline_step_us: 1000 } }",
-        ] {
-            ServerConfig::from_json5(ok).unwrap_or_else(|e| panic!("{ok}: {e}"));
-        }
-        for bad in [
-            "{ budget: { inline_step_us: -1 } }",
-            "{ budget: { step_deadline_ms: 1, inline_step_us: 1001 } }",
-        ] {
-            assert!(err(bad).contains("budget.inline_step_us"), "{bad}: {}", err(bad));
-        }
     }
 }

@@ -310,7 +310,6 @@ async fn create(
         opts,
         allowance_s: shared.cfg.timing.network_allowance_ms * 1e-3,
         step_deadline: Duration::from_secs_f64(shared.cfg.budget.step_deadline_ms * 1e-3),
-        inline_limit: inline_limit(&shared.cfg, cost.step_s),
         error_interval: Duration::from_millis(u64::from(shared.cfg.limits.error_interval_ms)),
         step_estimate_s: cost.step_s,
         memory_bytes: cost.memory_bytes,
@@ -341,7 +340,6 @@ async fn create(
         .map_err(z)?;
     *lock(&session.state_sub) = Some(sub);
     shared.memory_bytes.fetch_add(cost.memory_bytes, Ordering::Relaxed);
-    let inline_steps = session.steps_inline();
     shared
         .sessions
         .write()
@@ -354,7 +352,6 @@ async fn create(
         owner = ?req.client,
         inline = req.model_text.is_some(),
         step_estimate_us = cost.step_s * 1e6,
-        inline_steps,
         "session created"
     );
     Ok(SessionInfo {
@@ -545,19 +542,8 @@ fn update(shared: &Shared, s: &Session, overrides: &[Param]) -> Result<Vec<Param
         v.step_estimate_s = cost.step_s;
         v.memory_bytes = cost.memory_bytes;
     }
-    if inline_limit(&shared.cfg, cost.step_s).is_none() {
-        s.step_on_pool();
-    }
     tracing::info!(session = %s.id, changed = overrides.len(), "session updated");
     Ok(params)
-}
-
-/// How long a session's steps may run on the thread that received their
-/// state, from its estimated worst step (`None`: they run on the compute
-/// threads; `budget.inline_step_us`).
-fn inline_limit(cfg: &crate::ServerConfig, step_estimate_s: f64) -> Option<Duration> {
-    let limit = cfg.budget.inline_step_us * 1e-6;
-    (limit > 0.0 && step_estimate_s <= limit).then(|| Duration::from_secs_f64(limit))
 }
 
 /// `{ns}/srv/{id}/model`: register or remove a model (a `ModelRequest` in,

@@ -1,7 +1,6 @@
 //! The hot path in: every state sample arrives here, on a zenoh thread. It is
-//! decoded, checked and stored as its session's newest state; a cheap step
-//! runs here too, bounded by `budget.inline_step_us` (anything dearer goes to
-//! the compute threads); nothing blocks. Rejections are counted and reported (throttled) through
+//! decoded, checked and stored as its session's newest state; nothing blocks,
+//! nothing computes. Rejections are counted and reported (throttled) through
 //! the control loop, never published from inside the callback.
 
 use std::sync::Arc;
@@ -15,20 +14,6 @@ use zenoh::sample::Sample;
 
 use crate::Shared;
 use crate::session::{SessionRef, lock};
-
-/// Steps `s`, which this callback just queued: here, when its steps are
-/// cheap, else (or when the step here overran) on the compute threads.
-fn step(shared: &Shared, s: &SessionRef) {
-    if s.steps_inline() {
-        let tic = Instant::now();
-        let (published, more) = s.process_inline();
-        shared.pool.count_turn(tic, published);
-        if !more {
-            return;
-        }
-    }
-    let _ = shared.queue.send(s.clone());
-}
 
 /// How often one unknown session id is told so.
 const UNKNOWN_INTERVAL: Duration = Duration::from_millis(500);
@@ -149,7 +134,7 @@ pub(crate) fn on_state(shared: &Arc<Shared>, s: &SessionRef, sample: Sample) {
         Ok(enqueue) => {
             shared.total_states.fetch_add(1, Ordering::Relaxed);
             if enqueue {
-                step(shared, s);
+                let _ = shared.queue.send(s.clone());
             }
         }
         Err(e) => {

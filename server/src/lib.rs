@@ -18,14 +18,10 @@
 //! effect; the recorder's own thread does the writing.
 //!
 //! ## Threads and ownership
-//! Zenoh's own threads run the state callback, which decodes, checks and
-//! stores the newest state. A session whose steps are cheap (estimated under
-//! `budget.inline_step_us`) is stepped right there, which saves waking
-//! another thread: most of such a step's cost on the server. Every other
-//! session, and one whose inline step overran that limit (interrupted,
-//! nothing committed), goes to a fixed pool of compute threads. A session is
-//! in the work queue at most once (its `queued` flag), so exactly one thread
-//! steps it at a time. One async task (the control loop in [`run`]) owns session
+//! Zenoh's own threads run the state callback, which only decodes, checks and
+//! stores the newest state. A fixed pool of compute threads steps controllers;
+//! a session is in the work queue at most once, so exactly one thread steps it
+//! at a time. One async task (the control loop in [`run`]) owns session
 //! creation and removal and answers queries.
 
 #![deny(missing_docs)]
@@ -111,14 +107,6 @@ impl PoolStats {
             epoch: Instant::now(),
             stop: AtomicBool::new(false),
         }
-    }
-
-    /// Adds one turn that started at `tic` (a compute thread's, or an inline
-    /// step's on a Zenoh thread).
-    fn count_turn(&self, tic: Instant, published: bool) {
-        self.busy_ns
-            .fetch_add(tic.elapsed().as_nanos() as u64, Ordering::Relaxed);
-        self.actions.fetch_add(published as u64, Ordering::Relaxed);
     }
 
     /// Busy time of steps still running, ns.
@@ -247,7 +235,10 @@ fn compute_worker(
         stats.running[me].store(since, Ordering::Relaxed);
         let (published, more) = s.process();
         stats.running[me].store(0, Ordering::Relaxed);
-        stats.count_turn(tic, published);
+        stats
+            .busy_ns
+            .fetch_add(tic.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        stats.actions.fetch_add(published as u64, Ordering::Relaxed);
         if more {
             // To the back of the queue: one step per turn, round robin.
             let _ = tx.send(s);

@@ -325,21 +325,6 @@ pub fn step_error(e: SacError) -> ErrorReply {
     ErrorReply::new(code, format!("step failed: {text}"))
 }
 
-/// Overruns of the inline limit after which a session steps on the compute
-/// threads for good, however fast its steps are there.
-pub const MAX_INLINE_OVERRUNS: u32 = 3;
-
-/// What one step came to.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Stepped {
-    /// Its action went out.
-    Published,
-    /// It failed (or its action could not be sent): the error is reported.
-    Not,
-    /// It ran past the inline limit and was interrupted: nothing committed.
-    Overran,
-}
-
 /// One session.
 pub struct Session {
     /// Unguessable id (128 random bits, hex).
@@ -372,19 +357,6 @@ pub struct Session {
     pub lease: Lease,
     /// A step still running after this long is interrupted.
     pub step_deadline: Duration,
-    /// How long a step may run on the thread that received its state.
-    inline_limit: Duration,
-    /// Steps on the receiving thread (else on the compute threads). Cleared
-    /// when one overruns `inline_limit`, or for good when an update makes
-    /// steps dearer.
-    inline: AtomicBool,
-    /// The overrun step goes to a compute thread, which decides: it steps
-    /// inline again if the same step took it less than the limit (the
-    /// overrun was the thread being preempted), else never.
-    recheck_inline: AtomicBool,
-    /// Inline steps that overran; at [`MAX_INLINE_OVERRUNS`] it steps on the
-    /// compute threads for good.
-    inline_overruns: std::sync::atomic::AtomicU32,
     /// Creation time.
     pub created: Instant,
     /// In the work queue.
@@ -459,8 +431,6 @@ pub struct Spec {
     pub allowance_s: f64,
     /// Step deadline.
     pub step_deadline: Duration,
-    /// How long a step may run on the receiving thread (`None`: never there).
-    pub inline_limit: Option<Duration>,
     /// Error samples per code at most this often.
     pub error_interval: Duration,
     /// Admission estimate of a step, s.
@@ -512,10 +482,6 @@ impl Session {
             format: spec.format,
             lease_ms: spec.lease_ms,
             step_deadline: spec.step_deadline,
-            inline_limit: spec.inline_limit.unwrap_or_default(),
-            inline: AtomicBool::new(spec.inline_limit.is_some()),
-            recheck_inline: AtomicBool::new(false),
-            inline_overruns: std::sync::atomic::AtomicU32::new(0),
             created: now,
             lease: Lease::new(epoch, now, Duration::from_millis(u64::from(spec.lease_ms))),
             queued: AtomicBool::new(false),
@@ -709,35 +675,11 @@ impl Session {
         }
     }
 
-    /// Whether its steps run on the thread that received the state.
-    pub fn steps_inline(&self) -> bool {
-        self.inline.load(Ordering::Relaxed)
-    }
-
-    /// Moves its steps to the compute threads for good.
-    pub fn step_on_pool(&self) {
-        self.recheck_inline.store(false, Ordering::Relaxed);
-        self.inline.store(false, Ordering::Relaxed);
-    }
-
     /// One turn on a compute thread: steps the controller for the newest
     /// state, if any. Returns whether an action was published and whether the
     /// session has more work, in which case the caller queues it again at the
     /// back (round robin: no session holds a thread while others wait).
     pub fn process(&self) -> (bool, bool) {
-        self.turn(false)
-    }
-
-    /// [`process`](Self::process) on the thread that received the state, for
-    /// a session that [steps inline](Self::steps_inline). A step that overruns
-    /// the inline limit is interrupted (nothing committed), its state goes
-    /// back to the inbox and the session to the compute threads: `more` is
-    /// then true and the caller queues it.
-    pub fn process_inline(&self) -> (bool, bool) {
-        self.turn(true)
-    }
-
-    fn turn(&self, inline: bool) -> (bool, bool) {
         if self.closed.load(Ordering::Acquire) {
             self.queued.store(false, Ordering::Release);
             return (false, false);
@@ -745,22 +687,12 @@ impl Session {
         let next = lock(&self.inbox).pending.take();
         let published = match next {
             Some(p) => {
-                let stepped = self.compute(&p, inline);
+                let published = self.compute(&p);
                 let mut inbox = lock(&self.inbox);
-                if stepped == Stepped::Overran {
-                    // Stepped again on a compute thread, unless a newer state
-                    // came meanwhile (then that one is).
-                    if inbox.pending.is_none() {
-                        inbox.pending = Some(p);
-                    } else {
-                        self.count.skipped.fetch_add(1, Ordering::Relaxed);
-                    }
-                    return (false, true);
-                }
                 if inbox.spare.capacity() < p.x.capacity() {
                     inbox.spare = p.x;
                 }
-                stepped == Stepped::Published
+                published
             }
             None => false,
         };
@@ -777,9 +709,8 @@ impl Session {
         (published, more)
     }
 
-    /// One step for one state; with `inline`, interrupted at the inline
-    /// limit instead of the step deadline.
-    fn compute(&self, p: &Pending, inline: bool) -> Stepped {
+    /// One step for one state; whether an action was published.
+    fn compute(&self, p: &Pending) -> bool {
         let mut guard = lock(&self.core);
         let core = &mut *guard;
         if let Some(u) = lock(&self.update).take() {
@@ -787,35 +718,10 @@ impl Session {
             core.apply(u);
         }
         let tic = Instant::now();
-        let due = tic + if inline { self.inline_limit } else { self.step_deadline };
+        let due = tic + self.step_deadline;
         let deadline = || Instant::now() >= due;
         let result = core.controller.step_until(p.t, &p.x, p.q, &mut core.outcome, &deadline);
         let compute = tic.elapsed();
-        if inline && matches!(result, Ok(())) && core.outcome.status == sac_core::StepStatus::Timeout {
-            // The schedule is as it was: the same step on a compute thread
-            // gives the same action, bit for bit, and tells how long it takes.
-            self.inline.store(false, Ordering::Relaxed);
-            let n = self.inline_overruns.fetch_add(1, Ordering::Relaxed) + 1;
-            self.recheck_inline.store(n < MAX_INLINE_OVERRUNS, Ordering::Relaxed);
-            tracing::info!(
-                session = %self.id,
-                seq = p.seq,
-                overruns = n,
-                "a step overran the inline limit (budget.inline_step_us): finishing it on a compute thread{}",
-                if n < MAX_INLINE_OVERRUNS { "" } else { ", where the session steps from now on" }
-            );
-            return Stepped::Overran;
-        }
-        if !inline && self.recheck_inline.swap(false, Ordering::Relaxed) {
-            let back = compute < self.inline_limit;
-            self.inline.store(back, Ordering::Relaxed);
-            tracing::debug!(
-                session = %self.id,
-                compute_us = compute.as_secs_f64() * 1e6,
-                "{}",
-                if back { "stepping inline again" } else { "stepping on the compute threads from now on" }
-            );
-        }
         let failure = match result {
             Err(e) => {
                 self.count.errors.fetch_add(1, Ordering::Relaxed);
@@ -838,7 +744,7 @@ impl Session {
             let e = e.with_seq(p.seq);
             self.record_error(&e, true);
             self.publish_error_unrecorded(&e);
-            return Stepped::Not;
+            return false;
         }
         let compute_us = compute.as_micros().min(u32::MAX as u128) as u32;
         convert::action_into(&mut core.action, p.seq, p.t, &core.outcome, core.t_calc, compute_us);
@@ -871,7 +777,7 @@ impl Session {
             tracing::warn!(session = %self.id, "cannot publish action: {e}");
             let e = ErrorReply::new(ErrorCode::Internal, format!("the action was not published: {e}")).with_seq(p.seq);
             self.record_error(&e, false);
-            return Stepped::Not;
+            return false;
         }
         if !core.outcome.status.applied() {
             self.count.no_action.fetch_add(1, Ordering::Relaxed);
@@ -903,7 +809,7 @@ impl Session {
                 }
             }
         }
-        Stepped::Published
+        true
     }
 
     /// The counters now.

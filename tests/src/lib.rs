@@ -836,25 +836,11 @@ pub mod healthy {
         /// Like [`Healthy::start`], through a client of the caller's (a
         /// secured session, say).
         pub async fn start_with(raw: Raw, server: &str, pace: Duration) -> Healthy {
-            Self::start_tuned(raw, server, pace, &[]).await
-        }
-
-        /// Like [`Healthy::start_with`], with numeric preset overrides (a
-        /// finer grid for dearer steps, say) on both sides.
-        pub async fn start_tuned(raw: Raw, server: &str, pace: Duration, tuning: &[(&str, f64)]) -> Healthy {
-            let local: Vec<(String, sac_models::Value)> = tuning
-                .iter()
-                .map(|(k, v)| (k.to_string(), sac_models::Value::Num(*v)))
-                .collect();
-            let (entry, preset) = sac_models::resolve("cart-pendulum-reduced", Some("paper-1khz"), &local).unwrap();
-            let mut over = vec![Param {
+            let (entry, preset) = sac_models::resolve("cart-pendulum-reduced", Some("paper-1khz"), &[]).unwrap();
+            let over = vec![Param {
                 key: "server.adapt_t_calc".into(),
                 value: Value::Bool(false),
             }];
-            over.extend(tuning.iter().map(|(k, v)| Param {
-                key: (*k).into(),
-                value: Value::Num(*v),
-            }));
             let info = raw
                 .create(server, "cart-pendulum-reduced", Some("paper-1khz"), over)
                 .await

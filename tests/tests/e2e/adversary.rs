@@ -316,68 +316,6 @@ async fn steps_past_the_deadline_end_in_timeout_and_starve_nobody() {
     sigterm_exits(&mut d, 3.0);
 }
 
-/// A cheap session's steps run on the Zenoh thread that received the state
-/// (`budget.inline_step_us`). One that overruns that limit there (here the
-/// daemon is frozen mid-step by SIGSTOP) is interrupted with nothing
-/// committed and finished on a compute thread: every action is still bit for
-/// bit the in-process controller's, none is lost, and after
-/// `MAX_INLINE_OVERRUNS` the session stays on the compute threads.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_inline_step_that_overruns_is_finished_on_a_compute_thread_bit_for_bit() {
-    let ns = unique_ns("adv-inline");
-    let path = std::env::temp_dir().join(format!("{ns}.json5"));
-    std::fs::write(&path, "{ budget: { inline_step_us: 50000 } }").unwrap();
-    let d = Daemon::start(&ns, &["--config", path.to_str().unwrap()]).await;
-    let raw = Raw::connect(&d.endpoint, &ns).await;
-    // A fine grid (2800 nodes, about a millisecond a step), stepped back to
-    // back, so a freeze most likely lands inside a step.
-    let h = Healthy::start_tuned(raw, &d.id, Duration::ZERO, &[("sac.dt", 0.0001)]).await;
-    let overruns = |d: &Daemon| d.proc.log_text().matches("overran the inline limit").count();
-    for i in 0..30u64 {
-        let before = h.progress();
-        assert!(
-            sac_e2e::wait_until(10.0, async || (h.progress() >= before + 10).then_some(()))
-                .await
-                .is_some(),
-            "the session stopped at {} steps",
-            h.progress()
-        );
-        if overruns(&d) >= 3 {
-            break;
-        }
-        // The plant alternates with its own in-process step: freeze at
-        // varying offsets.
-        tokio::time::sleep(Duration::from_micros(i * 97 % 1000)).await;
-        d.proc.signal("STOP");
-        tokio::time::sleep(Duration::from_millis(120)).await;
-        d.proc.signal("CONT");
-    }
-    let before = h.progress();
-    assert!(
-        sac_e2e::wait_until(10.0, async || (h.progress() >= before + 20).then_some(()))
-            .await
-            .is_some(),
-        "no steps after the last freeze"
-    );
-    let report = h.finish_report().await;
-    let log = d.proc.log_text();
-    let n = overruns(&d);
-    eprintln!(
-        "{} actions verified bit for bit; {n} inline steps overran and were finished on a compute thread",
-        report.verified
-    );
-    assert!(n >= 1, "no freeze landed inside a step:\n{log}");
-    assert!(
-        n <= 3,
-        "at most three overruns, then the compute threads for good:\n{log}"
-    );
-    assert_eq!(
-        log.contains("where the session steps from now on"),
-        n == 3,
-        "the third overrun moves the session for good:\n{log}"
-    );
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frozen_subscriber_stalls_nobody() {
     let r = routed_rig("adv-frozen").await;
