@@ -570,6 +570,7 @@ mod wire_tests {
     use super::*;
     use crate::config::ConnectConfig;
     use sac_proto::{ActionStatus, ErrorCode, SessionKeys};
+    use zenoh::handlers::FifoChannelHandler;
 
     const SERVER: &str = "srv-test";
     const KEY: &str = "0123456789abcdef0123456789abcdef0123456789abcdef0123456789abcdef";

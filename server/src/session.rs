@@ -573,6 +573,9 @@ impl Session {
             ));
         }
         inbox.last_seq = Some(msg.seq);
+        // Counted before a compute thread can see it: a status read right
+        // after the client got this state's action must include it.
+        self.count.states.fetch_add(1, Ordering::Relaxed);
         let mut x = std::mem::take(&mut inbox.spare);
         x.clear();
         x.extend_from_slice(&msg.x);
@@ -598,7 +601,6 @@ impl Session {
             inbox.spare = old.x;
         }
         drop(inbox);
-        self.count.states.fetch_add(1, Ordering::Relaxed);
         self.lease.touch(now);
         Ok(!self.queued.swap(true, Ordering::AcqRel))
     }

@@ -138,6 +138,23 @@ pub fn pin_self(cpus: &str) -> Result<(), String> {
     }
 }
 
+/// A benchmark's process placement, before its runtime starts: start `sacd`
+/// (when given) instead of this build's, and with `pin` the daemons on CPU 0
+/// and this process (and everything else it starts) on CPU 1.
+///
+/// # Errors
+/// When pinning fails (see [`pin_self`]).
+pub fn place(sacd: Option<&Path>, pin: bool) -> Result<(), String> {
+    if let Some(p) = sacd {
+        use_sacd(p.to_path_buf());
+    }
+    if pin {
+        pin_self("1").map_err(|e| format!("--pin: {e}"))?;
+        pin_daemons("0");
+    }
+    Ok(())
+}
+
 /// The machine's load averages over 1, 5 and 15 minutes, from /proc/loadavg.
 pub fn load_average() -> String {
     let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
@@ -807,6 +824,17 @@ pub mod healthy {
     }
 
     impl Report {
+        /// One line for a benchmark's output: what was verified, the round trips.
+        pub fn summary(&self) -> String {
+            format!(
+                "{} actions verified bit for bit against in-process, round trip p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+                self.verified,
+                self.rtt(50.0),
+                self.rtt(99.0),
+                self.rtt(100.0)
+            )
+        }
+
         /// The p-th percentile (0-100, nearest rank: `sac_proto::stats`) of
         /// the round trips, ms; 0 when there were none.
         pub fn rtt(&self, p: f64) -> f64 {

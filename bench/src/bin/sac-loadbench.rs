@@ -173,16 +173,10 @@ fn soak_files(out: &std::path::Path, run: &Run) -> Result<(), String> {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if let Some(p) = &args.sacd {
-        sac_e2e::use_sacd(p.clone());
-    }
-    if args.pin {
-        // Before the runtime starts its threads: they inherit the mask.
-        if let Err(e) = sac_e2e::pin_self("1") {
-            eprintln!("sac-loadbench: --pin: {e}");
-            return ExitCode::from(2);
-        }
-        sac_e2e::pin_daemons("0");
+    // Before the runtime starts its threads: they inherit the CPU mask.
+    if let Err(e) = sac_e2e::place(args.sacd.as_deref(), args.pin) {
+        eprintln!("sac-loadbench: {e}");
+        return ExitCode::from(2);
     }
     sac_e2e::help::exit_status(|| measure(args))
 }
@@ -299,11 +293,8 @@ async fn measure(args: Args) {
         if let Some(b) = bystander {
             match b.finish_result().await {
                 Ok(r) => println!(
-                    "bystander (one more session on sacd 0, lockstep at 100 Hz): {} actions verified bit for bit against in-process, round trip p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-                    r.verified,
-                    r.rtt(50.0),
-                    r.rtt(99.0),
-                    r.rtt(100.0)
+                    "bystander (one more session on sacd 0, lockstep at 100 Hz): {}",
+                    r.summary()
                 ),
                 Err(e) => println!("bystander FAILED: {e}"),
             }

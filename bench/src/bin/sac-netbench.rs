@@ -268,11 +268,8 @@ async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32, en
     println!("sustained with < 0.1% of actions later than 10 ms: {best} sessions (target >= 1000)");
     match bystander.finish_result().await {
         Ok(r) => println!(
-            "bystander (one more cp-1khz session, lockstep at 100 Hz through every level): {} actions verified bit for bit against in-process, round trip p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-            r.verified,
-            r.rtt(50.0),
-            r.rtt(99.0),
-            r.rtt(100.0)
+            "bystander (one more cp-1khz session, lockstep at 100 Hz through every level): {}",
+            r.summary()
         ),
         Err(e) => println!("bystander FAILED: {e}"),
     }
@@ -328,16 +325,10 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if let Some(p) = &args.sacd {
-        sac_e2e::use_sacd(p.clone());
-    }
-    if args.pin {
-        // Before the runtime starts its threads: they inherit the mask.
-        if let Err(e) = sac_e2e::pin_self("1") {
-            eprintln!("sac-netbench: --pin: {e}");
-            return ExitCode::from(2);
-        }
-        sac_e2e::pin_daemons("0");
+    // Before the runtime starts its threads: they inherit the CPU mask.
+    if let Err(e) = sac_e2e::place(args.sacd.as_deref(), args.pin) {
+        eprintln!("sac-netbench: {e}");
+        return ExitCode::from(2);
     }
     sac_e2e::help::exit_status(|| measure(args))
 }
