@@ -25,6 +25,10 @@
 //!   keeps the received actions and answers "which control applies at plant
 //!   time t" with the protocol's rules: newest action wins, zero elsewhere,
 //!   late actions apply for what is left of their window.
+//! - A process hosting many plants on one server (a fleet's gateway) can
+//!   hand their sessions to a [`Gateway`]: it sends the states of any number
+//!   of plants in one sample and receives their actions batched, which costs
+//!   both sides a fraction of a sample per state (the protocol's batches).
 //! - Every failure is a [`ClientError`]; a server's refusal is
 //!   [`ClientError::Rejected`] carrying its [`ErrorReply`].
 //!
@@ -92,6 +96,7 @@
 mod client;
 mod config;
 mod error;
+mod gateway;
 mod schedule;
 mod session;
 
@@ -101,6 +106,7 @@ pub use config::{
     sanitize_id,
 };
 pub use error::{ClientError, Result, ends_session};
+pub use gateway::{Gateway, GatewayEvent, PlantId, PlantState};
 pub use schedule::{ActionSchedule, Insertion, Window};
 pub use session::{Event, LATENCY_WINDOW, Session};
 

@@ -90,8 +90,10 @@ pub struct Session {
     /// Its actions, errors and the server's liveliness, in arrival order,
     /// fed by the three subscribers below.
     events: flume::Receiver<Incoming>,
-    actions: Subscriber<()>,
-    errors: Subscriber<()>,
+    /// `None` once a [`Gateway`](crate::Gateway) took the session's actions
+    /// and errors over.
+    actions: Option<Subscriber<()>>,
+    errors: Option<Subscriber<()>>,
     alive: Subscriber<()>,
     /// Reused state message, so publishing allocates only the payload.
     scratch: Mutex<StateMsg>,
@@ -194,8 +196,8 @@ impl Session {
             state_encoding,
             bincode_encoding: Encoding::from(sac_proto::BINCODE_ENCODING),
             events,
-            actions,
-            errors,
+            actions: Some(actions),
+            errors: Some(errors),
             alive,
             scratch,
             gone: AtomicBool::new(false),
@@ -391,6 +393,14 @@ impl Session {
         }
     }
 
+    /// Gives the session's actions and errors to a gateway: undeclares their
+    /// subscribers and returns the signers that check them (and tag states).
+    pub(crate) fn hand_over(&mut self) -> (Signer, Signer, Signer) {
+        self.actions = None;
+        self.errors = None;
+        (self.state_sig.clone(), self.action_sig.clone(), self.error_sig.clone())
+    }
+
     fn dropped(&self, s: &Sample) {
         self.forged.fetch_add(1, Ordering::Relaxed);
         tracing::debug!(session = %self.info.session, key = %s.key_expr(), "dropped a sample without the server's tag");
@@ -510,10 +520,14 @@ impl Session {
             alive,
             ..
         } = self;
+        let undeclare = async |s: Option<Subscriber<()>>| match s {
+            Some(s) => s.undeclare().await,
+            None => Ok(()),
+        };
         let undeclared = [
             publisher.undeclare().await,
-            actions.undeclare().await,
-            errors.undeclare().await,
+            undeclare(actions).await,
+            undeclare(errors).await,
             alive.undeclare().await,
         ];
         for r in undeclared {

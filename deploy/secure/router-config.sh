@@ -47,7 +47,8 @@ cat <<'EOF'
 //             (placement), creates only as its own tenant
 //             (sac/srv/*/create/<plant>), and puts states to, receives
 //             actions and errors from, reads the status of and controls
-//             only its own sessions (sac/ses/<plant>_*/...)
+//             only its own sessions (sac/ses/<plant>_*/...), and
+//             batches only on its own channels (sac/srv/*/batch/<plant>_*/...)
 // Everything else is denied (default_permission "deny"). A rule allows a
 // message when the rule's key expression includes the message's, so a
 // wildcard spelling (sac/srv/*/*, create$*) is allowed only where every key
@@ -127,11 +128,13 @@ for p in "$@"; do
   cat <<EOF
       // Plant $p: its own tenant and sessions only.
       { id: "$p-put-state", permission: "allow", flows: ["ingress"], messages: ["put"],
-        key_exprs: ["sac/ses/${p}_\$*/state"] },
+        key_exprs: ["sac/ses/${p}_\$*/state", "sac/srv/*/batch/${p}_\$*/state"] },
       { id: "$p-sub", permission: "allow", flows: ["ingress"], messages: ["declare_subscriber"],
-        key_exprs: ["sac/ses/${p}_\$*/action", "sac/ses/${p}_\$*/error"] },
+        key_exprs: ["sac/ses/${p}_\$*/action", "sac/ses/${p}_\$*/error",
+                    "sac/srv/*/batch/${p}_\$*/action", "sac/srv/*/batch/${p}_\$*/error"] },
       { id: "$p-receive", permission: "allow", flows: ["egress"], messages: ["put"],
-        key_exprs: ["sac/ses/${p}_\$*/action", "sac/ses/${p}_\$*/error"] },
+        key_exprs: ["sac/ses/${p}_\$*/action", "sac/ses/${p}_\$*/error",
+                    "sac/srv/*/batch/${p}_\$*/action", "sac/srv/*/batch/${p}_\$*/error"] },
       { id: "$p-query", permission: "allow", flows: ["ingress"], messages: ["query"],
         key_exprs: ["sac/srv/*/create/$p", "sac/ses/${p}_\$*/status", "sac/ses/${p}_\$*/control"] },
 EOF

@@ -25,6 +25,9 @@
 //! | [`error`] | `{ns}/ses/{session}/error` |
 //! | [`session_status`] / [`all_session_status`] | `{ns}/ses/{session}/status` / `{ns}/ses/*/status` |
 //! | [`control`] | `{ns}/ses/{session}/control` |
+//! | [`batch_state`] / [`all_batch_states`] | `{ns}/srv/{server}/batch/{channel}/state` / `{ns}/srv/{server}/batch/*/state` |
+//! | [`batch_action`] | `{ns}/srv/{server}/batch/{channel}/action` |
+//! | [`batch_error`] | `{ns}/srv/{server}/batch/{channel}/error` |
 //! | [`server_alive`] / [`all_servers_alive`] | `{ns}/alive/srv/{server}` / `{ns}/alive/srv/*` |
 //! | [`client_alive`] / [`all_clients_alive`] | `{ns}/alive/cli/{client}` / `{ns}/alive/cli/*` |
 
@@ -267,6 +270,46 @@ pub fn control(ns: &str, session: &str) -> String {
     format!("{ns}/ses/{session}/control")
 }
 
+/// `{ns}/srv/{server}/batch/{channel}/state`.
+///
+/// - Put by: a client hosting many plants (a gateway), each sample a batch
+///   of states of sessions on `server` ([`batch`](crate::batch)); `channel`
+///   is an id the client picks, unique to it. A channel id `{tenant}_...`
+///   may carry only that tenant's sessions, any other only untenanted ones.
+/// - Read by: server `server` (subscriber on [`all_batch_states`]).
+/// - Payload: a batch of bincode `StateMsg`s, encoding
+///   [`BINCODE_ENCODING`](crate::BINCODE_ENCODING).
+pub fn batch_state(ns: &str, server: &str, channel: &str) -> String {
+    format!("{ns}/srv/{server}/batch/{channel}/state")
+}
+
+/// `{ns}/srv/{server}/batch/*/state`: server `server`'s subscriber for every
+/// channel's batches.
+pub fn all_batch_states(ns: &str, server: &str) -> String {
+    format!("{ns}/srv/{server}/batch/*/state")
+}
+
+/// `{ns}/srv/{server}/batch/{channel}/action`.
+///
+/// - Put by: server `server`: the actions answering the states that came on
+///   `channel`, batched ([`batch`](crate::batch)), each entry tagged as the
+///   session's own action sample would be.
+/// - Read by: the client that owns the channel (subscriber).
+pub fn batch_action(ns: &str, server: &str, channel: &str) -> String {
+    format!("{ns}/srv/{server}/batch/{channel}/action")
+}
+
+/// `{ns}/srv/{server}/batch/{channel}/error`.
+///
+/// - Put by: server `server` when it refuses a whole batch (malformed,
+///   too large, wrong encoding, too many channels): an
+///   [`ErrorReply`](crate::ErrorReply) in JSON, untagged and throttled.
+///   Errors about one entry go to that session's [`error`] key as usual.
+/// - Read by: the client that owns the channel.
+pub fn batch_error(ns: &str, server: &str, channel: &str) -> String {
+    format!("{ns}/srv/{server}/batch/{channel}/error")
+}
+
 /// `{ns}/alive/srv/{server}`.
 ///
 /// - Declared by: every server, as a liveliness token, for its whole life.
@@ -311,6 +354,12 @@ fn middle<'k>(ns: &str, prefix: &str, suffix: &str, key: &'k str) -> Option<&'k 
 /// `None` for any other key or an invalid id.
 pub fn session_of_state_key<'k>(ns: &str, key: &'k str) -> Option<&'k str> {
     middle(ns, "ses/", "/state", key)
+}
+
+/// The channel id of a concrete [`batch_state`] key of `server`, `None` for
+/// any other key or an invalid id.
+pub fn channel_of_batch_state_key<'k>(ns: &str, server: &str, key: &'k str) -> Option<&'k str> {
+    middle(ns, &format!("srv/{server}/batch/"), "/state", key)
 }
 
 /// The client id of a concrete [`client_alive`] key (`{ns}/alive/cli/{client}`),
@@ -362,7 +411,28 @@ mod tests {
                 assert_eq!(session_of_state_key(ns, &state(ns, id)), Some(id));
                 assert_eq!(client_of_alive_key(ns, &client_alive(ns, id)), Some(id));
                 assert_eq!(server_of_alive_key(ns, &server_alive(ns, id)), Some(id));
+                assert_eq!(
+                    channel_of_batch_state_key(ns, "srv-1", &batch_state(ns, "srv-1", id)),
+                    Some(id)
+                );
             }
+        }
+    }
+
+    #[test]
+    fn batch_keys() {
+        assert_eq!(batch_state("sac", "s1", "g1"), "sac/srv/s1/batch/g1/state");
+        assert_eq!(batch_action("sac", "s1", "g1"), "sac/srv/s1/batch/g1/action");
+        assert_eq!(batch_error("sac", "s1", "g1"), "sac/srv/s1/batch/g1/error");
+        assert_eq!(all_batch_states("sac", "s1"), "sac/srv/s1/batch/*/state");
+        for key in [
+            "sac/srv/s2/batch/g1/state",
+            "sac/srv/s1/batch/g1/action",
+            "sac/srv/s1/batch/*/state",
+            "sac/srv/s1/batch/a/b/state",
+            "sac/srv/s1/batch//state",
+        ] {
+            assert_eq!(channel_of_batch_state_key("sac", "s1", key), None, "{key}");
         }
     }
 

@@ -16,6 +16,9 @@
 //! - `{ns}/ses/{session}/{state,action,error,status,control}`: one session's
 //!   hot path (the client puts states, the server puts actions and errors) and
 //!   its queryables (status, parameter updates, close);
+//! - `{ns}/srv/{server}/batch/{channel}/{state,action,error}`: many sessions'
+//!   states in one sample and their actions back in another ([`batch`]),
+//!   for a process hosting many plants;
 //! - `{ns}/alive/srv/{server}`, `{ns}/alive/cli/{client}`: liveliness tokens;
 //!   a session bound to a client ends when the client's token disappears.
 //!
@@ -102,6 +105,7 @@
 #![deny(missing_docs)]
 
 pub mod auth;
+pub mod batch;
 pub mod client_to_server;
 pub mod codec;
 pub mod keys;

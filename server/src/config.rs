@@ -139,6 +139,8 @@ pub struct Limits {
     pub unknown_session_errors_per_s: f64,
     /// Error samples per code per session at most this often, ms (0: all).
     pub error_interval_ms: u32,
+    /// Batch channels answered at once.
+    pub max_batch_channels: usize,
 }
 
 /// The compute and memory budget: what a session may cost.
@@ -235,6 +237,9 @@ impl ServerConfig {
         }
         if l.max_sessions_per_client == 0 {
             bail!("limits.max_sessions_per_client must be at least 1");
+        }
+        if l.max_batch_channels == 0 {
+            bail!("limits.max_batch_channels must be at least 1");
         }
         if l.max_sessions_per_tenant == 0 {
             bail!("limits.max_sessions_per_tenant must be at least 1");

@@ -7,12 +7,14 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
+use sac_proto::batch::BatchReader;
 use sac_proto::codec::{self, Format};
 use sac_proto::{ErrorCode, ErrorReply, StateMsg, keys};
 use zenoh::bytes::Encoding;
 use zenoh::sample::Sample;
 
 use crate::Shared;
+use crate::batch::Channel;
 use crate::session::{SessionRef, lock};
 
 /// How often one unknown session id is told so.
@@ -49,40 +51,46 @@ fn format_of(shared: &Shared, enc: &Encoding, payload: &[u8]) -> Result<Format, 
     codec::format_for_encoding(&enc.to_string(), payload).map_err(|e| ErrorReply::new(e.error_code(), e.to_string()))
 }
 
-/// The state subscriber's callback.
 /// The wildcard subscriber's callback: states for sessions this server does
 /// not host get `unknown_session` — when it is the only server, or the session
 /// ended here (in a mesh another server may host it); live sessions have
 /// their own subscriber.
 pub(crate) fn on_unknown_state(shared: &Arc<Shared>, sample: Sample) {
-    let now = Instant::now();
     let Some(id) = keys::session_of_state_key(&shared.ns, sample.key_expr().as_str()) else {
         return;
     };
-    if shared.session(id).is_none() && shared.may_deny(id) {
-        // One budget over all ids: fresh ids must not each earn a reply.
-        if !lock(&shared.unknown_bucket).take(now) {
-            return;
-        }
-        let mut told = lock(&shared.unknown_told);
-        if told.len() > 4096 {
-            told.clear();
-        }
-        let fresh = told
-            .get(id)
-            .is_none_or(|t| now.saturating_duration_since(*t) > UNKNOWN_INTERVAL);
-        if fresh {
-            told.insert(id.to_string(), now);
-            let e = ErrorReply::new(
-                ErrorCode::UnknownSession,
-                format!("no session {id} on server {}", shared.id),
-            );
-            let _ = shared.errors.try_send(Report {
-                key: keys::error(&shared.ns, id),
-                error: e,
-                session: None,
-            });
-        }
+    if shared.session(id).is_none() {
+        deny_unknown(shared, id, Instant::now());
+    }
+}
+
+/// Tells a state's sender that `id` is not hosted here, within the budgets.
+fn deny_unknown(shared: &Shared, id: &str, now: Instant) {
+    if !shared.may_deny(id) {
+        return;
+    }
+    // One budget over all ids: fresh ids must not each earn a reply.
+    if !lock(&shared.unknown_bucket).take(now) {
+        return;
+    }
+    let mut told = lock(&shared.unknown_told);
+    if told.len() > 4096 {
+        told.clear();
+    }
+    let fresh = told
+        .get(id)
+        .is_none_or(|t| now.saturating_duration_since(*t) > UNKNOWN_INTERVAL);
+    if fresh {
+        told.insert(id.to_string(), now);
+        let e = ErrorReply::new(
+            ErrorCode::UnknownSession,
+            format!("no session {id} on server {}", shared.id),
+        );
+        let _ = shared.errors.try_send(Report {
+            key: keys::error(&shared.ns, id),
+            error: e,
+            session: None,
+        });
     }
 }
 
@@ -94,8 +102,27 @@ pub(crate) fn on_unknown_state(shared: &Arc<Shared>, sample: Sample) {
 /// every sample, which grows with the number of sessions.
 pub(crate) fn on_state(shared: &Arc<Shared>, s: &SessionRef, sample: Sample) {
     let now = Instant::now();
+    let payload = sample.payload().to_bytes();
+    let tag = sample.attachment().map(|a| a.to_bytes());
+    let format = || format_of(shared, sample.encoding(), &payload);
+    accept(shared, s, &payload, tag.as_deref(), format, None, now);
+}
+
+/// One state for session `s`, from its own key or from a batch (`route`: the
+/// channel its action goes back on): checked, decoded and offered, or
+/// counted and reported. `tag` is the state's tag, `format` says how to read
+/// it (asked only once the tag holds).
+fn accept(
+    shared: &Shared,
+    s: &SessionRef,
+    payload: &[u8],
+    tag: Option<&[u8]>,
+    format: impl FnOnce() -> Result<Format, ErrorReply>,
+    route: Option<&Arc<Channel>>,
+    now: Instant,
+) {
     let max = shared.cfg.limits.max_payload_bytes;
-    let len = sample.payload().len();
+    let len = payload.len();
     if len > max {
         s.count.rejected.fetch_add(1, Ordering::Relaxed);
         let e = ErrorReply::new(
@@ -105,8 +132,7 @@ pub(crate) fn on_state(shared: &Arc<Shared>, s: &SessionRef, sample: Sample) {
         report(shared, s, e, now);
         return;
     }
-    let payload = sample.payload().to_bytes();
-    if !s.authentic_state(&payload, sample.attachment()) {
+    if !s.authentic_state(payload, tag) {
         s.count.not_owner.fetch_add(1, Ordering::Relaxed);
         s.count.rejected.fetch_add(1, Ordering::Relaxed);
         let e = ErrorReply::new(
@@ -116,8 +142,8 @@ pub(crate) fn on_state(shared: &Arc<Shared>, s: &SessionRef, sample: Sample) {
         report(shared, s, e, now);
         return;
     }
-    let msg = format_of(shared, sample.encoding(), &payload).and_then(|f| {
-        codec::decode::<StateMsg>(&payload, f).map_err(|e| ErrorReply::new(e.error_code(), e.to_string()))
+    let msg = format().and_then(|f| {
+        codec::decode::<StateMsg>(payload, f).map_err(|e| ErrorReply::new(e.error_code(), e.to_string()))
     });
     let msg = match msg {
         Ok(m) => m,
@@ -130,7 +156,7 @@ pub(crate) fn on_state(shared: &Arc<Shared>, s: &SessionRef, sample: Sample) {
     if shared.draining.load(Ordering::Acquire) {
         return;
     }
-    match s.offer(msg, now) {
+    match s.offer(msg, now, route.cloned()) {
         Ok(enqueue) => {
             shared.total_states.fetch_add(1, Ordering::Relaxed);
             if enqueue {
@@ -143,5 +169,87 @@ pub(crate) fn on_state(shared: &Arc<Shared>, s: &SessionRef, sample: Sample) {
             }
             report(shared, s, e, now);
         }
+    }
+}
+
+/// The batch subscriber's callback: every entry goes to its session as if it
+/// had come on the session's own key, and its action back on the channel.
+/// A batch that cannot be read is refused whole (an error sample on the
+/// channel's error key); one bad entry is that session's business only.
+pub(crate) fn on_batch(shared: &Arc<Shared>, sample: Sample) {
+    let now = Instant::now();
+    let Some(id) = keys::channel_of_batch_state_key(&shared.ns, &shared.id, sample.key_expr().as_str()) else {
+        return;
+    };
+    let channel = match shared.channels.get(&shared.ns, &shared.id, id, now) {
+        Ok(c) => c,
+        Err(e) => {
+            // No channel to throttle on: the shared unknown-session budget.
+            if lock(&shared.unknown_bucket).take(now) {
+                let _ = shared.errors.try_send(Report {
+                    key: keys::batch_error(&shared.ns, &shared.id, id),
+                    error: e,
+                    session: None,
+                });
+            }
+            return;
+        }
+    };
+    let refuse = |e: ErrorReply| {
+        tracing::debug!(channel = %channel.id, error = %e, "batch refused");
+        if channel.may_report(now) {
+            let _ = shared.errors.try_send(Report {
+                key: channel.error_key.clone(),
+                error: e,
+                session: None,
+            });
+        }
+    };
+    if *sample.encoding() != shared.bincode_encoding {
+        return refuse(ErrorReply::new(
+            ErrorCode::UnsupportedEncoding,
+            format!(
+                "a batch is {} (docs/protocol.md, batches), not {}",
+                sac_proto::BINCODE_ENCODING,
+                sample.encoding()
+            ),
+        ));
+    }
+    let payload = sample.payload().to_bytes();
+    let batch = match BatchReader::new(&payload) {
+        Ok(b) => b,
+        Err(e) => return refuse(ErrorReply::new(e.error_code(), e.to_string())),
+    };
+    for entry in batch.entries() {
+        let Some(s) = shared.session(entry.session) else {
+            deny_unknown(shared, entry.session, now);
+            continue;
+        };
+        if keys::tenant_of_session(entry.session) != channel.tenant.as_deref() {
+            s.count.not_owner.fetch_add(1, Ordering::Relaxed);
+            s.count.rejected.fetch_add(1, Ordering::Relaxed);
+            let e = ErrorReply::new(
+                ErrorCode::NotOwner,
+                format!(
+                    "batch channel {} may carry only {} sessions",
+                    channel.id,
+                    channel
+                        .tenant
+                        .as_deref()
+                        .map_or("untenanted".to_string(), |t| format!("tenant {t}'s"))
+                ),
+            );
+            report(shared, &s, e, now);
+            continue;
+        }
+        accept(
+            shared,
+            &s,
+            entry.payload,
+            Some(entry.tag),
+            || Ok(Format::Bincode),
+            Some(&channel),
+            now,
+        );
     }
 }

@@ -8,6 +8,8 @@
 //! - [`config`]: the configuration file and its documented defaults.
 //! - [`session`]: one session: inbox (newest state wins), controller, counters.
 //! - `ingest`: the state subscriber's callback: decode, validate, queue.
+//! - `batch`: batch channels (many sessions' states in one sample, their
+//!   actions back in another) and the compute threads' outboxes.
 //! - `control`: queries: models, create/list, status, update/close.
 //! - `convert`: wire types ↔ algorithm types (the only place naming both).
 //! - [`stats`]: percentile rings and rate buckets.
@@ -26,6 +28,7 @@
 
 #![deny(missing_docs)]
 
+mod batch;
 pub mod catalogue;
 pub mod config;
 mod control;
@@ -82,6 +85,8 @@ pub(crate) struct Shared {
     pub bincode_encoding: Encoding,
     /// Writes the recorded sessions' files (its own thread).
     pub recorder: Arc<sac_record::Recorder>,
+    /// The batch channels clients opened.
+    pub channels: batch::Channels,
 }
 
 /// What the compute threads add up. Kept apart from [`Shared`] so the threads
@@ -226,14 +231,29 @@ fn compute_worker(
     tx: crossbeam_channel::Sender<SessionRef>,
     stats: Arc<PoolStats>,
     spin: Duration,
+    mut out: batch::Outbox,
 ) {
-    while !stats.stop.load(Ordering::Acquire)
-        && let Some(s) = next_job(&rx, spin, &stats.stop)
-    {
+    loop {
+        if stats.stop.load(Ordering::Acquire) {
+            break;
+        }
+        // Batched actions go out before this thread waits for work: none is
+        // held while the thread is idle.
+        let job = match rx.try_recv() {
+            Ok(s) => Some(s),
+            Err(_) => {
+                out.flush();
+                next_job(&rx, spin, &stats.stop)
+            }
+        };
+        let Some(s) = job else { break };
         let tic = Instant::now();
         let since = tic.saturating_duration_since(stats.epoch).as_nanos().max(1) as u64;
         stats.running[me].store(since, Ordering::Relaxed);
-        let (published, more) = s.process();
+        let (published, more) = s.process(&mut out);
+        if !out.is_empty() && out.due(Instant::now()) {
+            out.flush();
+        }
         stats.running[me].store(0, Ordering::Relaxed);
         stats
             .busy_ns
@@ -244,6 +264,7 @@ fn compute_worker(
             let _ = tx.send(s);
         }
     }
+    out.flush();
 }
 
 /// Runs the server on `zenoh` until `shutdown` resolves, then stops cleanly:
@@ -266,6 +287,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         .context("loading the models failed")??;
     let (etx, mut erx) = tokio::sync::mpsc::channel(1024);
     let unknown_rate = cfg.limits.unknown_session_errors_per_s;
+    let max_batch_channels = cfg.limits.max_batch_channels;
     let recorder = Arc::new(sac_record::Recorder::start(cfg.record.recorder()).context("cannot start the recorder")?);
     let shared = Arc::new(Shared {
         cfg,
@@ -288,14 +310,16 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         rates: Mutex::new(Rates::default()),
         bincode_encoding: Encoding::from(sac_proto::codec::BINCODE_ENCODING),
         recorder: recorder.clone(),
+        channels: batch::Channels::new(max_batch_channels, Instant::now()),
     });
     let workers: Vec<_> = (0..threads)
         .map(|i| {
             let (rx, tx, stats) = (qrx.clone(), shared.queue.clone(), shared.pool.clone());
             let spin = Duration::from_micros(shared.cfg.compute_spin_us);
+            let out = batch::Outbox::new(zenoh.clone());
             std::thread::Builder::new()
                 .name(format!("sac-compute-{i}"))
-                .spawn(move || compute_worker(i, rx, tx, stats, spin))
+                .spawn(move || compute_worker(i, rx, tx, stats, spin, out))
         })
         .collect::<std::io::Result<_>>()
         .context("cannot start compute threads")?;
@@ -313,6 +337,14 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         )
     } else {
         None
+    };
+    let batch_sub = {
+        let sh = shared.clone();
+        zenoh
+            .declare_subscriber(keys::all_batch_states(&ns, &id))
+            .callback(move |sample| ingest::on_batch(&sh, sample))
+            .await
+            .map_err(z)?
     };
     let models_q = zenoh.declare_queryable(keys::models(&ns)).await.map_err(z)?;
     let sessions_q = zenoh.declare_queryable(keys::sessions(&ns, &id)).await.map_err(z)?;
@@ -436,6 +468,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
                 for sid in expired {
                     shared.end(&sid, EndReason::LeaseExpired).await;
                 }
+                shared.channels.sweep(now);
             }
             _ = rate_tick.tick() => {
                 let now = Instant::now();
@@ -463,6 +496,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     drop(create_as_q);
     drop(model_q);
     drop(state_sub);
+    drop(batch_sub);
     for s in shared.all_sessions() {
         shared.end(&s.id, EndReason::Shutdown).await;
     }

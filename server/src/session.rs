@@ -22,6 +22,7 @@ use sac_record::{ActionRecord, EndRecord, ErrorRecord, Record, SessionRecorder, 
 use zenoh::Wait;
 use zenoh::pubsub::Publisher;
 
+use crate::batch::{Channel, Outbox};
 use crate::convert;
 use crate::request::Options;
 use crate::stats::{Bucket, Ring};
@@ -45,6 +46,9 @@ pub struct Pending {
     pub q: u16,
     /// When the sample reached the server.
     pub arrived: Instant,
+    /// The batch channel it came on, where its action goes back (`None`:
+    /// the session's own keys).
+    pub(crate) route: Option<Arc<Channel>>,
 }
 
 /// The ingest side of a session.
@@ -524,10 +528,10 @@ impl Session {
         }
     }
 
-    /// Whether a state's attachment is the owner's tag of its payload.
-    pub fn authentic_state(&self, payload: &[u8], attachment: Option<&zenoh::bytes::ZBytes>) -> bool {
-        self.state_sig
-            .verify(payload, attachment.map(|a| a.to_bytes()).as_deref())
+    /// Whether `tag` (a state's attachment, or its batch entry's tag) is the
+    /// owner's tag of its payload.
+    pub fn authentic_state(&self, payload: &[u8], tag: Option<&[u8]>) -> bool {
+        self.state_sig.verify(payload, tag)
     }
 
     /// Whether a control request's attachment is the owner's tag of its payload.
@@ -553,7 +557,7 @@ impl Session {
 
     /// Accepts a decoded state into the inbox, or says why not. Returns whether
     /// the session must be queued for compute.
-    pub fn offer(&self, msg: StateMsg, now: Instant) -> Result<bool, ErrorReply> {
+    pub(crate) fn offer(&self, msg: StateMsg, now: Instant, route: Option<Arc<Channel>>) -> Result<bool, ErrorReply> {
         crate::request::check_state(&msg, self.nx, self.locations, &self.entry.info.name)?;
         let reject = |code, text: String| ErrorReply::new(code, text).with_seq(msg.seq);
         let mut inbox = lock(&self.inbox);
@@ -596,6 +600,7 @@ impl Session {
             x,
             q: msg.q,
             arrived: now,
+            route,
         }) {
             self.count.skipped.fetch_add(1, Ordering::Relaxed);
             inbox.spare = old.x;
@@ -681,7 +686,7 @@ impl Session {
     /// state, if any. Returns whether an action was published and whether the
     /// session has more work, in which case the caller queues it again at the
     /// back (round robin: no session holds a thread while others wait).
-    pub fn process(&self) -> (bool, bool) {
+    pub(crate) fn process(&self, out: &mut Outbox) -> (bool, bool) {
         if self.closed.load(Ordering::Acquire) {
             self.queued.store(false, Ordering::Release);
             return (false, false);
@@ -689,7 +694,7 @@ impl Session {
         let next = lock(&self.inbox).pending.take();
         let published = match next {
             Some(p) => {
-                let published = self.compute(&p);
+                let published = self.compute(&p, out);
                 let mut inbox = lock(&self.inbox);
                 if inbox.spare.capacity() < p.x.capacity() {
                     inbox.spare = p.x;
@@ -712,7 +717,7 @@ impl Session {
     }
 
     /// One step for one state; whether an action was published.
-    fn compute(&self, p: &Pending) -> bool {
+    fn compute(&self, p: &Pending, out: &mut Outbox) -> bool {
         let mut guard = lock(&self.core);
         let core = &mut *guard;
         if let Some(u) = lock(&self.update).take() {
@@ -750,7 +755,13 @@ impl Session {
         }
         let compute_us = compute.as_micros().min(u32::MAX as u128) as u32;
         convert::action_into(&mut core.action, p.seq, p.t, &core.outcome, core.t_calc, compute_us);
-        codec::encode_into(&core.action, self.format, &mut core.buf);
+        // A batch is bincode throughout, whatever the session's own format.
+        let format = if p.route.is_some() {
+            Format::Bincode
+        } else {
+            self.format
+        };
+        codec::encode_into(&core.action, format, &mut core.buf);
         let tag = self.action_sig.tag(&core.buf);
         // Counted and recorded before it goes out: a status read right after
         // the client got the action must include it (taken back if the put
@@ -765,14 +776,22 @@ impl Session {
         }
         // Zenoh owns what it sends, so the payload is a copy of the reused
         // encoding buffer (one allocation per action, and zenoh's own
-        // reference count; the 16-byte tag goes by value).
-        let put = self
-            .action_pub
-            .put(core.buf.as_slice())
-            .encoding(self.format.encoding())
-            .attachment(tag)
-            .timestamp(self.zenoh.new_timestamp())
-            .wait();
+        // reference count; the 16-byte tag goes by value). A batched state's
+        // action joins this thread's outbox, sent when the thread runs out
+        // of work or the batch fills.
+        let put = match &p.route {
+            Some(channel) => {
+                out.push(channel, &self.id, &tag, &core.buf);
+                Ok(())
+            }
+            None => self
+                .action_pub
+                .put(core.buf.as_slice())
+                .encoding(self.format.encoding())
+                .attachment(tag)
+                .timestamp(self.zenoh.new_timestamp())
+                .wait(),
+        };
         let latency = p.arrived.elapsed();
         if let Err(e) = put {
             self.count.actions.fetch_sub(1, Ordering::Relaxed);

@@ -4,12 +4,12 @@
 //! never. Counters are sampled in windows, with the CPU time and the resident
 //! memory of the daemons, so one run serves both a ramp and a soak.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use sac_client::{Client, Event, SessionRequest};
+use sac_client::{Client, Event, Gateway, GatewayEvent, PlantId, PlantState, Session, SessionRequest};
 
 /// The period of every plant, and the bound that makes an action late.
 pub const PERIOD: Duration = Duration::from_millis(10);
@@ -111,6 +111,39 @@ impl Run {
     }
 }
 
+/// How the plants reach the daemons.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Drive {
+    /// Each plant on its own session's keys, one task per plant (what a
+    /// process running one plant does).
+    #[default]
+    Sessions,
+    /// All plants on a server through one [`Gateway`]: the states due in the
+    /// same millisecond go in one batch, their actions come back batched
+    /// (what a fleet's gateway does).
+    Gateway,
+}
+
+impl std::str::FromStr for Drive {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "sessions" => Ok(Drive::Sessions),
+            "gateway" => Ok(Drive::Gateway),
+            _ => Err(format!("{s:?}: expected sessions or gateway")),
+        }
+    }
+}
+
+impl std::fmt::Display for Drive {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Drive::Sessions => "sessions",
+            Drive::Gateway => "gateway",
+        })
+    }
+}
+
 #[derive(Default)]
 struct Counters {
     sent: AtomicU64,
@@ -124,6 +157,7 @@ struct Counters {
 pub async fn run(
     client: &Client,
     n: usize,
+    drive: Drive,
     seconds: f64,
     window: f64,
     daemons: &[u32],
@@ -149,73 +183,38 @@ pub async fn run(
     placement.sort();
     let start = tokio::time::Instant::now() + Duration::from_millis(200);
     let end = start + Duration::from_secs_f64(seconds);
-    let mut tasks = vec![];
-    for (i, s) in sessions.into_iter().enumerate() {
-        let (c, lat, xs) = (counters.clone(), lat.clone(), xs.clone());
-        tasks.push(tokio::spawn(async move {
-            // Spread the plants over the period, as independent plants would be.
-            let offset = Duration::from_micros((i as u64 * 9973) % PERIOD.as_micros() as u64);
-            let mut tick = tokio::time::interval_at(start + offset, PERIOD);
-            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-            let mut pending: HashMap<u64, Instant> = HashMap::new();
-            let mut k = 0u64;
-            let mut mine = vec![];
-            let late = PERIOD.as_secs_f64();
-            loop {
-                tokio::select! {
-                    at = tick.tick() => {
-                        if at >= end { break; }
-                        k += 1;
-                        let x = &xs[(k as usize + i) % xs.len()];
-                        // Timed before the publish, whose await can outlast the
-                        // answer itself under load: a clock read after it leaves
-                        // that wait out, and the round trip can look shorter than
-                        // the server's own state-to-action latency.
-                        let sent_at = Instant::now();
-                        if s.publish(k, k as f64 * late, x, 0).await.is_ok() {
-                            c.sent.fetch_add(1, Ordering::Relaxed);
-                            pending.insert(k, sent_at);
-                        }
-                        // A state unanswered for a second is lost: count it now
-                        // (a soak's windows must not wait for the end).
-                        pending.retain(|_, t| {
-                            let lost = t.elapsed() > Duration::from_secs(1);
-                            if lost { c.late.fetch_add(1, Ordering::Relaxed); }
-                            !lost
-                        });
-                    }
-                    ev = s.next_event() => match ev {
-                        Ok(Event::Action(a)) => if let Some(t) = pending.remove(&a.seq) {
-                            let dt = t.elapsed().as_secs_f64();
-                            c.received.fetch_add(1, Ordering::Relaxed);
-                            if dt > late { c.late.fetch_add(1, Ordering::Relaxed); }
-                            if mine.len() < 100_000 { mine.push(dt * 1e3); }
-                        },
-                        Ok(_) => {}
-                        Err(_) => break,
-                    },
-                }
+    let tasks = match drive {
+        Drive::Sessions => sessions
+            .into_iter()
+            .enumerate()
+            .map(|(i, s)| tokio::spawn(plant(i, s, start, end, counters.clone(), lat.clone(), xs.clone())))
+            .collect::<Vec<_>>(),
+        Drive::Gateway => {
+            let mut by_server: HashMap<String, Vec<(usize, Session)>> = HashMap::new();
+            for (i, s) in sessions.into_iter().enumerate() {
+                by_server.entry(s.server().to_string()).or_default().push((i, s));
             }
-            // Let in-flight answers land, then count what never came as late.
-            let grace = tokio::time::Instant::now() + Duration::from_millis(100);
-            while !pending.is_empty() {
-                match tokio::time::timeout_at(grace, s.next_event()).await {
-                    Ok(Ok(Event::Action(a))) => {
-                        if let Some(t) = pending.remove(&a.seq) {
-                            c.received.fetch_add(1, Ordering::Relaxed);
-                            c.late
-                                .fetch_add((t.elapsed().as_secs_f64() > late) as u64, Ordering::Relaxed);
-                        }
-                    }
-                    Ok(Ok(_)) => {}
-                    _ => break,
+            let mut tasks = vec![];
+            for (server, plants) in by_server {
+                let mut gw = Gateway::open(client, &server).await.expect("gateway");
+                let mut index = Vec::with_capacity(plants.len());
+                for (i, s) in plants {
+                    gw.add(s).await.expect("plant");
+                    index.push(i);
                 }
+                tasks.push(tokio::spawn(fleet(
+                    gw,
+                    index,
+                    start,
+                    end,
+                    counters.clone(),
+                    lat.clone(),
+                    xs.clone(),
+                )));
             }
-            c.late.fetch_add(pending.len() as u64, Ordering::Relaxed);
-            lat.lock().unwrap_or_else(|p| p.into_inner()).extend(mine);
-            let _ = s.close().await;
-        }));
-    }
+            tasks
+        }
+    };
     let own = std::process::id();
     let cpu = || (daemons.iter().map(|&p| cpu_s(p)).sum::<f64>(), cpu_s(own));
     let snapshot = |c: &Counters| {
@@ -305,13 +304,14 @@ pub struct Ramp {
 pub async fn ramp(
     client: &Client,
     levels: &[usize],
+    drive: Drive,
     seconds: f64,
     daemons: &[u32],
     mut on_level: impl FnMut(&Run),
 ) -> Ramp {
     let mut out = Ramp::default();
     for &n in levels {
-        let r = run(client, n, seconds, seconds, daemons, |_| {}).await;
+        let r = run(client, n, drive, seconds, seconds, daemons, |_| {}).await;
         on_level(&r);
         if r.late_pct() < LATE_LIMIT_PCT {
             out.sustained = n;
@@ -323,4 +323,167 @@ pub async fn ramp(
         tokio::time::sleep(Duration::from_millis(500)).await;
     }
     out
+}
+
+/// One plant on its own session: a state every period at its own phase,
+/// every action timed against its state.
+async fn plant(
+    i: usize,
+    s: Session,
+    start: tokio::time::Instant,
+    end: tokio::time::Instant,
+    c: Arc<Counters>,
+    lat: Arc<std::sync::Mutex<Vec<f64>>>,
+    xs: Arc<Vec<Vec<f64>>>,
+) {
+    // Spread the plants over the period, as independent plants would be.
+    let offset = Duration::from_micros((i as u64 * 9973) % PERIOD.as_micros() as u64);
+    let mut tick = tokio::time::interval_at(start + offset, PERIOD);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut pending: HashMap<u64, Instant> = HashMap::new();
+    let mut k = 0u64;
+    let mut mine = vec![];
+    let late = PERIOD.as_secs_f64();
+    loop {
+        tokio::select! {
+            at = tick.tick() => {
+                if at >= end { break; }
+                k += 1;
+                let x = &xs[(k as usize + i) % xs.len()];
+                // Timed before the publish, whose await can outlast the
+                // answer itself under load: a clock read after it leaves
+                // that wait out, and the round trip can look shorter than
+                // the server's own state-to-action latency.
+                let sent_at = Instant::now();
+                if s.publish(k, k as f64 * late, x, 0).await.is_ok() {
+                    c.sent.fetch_add(1, Ordering::Relaxed);
+                    pending.insert(k, sent_at);
+                }
+                // A state unanswered for a second is lost: count it now
+                // (a soak's windows must not wait for the end).
+                pending.retain(|_, t| {
+                    let lost = t.elapsed() > Duration::from_secs(1);
+                    if lost { c.late.fetch_add(1, Ordering::Relaxed); }
+                    !lost
+                });
+            }
+            ev = s.next_event() => match ev {
+                Ok(Event::Action(a)) => if let Some(t) = pending.remove(&a.seq) {
+                    let dt = t.elapsed().as_secs_f64();
+                    c.received.fetch_add(1, Ordering::Relaxed);
+                    if dt > late { c.late.fetch_add(1, Ordering::Relaxed); }
+                    if mine.len() < 100_000 { mine.push(dt * 1e3); }
+                },
+                Ok(_) => {}
+                Err(_) => break,
+            },
+        }
+    }
+    // Let in-flight answers land, then count what never came as late.
+    let grace = tokio::time::Instant::now() + Duration::from_millis(100);
+    while !pending.is_empty() {
+        match tokio::time::timeout_at(grace, s.next_event()).await {
+            Ok(Ok(Event::Action(a))) => {
+                if let Some(t) = pending.remove(&a.seq) {
+                    c.received.fetch_add(1, Ordering::Relaxed);
+                    c.late
+                        .fetch_add((t.elapsed().as_secs_f64() > late) as u64, Ordering::Relaxed);
+                }
+            }
+            Ok(Ok(_)) => {}
+            _ => break,
+        }
+    }
+    c.late.fetch_add(pending.len() as u64, Ordering::Relaxed);
+    lat.lock().unwrap_or_else(|p| p.into_inner()).extend(mine);
+    let _ = s.close().await;
+}
+
+/// The plants of one server through one gateway: every millisecond, one
+/// batch with the states of the plants whose phase falls in it (the same
+/// phases as [`plant`]'s), and every batch of actions taken in one wake-up.
+async fn fleet(
+    gw: Gateway,
+    index: Vec<usize>,
+    start: tokio::time::Instant,
+    end: tokio::time::Instant,
+    c: Arc<Counters>,
+    lat: Arc<std::sync::Mutex<Vec<f64>>>,
+    xs: Arc<Vec<Vec<f64>>>,
+) {
+    const SLOT: Duration = Duration::from_millis(1);
+    let slots = (PERIOD.as_micros() / SLOT.as_micros()) as usize;
+    // Plants by the slot their phase falls in.
+    let mut by_slot: Vec<Vec<usize>> = vec![vec![]; slots];
+    for (p, &i) in index.iter().enumerate() {
+        let offset = (i as u64 * 9973) % PERIOD.as_micros() as u64;
+        by_slot[(offset / SLOT.as_micros() as u64) as usize].push(p);
+    }
+    let mut tick = tokio::time::interval_at(start, SLOT);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut pending: Vec<VecDeque<(u64, Instant)>> = vec![VecDeque::new(); index.len()];
+    let mut k = vec![0u64; index.len()];
+    let mut mine = vec![];
+    let mut events = vec![];
+    let mut states = vec![];
+    let late = PERIOD.as_secs_f64();
+    let mut slot = 0usize;
+    let take = |events: &mut Vec<GatewayEvent>, pending: &mut Vec<VecDeque<(u64, Instant)>>, mine: &mut Vec<f64>| {
+        for ev in events.drain(..) {
+            if let GatewayEvent::Action(PlantId(p), a) = ev
+                && let Some(at) = pending[p].iter().position(|&(seq, _)| seq == a.seq)
+            {
+                let (_, t) = pending[p].remove(at).expect("found");
+                let dt = t.elapsed().as_secs_f64();
+                c.received.fetch_add(1, Ordering::Relaxed);
+                if dt > late {
+                    c.late.fetch_add(1, Ordering::Relaxed);
+                }
+                if mine.len() < 100_000 {
+                    mine.push(dt * 1e3);
+                }
+            }
+        }
+    };
+    loop {
+        tokio::select! {
+            at = tick.tick() => {
+                if at >= end { break; }
+                let sent_at = Instant::now();
+                states.clear();
+                for &p in &by_slot[slot] {
+                    k[p] += 1;
+                    let x = &xs[(k[p] as usize + index[p]) % xs.len()];
+                    states.push(PlantState { plant: PlantId(p), seq: k[p], t: k[p] as f64 * late, x, q: 0 });
+                    // A state unanswered for a second is lost.
+                    while let Some(&(_, t)) = pending[p].front() && t.elapsed() > Duration::from_secs(1) {
+                        pending[p].pop_front();
+                        c.late.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                slot = (slot + 1) % slots;
+                if !states.is_empty() && gw.publish(&states).await.is_ok() {
+                    c.sent.fetch_add(states.len() as u64, Ordering::Relaxed);
+                    for st in &states {
+                        pending[st.plant.0].push_back((st.seq, sent_at));
+                    }
+                }
+            }
+            r = gw.next_events(&mut events) => match r {
+                Ok(()) => take(&mut events, &mut pending, &mut mine),
+                Err(_) => break,
+            },
+        }
+    }
+    let grace = tokio::time::Instant::now() + Duration::from_millis(100);
+    while pending.iter().any(|p| !p.is_empty()) {
+        match tokio::time::timeout_at(grace, gw.next_events(&mut events)).await {
+            Ok(Ok(())) => take(&mut events, &mut pending, &mut mine),
+            _ => break,
+        }
+    }
+    let missing: usize = pending.iter().map(VecDeque::len).sum();
+    c.late.fetch_add(missing as u64, Ordering::Relaxed);
+    lat.lock().unwrap_or_else(|p| p.into_inner()).extend(mine);
+    let _ = gw.close().await;
 }

@@ -76,6 +76,11 @@ struct Args {
     /// from another commit, to compare in one run).
     #[arg(long, value_name = "FILE")]
     sacd: Option<PathBuf>,
+    /// How the plants reach the daemons: `sessions` (each its own session's
+    /// keys, one sample per state) or `gateway` (one gateway per daemon: the
+    /// states due in the same millisecond in one batch, actions batched back).
+    #[arg(long, value_name = "HOW", default_value_t = load::Drive::Sessions)]
+    drive: load::Drive,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -234,8 +239,8 @@ async fn measure(args: Args) {
         sac_e2e::load_average()
     );
     println!(
-        "\nramp: cp-1khz sessions at 100 Hz, {} s per level; late = answered > 10 ms after the state, or never",
-        args.level_s
+        "\nramp: cp-1khz sessions at 100 Hz, plants driven by {}, {} s per level; late = answered > 10 ms after the state, or never",
+        args.drive, args.level_s
     );
     println!(
         "{:>8} {:>14} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>10} {:>10} {:>8} {:>8} {:>10} {:>15}",
@@ -256,7 +261,7 @@ async fn measure(args: Args) {
     );
     let mut best = 0;
     if args.sessions.is_none() || args.soak_s <= 0.0 {
-        let ramp = load::ramp(&client, &args.levels, args.level_s, &pids, print_level).await;
+        let ramp = load::ramp(&client, &args.levels, args.drive, args.level_s, &pids, print_level).await;
         best = ramp.sustained;
         match ramp.first_late {
             Some((n, p)) => println!(
@@ -289,7 +294,7 @@ async fn measure(args: Args) {
             None => Some(Healthy::start(&router.endpoint, &ns, &daemons[0].id, load::PERIOD).await),
             Some(_) => None,
         };
-        let run = load::run(&client, n, args.soak_s, args.window_s, &pids, print_window).await;
+        let run = load::run(&client, n, args.drive, args.soak_s, args.window_s, &pids, print_window).await;
         if let Some(b) = bystander {
             match b.finish_result().await {
                 Ok(r) => println!(

@@ -221,8 +221,22 @@ recording off vs on: cp-1khz lockstep, {} round trips each in alternating blocks
     );
 }
 
-async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32, endpoint: &str, ns: &str) {
-    println!("\ncapacity: cp-1khz sessions stepped at 100 Hz by plants in this process, {seconds} s per level");
+async fn capacity(
+    client: &Client,
+    levels: &[usize],
+    drive: load::Drive,
+    seconds: f64,
+    sacd: u32,
+    endpoint: &str,
+    ns: &str,
+) {
+    println!(
+        "\ncapacity: cp-1khz sessions stepped at 100 Hz by plants in this process ({}), {seconds} s per level",
+        match drive {
+            load::Drive::Sessions => "each on its own session's keys",
+            load::Drive::Gateway => "through one gateway: batches",
+        }
+    );
     // One more session throughout, in lockstep from its own Zenoh session,
     // every action checked bit for bit against an in-process controller.
     let bystander = Healthy::start(endpoint, ns, "bench", load::PERIOD).await;
@@ -242,7 +256,7 @@ async fn capacity(client: &Client, levels: &[usize], seconds: f64, sacd: u32, en
         "plant us/state",
         "load 1/5/15 m"
     );
-    let ramp = load::ramp(client, levels, seconds, &[sacd], |r| {
+    let ramp = load::ramp(client, levels, drive, seconds, &[sacd], |r| {
         let l = &r.total;
         let rate = l.sent as f64 / l.t;
         let (sacd_us, plant_us) = r.cpu_us_per_state();
@@ -321,6 +335,11 @@ struct Args {
     /// from another commit, to compare in one run).
     #[arg(long, value_name = "FILE")]
     sacd: Option<std::path::PathBuf>,
+    /// How the capacity ramp's plants reach the daemon: `sessions` (each its
+    /// own session's keys, one sample per state) or `gateway` (the states due
+    /// in the same millisecond in one batch, their actions batched back).
+    #[arg(long, value_name = "HOW", default_value_t = load::Drive::Sessions)]
+    drive: load::Drive,
 }
 
 fn main() -> ExitCode {
@@ -380,7 +399,7 @@ async fn measure(args: Args) {
         recording(&client, n, _sacd.pid()).await;
     }
     if !args.latency_only {
-        capacity(&client, &levels, seconds, _sacd.pid(), &endpoint, &ns).await;
+        capacity(&client, &levels, args.drive, seconds, _sacd.pid(), &endpoint, &ns).await;
     }
     let _ = client.close().await;
     let _ = std::fs::remove_dir_all(&rec_dir);

@@ -67,6 +67,21 @@ fn byte_dumps_are_the_golden_encodings() {
         }
     }
     assert_eq!(seen, 6, "expected six byte dumps in docs/protocol.md");
+    // The batch of 5.13: the golden state for session s1, tagged with the
+    // key of 4.6 for s1's state key.
+    let batch = dumps
+        .iter()
+        .find(|(n, _)| *n == "batch-bincode")
+        .expect("golden:batch-bincode");
+    let key = auth::SessionKey::from_hex("000102030405060708090a0b0c0d0e0f101112131415161718191a1b1c1d1e1f").unwrap();
+    let tag = key.signer(&keys::state("sac", "s1")).tag(&STATE_BINCODE);
+    let mut w = batch::BatchWriter::new();
+    w.push("s1", &tag, &STATE_BINCODE);
+    assert_eq!(
+        parse_hex(batch.1),
+        w.as_bytes(),
+        "docs/protocol.md golden:batch-bincode"
+    );
     // The dumps are the encodings of the documented messages.
     assert_eq!(encode(&golden_state(), Format::Bincode), STATE_BINCODE);
     assert_eq!(encode(&golden_action(), Format::Bincode), ACTION_BINCODE);

@@ -7,6 +7,7 @@
 
 mod adversary;
 mod bad_input;
+mod batch;
 mod deploy;
 mod lifecycle;
 mod mesh;

@@ -1,0 +1,207 @@
+//! Batch channels: a gateway's states of many sessions in one sample, and
+//! their actions back in another (`sac_proto::batch`).
+//!
+//! In: the ingest callback walks a batch and offers every entry to its
+//! session exactly as a state on the session's own key would be (same tag,
+//! checks, counters and errors), marking the state with the channel it came
+//! on. Out: a compute thread appends the action to its own [`Outbox`] instead
+//! of publishing it, and sends each channel's entries as one sample when it
+//! runs out of work, or once a batch is full or old. A thread never goes idle
+//! with an action unsent, and no lock is shared between threads on the way
+//! out.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use sac_proto::auth::TAG_LEN;
+use sac_proto::batch::BatchWriter;
+use sac_proto::{ErrorCode, ErrorReply, keys};
+use zenoh::Wait;
+use zenoh::key_expr::KeyExpr;
+
+use crate::session::lock;
+use crate::stats::Bucket;
+
+/// A channel idle this long is forgotten (its slot freed).
+pub const CHANNEL_IDLE: Duration = Duration::from_secs(60);
+
+/// An outbox sends a channel's batch once it holds this many actions...
+const FLUSH_ENTRIES: usize = 64;
+/// ...or this many bytes (well inside a message's limit)...
+const FLUSH_BYTES: usize = 32 * 1024;
+/// ...or its oldest action has waited this long, whichever comes first.
+const FLUSH_AGE: Duration = Duration::from_micros(500);
+
+/// Batch-level errors a channel gets per second at most.
+const CHANNEL_ERRORS_PER_S: f64 = 2.0;
+
+/// One client's batch channel on this server.
+#[derive(Debug)]
+pub(crate) struct Channel {
+    pub id: String,
+    /// The tenant its entries must belong to (`None`: untenanted sessions).
+    pub tenant: Option<String>,
+    action_key: KeyExpr<'static>,
+    pub error_key: String,
+    epoch: Instant,
+    /// Nanoseconds after `epoch` of its last batch.
+    last_ns: AtomicU64,
+    errors: Mutex<Bucket>,
+}
+
+impl Channel {
+    fn touch(&self, now: Instant) {
+        let ns = now
+            .saturating_duration_since(self.epoch)
+            .as_nanos()
+            .min(u64::MAX as u128) as u64;
+        self.last_ns.store(ns, Ordering::Relaxed);
+    }
+
+    fn idle(&self, now: Instant) -> Duration {
+        now.saturating_duration_since(self.epoch)
+            .saturating_sub(Duration::from_nanos(self.last_ns.load(Ordering::Relaxed)))
+    }
+
+    /// Whether a batch-level error may be sent now.
+    pub fn may_report(&self, now: Instant) -> bool {
+        lock(&self.errors).take(now)
+    }
+}
+
+/// The channels of this server, bounded.
+#[derive(Debug)]
+pub(crate) struct Channels {
+    map: Mutex<HashMap<String, Arc<Channel>>>,
+    max: usize,
+    epoch: Instant,
+}
+
+impl Channels {
+    pub fn new(max: usize, epoch: Instant) -> Self {
+        Channels {
+            map: Mutex::new(HashMap::new()),
+            max,
+            epoch,
+        }
+    }
+
+    /// The channel `id` (a valid id), opened on its first batch; refused
+    /// when `max` channels are open.
+    pub fn get(&self, ns: &str, server: &str, id: &str, now: Instant) -> Result<Arc<Channel>, ErrorReply> {
+        let mut map = lock(&self.map);
+        if let Some(c) = map.get(id) {
+            c.touch(now);
+            return Ok(c.clone());
+        }
+        if map.len() >= self.max {
+            return Err(ErrorReply::new(
+                ErrorCode::OverBudget,
+                format!(
+                    "this server answers {} batch channels at once (limits.max_batch_channels); one frees after {} s idle",
+                    self.max,
+                    CHANNEL_IDLE.as_secs()
+                ),
+            ));
+        }
+        let action_key = KeyExpr::try_from(keys::batch_action(ns, server, id))
+            .map_err(|e| ErrorReply::new(ErrorCode::Malformed, format!("channel {id}: {e}")))?;
+        let c = Arc::new(Channel {
+            id: id.to_string(),
+            tenant: keys::tenant_of_session(id).map(str::to_string),
+            action_key,
+            error_key: keys::batch_error(ns, server, id),
+            epoch: self.epoch,
+            last_ns: AtomicU64::new(0),
+            errors: Mutex::new(Bucket::new(CHANNEL_ERRORS_PER_S)),
+        });
+        c.touch(now);
+        map.insert(id.to_string(), c.clone());
+        tracing::debug!(channel = %id, open = map.len(), "batch channel opened");
+        Ok(c)
+    }
+
+    /// Forgets the channels idle for [`CHANNEL_IDLE`].
+    pub fn sweep(&self, now: Instant) {
+        lock(&self.map).retain(|id, c| {
+            let keep = c.idle(now) < CHANNEL_IDLE;
+            if !keep {
+                tracing::debug!(channel = %id, "batch channel idle: forgotten");
+            }
+            keep
+        });
+    }
+}
+
+/// One compute thread's actions not yet sent, per channel.
+pub(crate) struct Outbox {
+    zenoh: zenoh::Session,
+    open: Vec<Open>,
+    /// Emptied writers, reused.
+    spare: Vec<BatchWriter>,
+}
+
+struct Open {
+    channel: Arc<Channel>,
+    batch: BatchWriter,
+    since: Instant,
+}
+
+impl Outbox {
+    pub fn new(zenoh: zenoh::Session) -> Self {
+        Outbox {
+            zenoh,
+            open: Vec::new(),
+            spare: Vec::new(),
+        }
+    }
+
+    /// Appends an action (bincode, tagged for the session's action key).
+    pub fn push(&mut self, channel: &Arc<Channel>, session: &str, tag: &[u8; TAG_LEN], action: &[u8]) {
+        let i = match self.open.iter().position(|o| Arc::ptr_eq(&o.channel, channel)) {
+            Some(i) => i,
+            None => {
+                self.open.push(Open {
+                    channel: channel.clone(),
+                    batch: self.spare.pop().unwrap_or_default(),
+                    since: Instant::now(),
+                });
+                self.open.len() - 1
+            }
+        };
+        self.open[i].batch.push(session, tag, action);
+    }
+
+    /// Whether a batch is full or old enough to go now.
+    pub fn due(&self, now: Instant) -> bool {
+        self.open.iter().any(|o| {
+            o.batch.len() >= FLUSH_ENTRIES
+                || o.batch.bytes_len() >= FLUSH_BYTES
+                || now.saturating_duration_since(o.since) >= FLUSH_AGE
+        })
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.open.is_empty()
+    }
+
+    /// Sends every channel's batch.
+    pub fn flush(&mut self) {
+        for mut o in self.open.drain(..) {
+            let put = self
+                .zenoh
+                .put(&o.channel.action_key, o.batch.as_bytes())
+                .encoding(sac_proto::BINCODE_ENCODING)
+                .congestion_control(zenoh::qos::CongestionControl::Drop)
+                .priority(zenoh::qos::Priority::RealTime)
+                .wait();
+            if let Err(e) = put {
+                tracing::warn!(channel = %o.channel.id, actions = o.batch.len(), "cannot publish a batch: {e}");
+            }
+            o.batch.clear();
+            self.spare.push(o.batch);
+        }
+    }
+}
