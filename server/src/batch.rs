@@ -11,8 +11,8 @@
 //! out.
 
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use sac_proto::auth::TAG_LEN;
@@ -20,6 +20,9 @@ use sac_proto::batch::BatchWriter;
 use sac_proto::{ErrorCode, ErrorReply, keys};
 use zenoh::Wait;
 use zenoh::key_expr::KeyExpr;
+use zenoh::bytes::ZBytes;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::sample::Sample;
 
 use crate::session::lock;
 use crate::stats::Bucket;
@@ -44,6 +47,20 @@ pub(crate) struct Channel {
     /// The tenant its entries must belong to (`None`: untenanted sessions).
     pub tenant: Option<String>,
     action_key: KeyExpr<'static>,
+    /// Declared by the first compute thread that sends on it: a put on an
+    /// undeclared key is matched against every declaration (every session's
+    /// subscribers), a declared publisher's goes through a cached resource.
+    publisher: OnceLock<Publisher<'static>>,
+    /// Its own subscriber, once the control loop declared it (dropped when
+    /// the channel is forgotten: its callback holds the channel).
+    pub subscriber: Mutex<Option<Subscriber<()>>>,
+    /// Set by the channel's own subscriber on its first batch: from then on
+    /// the wildcard leaves the channel's batches to it.
+    own: AtomicBool,
+    /// The batch the wildcard handled last while `own` was unset: the own
+    /// subscriber's first batch may be that very sample (Zenoh hands one
+    /// sample to both, in either order), which must not count twice.
+    last_wild: Mutex<Option<ZBytes>>,
     pub error_key: String,
     epoch: Instant,
     /// Nanoseconds after `epoch` of its last batch.
@@ -52,7 +69,28 @@ pub(crate) struct Channel {
 }
 
 impl Channel {
-    fn touch(&self, now: Instant) {
+    /// For the wildcard subscriber: whether the channel's own subscriber has
+    /// this batch (else the wildcard handles it, and remembers it).
+    pub fn handed_over(&self, sample: &Sample) -> bool {
+        if self.own.load(Ordering::Acquire) {
+            return true;
+        }
+        *lock(&self.last_wild) = Some(sample.payload().clone());
+        false
+    }
+
+    /// For the channel's own subscriber: whether to handle this batch (not
+    /// when the wildcard already did, on the hand-over).
+    pub fn take_over(&self, sample: &Sample) -> bool {
+        if self.own.load(Ordering::Acquire) {
+            return true;
+        }
+        self.own.store(true, Ordering::Release);
+        let seen = lock(&self.last_wild).take();
+        seen.is_none_or(|b| b.to_bytes() != sample.payload().to_bytes())
+    }
+
+    pub fn touch(&self, now: Instant) {
         let ns = now
             .saturating_duration_since(self.epoch)
             .as_nanos()
@@ -88,13 +126,13 @@ impl Channels {
         }
     }
 
-    /// The channel `id` (a valid id), opened on its first batch; refused
-    /// when `max` channels are open.
-    pub fn get(&self, ns: &str, server: &str, id: &str, now: Instant) -> Result<Arc<Channel>, ErrorReply> {
+    /// The channel `id` (a valid id), opened on its first batch (then
+    /// `true`); refused when `max` channels are open.
+    pub fn get(&self, ns: &str, server: &str, id: &str, now: Instant) -> Result<(Arc<Channel>, bool), ErrorReply> {
         let mut map = lock(&self.map);
         if let Some(c) = map.get(id) {
             c.touch(now);
-            return Ok(c.clone());
+            return Ok((c.clone(), false));
         }
         if map.len() >= self.max {
             return Err(ErrorReply::new(
@@ -112,6 +150,10 @@ impl Channels {
             id: id.to_string(),
             tenant: keys::tenant_of_session(id).map(str::to_string),
             action_key,
+            publisher: OnceLock::new(),
+            subscriber: Mutex::new(None),
+            own: AtomicBool::new(false),
+            last_wild: Mutex::new(None),
             error_key: keys::batch_error(ns, server, id),
             epoch: self.epoch,
             last_ns: AtomicU64::new(0),
@@ -120,7 +162,7 @@ impl Channels {
         c.touch(now);
         map.insert(id.to_string(), c.clone());
         tracing::debug!(channel = %id, open = map.len(), "batch channel opened");
-        Ok(c)
+        Ok((c, true))
     }
 
     /// Forgets the channels idle for [`CHANNEL_IDLE`].
@@ -128,10 +170,18 @@ impl Channels {
         lock(&self.map).retain(|id, c| {
             let keep = c.idle(now) < CHANNEL_IDLE;
             if !keep {
+                drop(lock(&c.subscriber).take());
                 tracing::debug!(channel = %id, "batch channel idle: forgotten");
             }
             keep
         });
+    }
+
+    /// Forgets every channel (shutdown).
+    pub fn close(&self) {
+        for (_, c) in lock(&self.map).drain() {
+            drop(lock(&c.subscriber).take());
+        }
     }
 }
 
@@ -190,13 +240,19 @@ impl Outbox {
     /// Sends every channel's batch.
     pub fn flush(&mut self) {
         for mut o in self.open.drain(..) {
-            let put = self
-                .zenoh
-                .put(&o.channel.action_key, o.batch.as_bytes())
-                .encoding(sac_proto::BINCODE_ENCODING)
-                .congestion_control(zenoh::qos::CongestionControl::Drop)
-                .priority(zenoh::qos::Priority::RealTime)
-                .wait();
+            let publisher = match o.channel.publisher.get() {
+                Some(p) => Ok(p),
+                None => self
+                    .zenoh
+                    .declare_publisher(o.channel.action_key.clone())
+                    .encoding(sac_proto::BINCODE_ENCODING)
+                    .congestion_control(zenoh::qos::CongestionControl::Drop)
+                    .priority(zenoh::qos::Priority::RealTime)
+                    .wait()
+                    // Two threads may race here: one publisher is kept.
+                    .map(|p| o.channel.publisher.get_or_init(|| p)),
+            };
+            let put = publisher.and_then(|p| p.put(o.batch.as_bytes()).wait());
             if let Err(e) = put {
                 tracing::warn!(channel = %o.channel.id, actions = o.batch.len(), "cannot publish a batch: {e}");
             }

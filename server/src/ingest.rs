@@ -172,17 +172,22 @@ fn accept(
     }
 }
 
-/// The batch subscriber's callback: every entry goes to its session as if it
-/// had come on the session's own key, and its action back on the channel.
-/// A batch that cannot be read is refused whole (an error sample on the
-/// channel's error key); one bad entry is that session's business only.
+/// The wildcard batch subscriber's callback: opens a channel on its first
+/// batch (and asks the control loop for the channel's own subscriber, see
+/// [`on_channel_batch`]), and handles its batches until that subscriber is
+/// up.
 pub(crate) fn on_batch(shared: &Arc<Shared>, sample: Sample) {
     let now = Instant::now();
     let Some(id) = keys::channel_of_batch_state_key(&shared.ns, &shared.id, sample.key_expr().as_str()) else {
         return;
     };
     let channel = match shared.channels.get(&shared.ns, &shared.id, id, now) {
-        Ok(c) => c,
+        Ok((c, fresh)) => {
+            if fresh {
+                let _ = shared.new_channels.try_send(c.clone());
+            }
+            c
+        }
         Err(e) => {
             // No channel to throttle on: the shared unknown-session budget.
             if lock(&shared.unknown_bucket).take(now) {
@@ -195,6 +200,28 @@ pub(crate) fn on_batch(shared: &Arc<Shared>, sample: Sample) {
             return;
         }
     };
+    if !channel.handed_over(&sample) {
+        batch(shared, &channel, &sample, now);
+    }
+}
+
+/// A channel's own subscriber's callback. One subscriber per channel, as one
+/// per session, because Zenoh routes a sample on a key with no subscriber of
+/// its own by matching it against every declaration (every session's), on
+/// every sample.
+pub(crate) fn on_channel_batch(shared: &Arc<Shared>, channel: &Arc<Channel>, sample: Sample) {
+    let now = Instant::now();
+    channel.touch(now);
+    if channel.take_over(&sample) {
+        batch(shared, channel, &sample, now);
+    }
+}
+
+/// Every entry of a batch goes to its session as if it had come on the
+/// session's own key, and its action back on the channel. A batch that
+/// cannot be read is refused whole (an error sample on the channel's error
+/// key); one bad entry is that session's business only.
+fn batch(shared: &Shared, channel: &Arc<Channel>, sample: &Sample, now: Instant) {
     let refuse = |e: ErrorReply| {
         tracing::debug!(channel = %channel.id, error = %e, "batch refused");
         if channel.may_report(now) {
@@ -248,7 +275,7 @@ pub(crate) fn on_batch(shared: &Arc<Shared>, sample: Sample) {
             entry.payload,
             Some(entry.tag),
             || Ok(Format::Bincode),
-            Some(&channel),
+            Some(channel),
             now,
         );
     }

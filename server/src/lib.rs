@@ -87,6 +87,9 @@ pub(crate) struct Shared {
     pub recorder: Arc<sac_record::Recorder>,
     /// The batch channels clients opened.
     pub channels: batch::Channels,
+    /// Channels just opened, for the control loop to declare their own
+    /// subscribers.
+    pub new_channels: tokio::sync::mpsc::Sender<Arc<batch::Channel>>,
 }
 
 /// What the compute threads add up. Kept apart from [`Shared`] so the threads
@@ -286,6 +289,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         .await
         .context("loading the models failed")??;
     let (etx, mut erx) = tokio::sync::mpsc::channel(1024);
+    let (ctx, mut crx) = tokio::sync::mpsc::channel(cfg.limits.max_batch_channels.min(4096));
     let unknown_rate = cfg.limits.unknown_session_errors_per_s;
     let max_batch_channels = cfg.limits.max_batch_channels;
     let recorder = Arc::new(sac_record::Recorder::start(cfg.record.recorder()).context("cannot start the recorder")?);
@@ -311,11 +315,18 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         bincode_encoding: Encoding::from(sac_proto::codec::BINCODE_ENCODING),
         recorder: recorder.clone(),
         channels: batch::Channels::new(max_batch_channels, Instant::now()),
+        new_channels: ctx,
     });
+    // Spinning pays only while another core can hand work over; on one
+    // (a daemon pinned to a core) it takes the CPU from the threads that
+    // receive the states.
+    let spin = match std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) {
+        1 => Duration::ZERO,
+        _ => Duration::from_micros(shared.cfg.compute_spin_us),
+    };
     let workers: Vec<_> = (0..threads)
         .map(|i| {
             let (rx, tx, stats) = (qrx.clone(), shared.queue.clone(), shared.pool.clone());
-            let spin = Duration::from_micros(shared.cfg.compute_spin_us);
             let out = batch::Outbox::new(zenoh.clone());
             std::thread::Builder::new()
                 .name(format!("sac-compute-{i}"))
@@ -443,6 +454,17 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
                     tracing::debug!(peers = peers.len(), "{other} {}", if s.kind() == SampleKind::Delete { "left" } else { "joined" });
                 }
             }
+            Some(c) = crx.recv() => {
+                let (sh, ch) = (shared.clone(), c.clone());
+                match zenoh
+                    .declare_subscriber(keys::batch_state(&ns, &id, &c.id))
+                    .callback(move |sample| ingest::on_channel_batch(&sh, &ch, sample))
+                    .await
+                {
+                    Ok(sub) => *lock(&c.subscriber) = Some(sub),
+                    Err(e) => tracing::warn!(channel = %c.id, "cannot declare the channel's subscriber: {e}"),
+                }
+            }
             Some(r) = erx.recv() => {
                 let payload = sac_proto::codec::encode(&r.error, sac_proto::Format::Json);
                 let put = zenoh
@@ -497,6 +519,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     drop(model_q);
     drop(state_sub);
     drop(batch_sub);
+    shared.channels.close();
     for s in shared.all_sessions() {
         shared.end(&s.id, EndReason::Shutdown).await;
     }
