@@ -30,10 +30,11 @@ use crate::stats::Bucket;
 /// A channel idle this long is forgotten (its slot freed).
 pub const CHANNEL_IDLE: Duration = Duration::from_secs(60);
 
-/// An outbox sends a channel's batch once it holds this many actions...
-const FLUSH_ENTRIES: usize = 64;
+/// An outbox sends a channel's batch once it holds this many actions (a
+/// gateway's whole batch of cp-1khz states comes back in one sample)...
+const FLUSH_ENTRIES: usize = 256;
 /// ...or this many bytes (well inside a message's limit)...
-const FLUSH_BYTES: usize = 32 * 1024;
+const FLUSH_BYTES: usize = 48 * 1024;
 /// ...or its oldest action has waited this long, whichever comes first.
 const FLUSH_AGE: Duration = Duration::from_micros(500);
 
