@@ -9,11 +9,11 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 secs="${FUZZ_SECONDS:-120}"
-targets=(state action requests replies daemon_request model_file)
+targets=(state action requests replies daemon_request model_file batch)
 [ "$#" -gt 0 ] && targets=("$@")
 mkdir -p corpus
 # Seeds: valid messages, so the fuzzer starts from the grammar.
-for t in state action requests replies daemon_request model_file; do mkdir -p "corpus/$t"; done
+for t in state action requests replies daemon_request model_file batch; do mkdir -p "corpus/$t"; done
 cp ../examples/models/*.json5 corpus/model_file/
 printf '{"seq":1,"t":0.0,"x":[3.0,0.0],"q":0}' > corpus/state/json
 printf '{"version":3,"model":"cart-pendulum","preset":"paper-10hz","overrides":[{"key":"sac.t_calc","value":0.015625}],"client":"plant-7","lease_ms":5000,"action_format":"bincode"}' > corpus/requests/create
@@ -24,6 +24,8 @@ printf '{"version":3,"model":"cart-pendulum-reduced","preset":"paper-1khz","over
 printf '{"version":3,"model":"bouncing-ball","overrides":[{"key":"sac.horizon","value":0.5}]}\x00\x00\x04'"$z8$z8$x3$z8$z8" > corpus/daemon_request/ball
 printf '{"version":3,"model":"cart-pendulum","preset":"paper-10hz"}\x00\x00\x04'"$z8$x3$z8$x3$z8" > corpus/daemon_request/cp
 printf '{"code":"not_owner","message":"m","seq":null,"field":null}' > corpus/replies/error
+# batch: one entry, session "s1", a zero tag, a 3-byte payload.
+printf '\x01\x00\x00\x00\x00\x00\x00\x00\x02\x00\x00\x00\x00\x00\x00\x00s1'"$z8$z8"'\x03\x00\x00\x00\x00\x00\x00\x00abc' > corpus/batch/one
 echo "target           seconds        execs   crashes"
 status=0
 for t in "${targets[@]}"; do

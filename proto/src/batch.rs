@@ -318,4 +318,34 @@ mod tests {
         let huge = vec![0u8; MAX_MESSAGE_BYTES + 1];
         assert!(matches!(BatchReader::new(&huge), Err(DecodeError::TooLarge { .. })));
     }
+
+    proptest::proptest! {
+        /// A batch with one byte changed is refused whole, or reads back to
+        /// entries that write exactly those bytes again: nothing is half read.
+        #[test]
+        fn a_read_batch_is_exactly_its_entries(
+            entries in proptest::collection::vec(
+                ("[A-Za-z0-9_-]{1,12}", proptest::collection::vec(proptest::prelude::any::<u8>(), 0..40)),
+                0..6,
+            ),
+            at in proptest::prelude::any::<usize>(),
+            byte in proptest::prelude::any::<u8>(),
+        ) {
+            let mut w = BatchWriter::new();
+            for (session, payload) in &entries {
+                w.push(session, &[9; TAG_LEN], payload);
+            }
+            let mut bytes = w.as_bytes().to_vec();
+            let i = at % bytes.len();
+            bytes[i] = byte;
+            if let Ok(r) = BatchReader::new(&bytes) {
+                let mut again = BatchWriter::new();
+                for e in r.entries() {
+                    again.push(e.session, e.tag, e.payload);
+                }
+                proptest::prop_assert_eq!(again.len(), r.len());
+                proptest::prop_assert_eq!(again.as_bytes(), &bytes[..]);
+            }
+        }
+    }
 }

@@ -19,8 +19,8 @@ use sac_proto::auth::TAG_LEN;
 use sac_proto::batch::BatchWriter;
 use sac_proto::{ErrorCode, ErrorReply, keys};
 use zenoh::Wait;
-use zenoh::key_expr::KeyExpr;
 use zenoh::bytes::ZBytes;
+use zenoh::key_expr::KeyExpr;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::sample::Sample;
 

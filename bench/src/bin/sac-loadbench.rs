@@ -95,7 +95,8 @@ fn mib(kib: u64) -> f64 {
 
 fn print_level(r: &Run) {
     let l = &r.total;
-    let rate = l.sent as f64 / l.t;
+    // Over the plants' run, not the total (which includes closing the sessions).
+    let rate = l.sent as f64 / r.seconds.max(1e-9);
     let placement: Vec<String> = r.placement.iter().map(|(_, n)| n.to_string()).collect();
     let (sacd_us, plant_us) = r.cpu_us_per_state();
     println!(

@@ -258,7 +258,8 @@ async fn capacity(
     );
     let ramp = load::ramp(client, levels, drive, seconds, &[sacd], |r| {
         let l = &r.total;
-        let rate = l.sent as f64 / l.t;
+        // Over the plants' run, not the total (which includes closing the sessions).
+        let rate = l.sent as f64 / r.seconds.max(1e-9);
         let (sacd_us, plant_us) = r.cpu_us_per_state();
         println!(
             "{:>8} {:>10.0} {:>10} {:>10} {:>8.3} {:>9.2} {:>9.2} {:>9.2} {:>9.0}% {:>10.0}% {:>13.1} {:>14.1} {:>15}",
