@@ -11,7 +11,7 @@
 //! out.
 
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -24,7 +24,7 @@ use zenoh::key_expr::KeyExpr;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::sample::Sample;
 
-use crate::session::lock;
+use crate::session::{Lease, lock};
 use crate::stats::Bucket;
 
 /// A channel idle this long is forgotten (its slot freed).
@@ -63,9 +63,8 @@ pub(crate) struct Channel {
     /// sample to both, in either order), which must not count twice.
     last_wild: Mutex<Option<ZBytes>>,
     pub error_key: String,
-    epoch: Instant,
-    /// Nanoseconds after `epoch` of its last batch.
-    last_ns: AtomicU64,
+    /// Forgotten after [`CHANNEL_IDLE`] without a batch.
+    lease: Lease,
     errors: Mutex<Bucket>,
 }
 
@@ -91,17 +90,9 @@ impl Channel {
         seen.is_none_or(|b| b.to_bytes() != sample.payload().to_bytes())
     }
 
+    /// A batch came at `now`.
     pub fn touch(&self, now: Instant) {
-        let ns = now
-            .saturating_duration_since(self.epoch)
-            .as_nanos()
-            .min(u64::MAX as u128) as u64;
-        self.last_ns.store(ns, Ordering::Relaxed);
-    }
-
-    fn idle(&self, now: Instant) -> Duration {
-        now.saturating_duration_since(self.epoch)
-            .saturating_sub(Duration::from_nanos(self.last_ns.load(Ordering::Relaxed)))
+        self.lease.touch(now);
     }
 
     /// Whether a batch-level error may be sent now.
@@ -132,7 +123,7 @@ impl Channels {
     pub fn get(&self, ns: &str, server: &str, id: &str, now: Instant) -> Result<(Arc<Channel>, bool), ErrorReply> {
         let mut map = lock(&self.map);
         if let Some(c) = map.get(id) {
-            c.touch(now);
+            c.lease.touch(now);
             return Ok((c.clone(), false));
         }
         if map.len() >= self.max {
@@ -156,11 +147,9 @@ impl Channels {
             own: AtomicBool::new(false),
             last_wild: Mutex::new(None),
             error_key: keys::batch_error(ns, server, id),
-            epoch: self.epoch,
-            last_ns: AtomicU64::new(0),
+            lease: Lease::new(self.epoch, now, CHANNEL_IDLE),
             errors: Mutex::new(Bucket::new(CHANNEL_ERRORS_PER_S)),
         });
-        c.touch(now);
         map.insert(id.to_string(), c.clone());
         tracing::debug!(channel = %id, open = map.len(), "batch channel opened");
         Ok((c, true))
@@ -169,7 +158,7 @@ impl Channels {
     /// Forgets the channels idle for [`CHANNEL_IDLE`].
     pub fn sweep(&self, now: Instant) {
         lock(&self.map).retain(|id, c| {
-            let keep = c.idle(now) < CHANNEL_IDLE;
+            let keep = !c.lease.expired(now);
             if !keep {
                 drop(lock(&c.subscriber).take());
                 tracing::debug!(channel = %id, "batch channel idle: forgotten");
@@ -260,5 +249,35 @@ impl Outbox {
             o.batch.clear();
             self.spare.push(o.batch);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn channels_are_bounded_bound_to_their_tenant_and_forgotten_when_idle() {
+        let t0 = Instant::now();
+        let secs = |s: u64| t0 + Duration::from_secs(s);
+        let c = Channels::new(2, t0);
+        let (g1, fresh) = c.get("sac", "s1", "g1", t0).unwrap();
+        assert!(fresh);
+        assert_eq!(g1.tenant, None);
+        assert!(!c.get("sac", "s1", "g1", t0).unwrap().1, "opened once");
+        let (t, _) = c.get("sac", "s1", "acme_g2", t0).unwrap();
+        assert_eq!(t.tenant.as_deref(), Some("acme"));
+        assert_eq!(t.error_key, "sac/srv/s1/batch/acme_g2/error");
+        assert_eq!(c.get("sac", "s1", "g3", t0).unwrap_err().code, ErrorCode::OverBudget);
+        // g1 is used at 30 s, acme_g2 never again: past a minute only g1 stays.
+        c.get("sac", "s1", "g1", secs(30)).unwrap();
+        c.sweep(secs(59));
+        assert_eq!(
+            c.get("sac", "s1", "g3", secs(59)).unwrap_err().code,
+            ErrorCode::OverBudget
+        );
+        c.sweep(secs(61));
+        assert!(c.get("sac", "s1", "g3", secs(61)).unwrap().1, "a slot freed");
+        assert!(!c.get("sac", "s1", "g1", secs(61)).unwrap().1, "g1 kept");
     }
 }
