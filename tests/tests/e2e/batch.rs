@@ -274,3 +274,72 @@ async fn bad_batches_and_bad_entries_touch_nothing_else() {
     assert!(report.verified > 10 && report.forged == 0, "bystander: {report:?}");
     assert!(d.proc.log_text().lines().all(|l| !l.contains("panicked")));
 }
+
+/// A client subscribed to everything (every channel's actions too) freezes
+/// while a gateway drives its plants flat out: the gateway still gets every
+/// action, and a bystander on its own keys is never stalled.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frozen_subscriber_of_every_batch_stalls_nobody() {
+    const FLEET: usize = 40;
+    let ns = unique_ns("batch-frozen");
+    let d = Daemon::start(&ns, &[]).await;
+    let mut cmd = std::process::Command::new(sac_e2e::bin("sac-e2e-listen"));
+    cmd.arg(&d.endpoint).arg(format!("{ns}/**"));
+    let frozen = sac_e2e::Proc::spawn("listen", cmd);
+    let t = std::time::Instant::now();
+    while !frozen.log_text().contains("listening") {
+        assert!(t.elapsed() < Duration::from_secs(10), "listener never subscribed");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    frozen.signal("STOP");
+    let bystander = Healthy::start(&d.endpoint, &ns, &d.id, Duration::from_millis(2)).await;
+    let mut cfg = ConnectConfig::endpoint(&d.endpoint);
+    cfg.namespace = ns.clone();
+    let client = Client::connect(cfg).await.unwrap();
+    client.wait_for_server(Duration::from_secs(10)).await.unwrap();
+    let mut gw = Gateway::open(&client, &d.id).await.unwrap();
+    let mut plants = vec![];
+    for _ in 0..FLEET {
+        plants.push(gw.add(client.create(cp_request()).await.unwrap()).await.unwrap());
+    }
+    let xs = sac_e2e::load::states(0.01, 50);
+    let mut events = vec![];
+    let (mut sent, mut answered) = (0usize, 0usize);
+    let t_end = std::time::Instant::now() + Duration::from_secs(3);
+    let mut k = 0u64;
+    while std::time::Instant::now() < t_end && k < 5000 {
+        k += 1;
+        let states: Vec<PlantState> = plants
+            .iter()
+            .map(|&p| PlantState {
+                plant: p,
+                seq: k,
+                t: k as f64 * 0.001,
+                x: &xs[(p.0 + k as usize) % xs.len()],
+                q: 0,
+            })
+            .collect();
+        gw.publish(&states).await.unwrap();
+        sent += FLEET;
+        // Lockstep per batch: every plant's action, within a second.
+        let mut got = 0;
+        while got < FLEET {
+            within!(1, gw.next_events(&mut events)).unwrap();
+            for ev in events.drain(..) {
+                match ev {
+                    GatewayEvent::Action(_, a) if a.seq == k => got += 1,
+                    other => panic!("batch {k}: {other:?}"),
+                }
+            }
+        }
+        answered += got;
+    }
+    eprintln!("{k} batches of {FLEET} beside a frozen subscriber of {ns}/**");
+    assert_eq!(answered, sent);
+    assert!(k > 50, "only {k} batches in 3 s");
+    let r = bystander.finish_report().await;
+    assert!(r.verified > 10 && r.forged == 0, "bystander: {r:?}");
+    assert!(r.rtt(100.0) < 1000.0, "the bystander stalled {:.0} ms", r.rtt(100.0));
+    frozen.signal("CONT");
+    gw.close().await.unwrap();
+}
