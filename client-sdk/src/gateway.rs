@@ -15,7 +15,7 @@ use zenoh::sample::{Sample, SampleKind};
 
 use crate::client::{Client, decode_sample};
 use crate::error::{ClientError, Result, ends_session};
-use crate::session::Session;
+use crate::session::{Session, enqueue};
 
 /// Capacity of a gateway's queue of samples (batches count once).
 const QUEUE_CAPACITY: usize = 4096;
@@ -144,12 +144,7 @@ impl Gateway {
             .await
             .map_err(|e| ClientError::zenoh(format!("declare publisher on {state_key}"), e))?;
         let (tx, events) = flume::bounded(QUEUE_CAPACITY);
-        let on = |wrap: fn(Sample) -> Incoming| {
-            let tx = tx.clone();
-            move |s| {
-                let _ = tx.send(wrap(s));
-            }
-        };
+        let on = |wrap| enqueue(&tx, wrap);
         let action_key = keys::batch_action(ns, server, &channel);
         let actions = z
             .declare_subscriber(action_key.clone())

@@ -36,7 +36,10 @@ enum Incoming {
 /// process hosting many plants spends per action outside Zenoh. A full queue
 /// (the application stopped reading) waits for room, as Zenoh's own FIFO
 /// handler does: nothing is lost.
-fn enqueue(tx: &flume::Sender<Incoming>, wrap: fn(Sample) -> Incoming) -> impl Fn(Sample) + Send + Sync + 'static {
+pub(crate) fn enqueue<T: Send + 'static>(
+    tx: &flume::Sender<T>,
+    wrap: fn(Sample) -> T,
+) -> impl Fn(Sample) + Send + Sync + 'static {
     let tx = tx.clone();
     move |s| {
         let _ = tx.send(wrap(s));

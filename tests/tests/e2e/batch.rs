@@ -158,7 +158,6 @@ async fn bad_batches_and_bad_entries_touch_nothing_else() {
         .unwrap();
     let (ka, kb) = (raw.owner(&a.session).unwrap(), raw.owner(&b.session).unwrap());
     let channel = "gtest1";
-    let state_key = keys::batch_state(&ns, &d.id, channel);
     let actions = raw.subscribe(&keys::batch_action(&ns, &d.id, channel)).await;
     let refused = raw.subscribe(&keys::batch_error(&ns, &d.id, channel)).await;
     let a_errors = raw.subscribe(&a.keys.error).await;
@@ -171,10 +170,12 @@ async fn bad_batches_and_bad_entries_touch_nothing_else() {
         x,
         q: 0,
     };
-    let put = |bytes: Vec<u8>, enc: &'static str| {
-        let (raw, key) = (raw.clone(), state_key.clone());
+    // A batch on any channel (tags are the entries'; the sample has none).
+    let put_on = |channel: &str, bytes: Vec<u8>, enc: &'static str| {
+        let (raw, key) = (raw.clone(), keys::batch_state(&ns, &d.id, channel));
         async move { raw.put_raw_as(&key, bytes, enc, None).await }
     };
+    let put = |bytes: Vec<u8>, enc: &'static str| put_on(channel, bytes, enc);
 
     // 1. Whole batches that cannot be read: each refused on the channel's
     //    error key with its own code, nothing offered to anyone.
@@ -236,11 +237,10 @@ async fn bad_batches_and_bad_entries_touch_nothing_else() {
 
     // 3. A tenant's channel carries only that tenant's sessions.
     let t_refused = raw.subscribe(&keys::batch_error(&ns, &d.id, "acme_g1")).await;
-    raw.put_raw_as(
-        &keys::batch_state(&ns, &d.id, "acme_g1"),
+    put_on(
+        "acme_g1",
         batch(&ns, &[(&b.session, &kb, &st(10, x.clone()))]),
         codec::BINCODE_ENCODING,
-        None,
     )
     .await;
     assert_eq!(next_error(&b_errors).await.code, ErrorCode::NotOwner);
@@ -248,11 +248,10 @@ async fn bad_batches_and_bad_entries_touch_nothing_else() {
 
     // 4. The channel limit (2 here: gtest1, acme_g1): a third is refused.
     let third = raw.subscribe(&keys::batch_error(&ns, &d.id, "gtest3")).await;
-    raw.put_raw_as(
-        &keys::batch_state(&ns, &d.id, "gtest3"),
+    put_on(
+        "gtest3",
         batch(&ns, &[(&b.session, &kb, &st(11, x.clone()))]),
         codec::BINCODE_ENCODING,
-        None,
     )
     .await;
     assert_eq!(next_error(&third).await.code, ErrorCode::OverBudget);
