@@ -274,14 +274,19 @@ async fn bad_batches_and_bad_entries_touch_nothing_else() {
     assert!(d.proc.log_text().lines().all(|l| !l.contains("panicked")));
 }
 
-/// A client subscribed to everything (every channel's actions too) freezes
-/// while a gateway drives its plants flat out: the gateway still gets every
-/// action, and a bystander on its own keys is never stalled.
+/// A client subscribed to everything (every channel's actions too) freezes,
+/// behind the router, while a gateway drives its plants flat out: the gateway's batches are
+/// still answered, and a bystander on its own keys is never stalled. (States
+/// and actions are droppable by design, so on a loaded machine a batch may be
+/// lost now and then: a plant sends its next state, as this loop does.)
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frozen_subscriber_of_every_batch_stalls_nobody() {
     const FLEET: usize = 40;
     let ns = unique_ns("batch-frozen");
-    let d = Daemon::start(&ns, &[]).await;
+    // Through a router, as deployed: it fans the samples out to the frozen
+    // client and re-marks everything it forwards droppable.
+    let router = sac_e2e::Router::start(&[]);
+    let d = Daemon::behind(&ns, &router.endpoint, &[]).await;
     let mut cmd = std::process::Command::new(sac_e2e::bin("sac-e2e-listen"));
     cmd.arg(&d.endpoint).arg(format!("{ns}/**"));
     let frozen = sac_e2e::Proc::spawn("listen", cmd);
@@ -303,7 +308,7 @@ async fn a_frozen_subscriber_of_every_batch_stalls_nobody() {
     }
     let xs = sac_e2e::load::states(0.01, 50);
     let mut events = vec![];
-    let (mut sent, mut answered) = (0usize, 0usize);
+    let (mut complete, mut missed) = (0usize, 0usize);
     let t_end = std::time::Instant::now() + Duration::from_secs(3);
     let mut k = 0u64;
     while std::time::Instant::now() < t_end && k < 5000 {
@@ -319,23 +324,35 @@ async fn a_frozen_subscriber_of_every_batch_stalls_nobody() {
             })
             .collect();
         gw.publish(&states).await.unwrap();
-        sent += FLEET;
-        // Lockstep per batch: every plant's action, within a second.
+        // Lockstep per batch: every plant's action, or the next batch after
+        // 250 ms (late answers to an earlier batch are skipped).
+        let deadline = tokio::time::Instant::now() + Duration::from_millis(250);
         let mut got = 0;
         while got < FLEET {
-            within!(1, gw.next_events(&mut events)).unwrap();
+            match tokio::time::timeout_at(deadline, gw.next_events(&mut events)).await {
+                Ok(r) => r.unwrap(),
+                Err(_) => break,
+            }
             for ev in events.drain(..) {
                 match ev {
                     GatewayEvent::Action(_, a) if a.seq == k => got += 1,
+                    GatewayEvent::Action(_, a) if a.seq < k => {}
                     other => panic!("batch {k}: {other:?}"),
                 }
             }
         }
-        answered += got;
+        if got == FLEET {
+            complete += 1;
+        } else {
+            missed += 1;
+        }
     }
-    eprintln!("{k} batches of {FLEET} beside a frozen subscriber of {ns}/**");
-    assert_eq!(answered, sent);
-    assert!(k > 50, "only {k} batches in 3 s");
+    eprintln!("{k} batches of {FLEET} beside a frozen subscriber of {ns}/**: {missed} not answered in full");
+    assert!(complete > 50, "only {complete} batches answered in 3 s");
+    assert!(
+        missed * 100 <= k as usize,
+        "{missed} of {k} batches not answered in full"
+    );
     let r = bystander.finish_report().await;
     assert!(r.verified > 10 && r.forged == 0, "bystander: {r:?}");
     assert!(r.rtt(100.0) < 1000.0, "the bystander stalled {:.0} ms", r.rtt(100.0));
