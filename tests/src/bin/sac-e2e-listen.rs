@@ -19,6 +19,10 @@ struct Args {
     endpoint: String,
     /// Key expression to subscribe to, e.g. `sac/**`.
     key: String,
+    /// Zenoh mode: `peer` (the test clients' default) or `client` (the
+    /// daemon or router it connects to then routes everything to it).
+    #[arg(long, default_value = "peer", value_parser = ["peer", "client"])]
+    mode: String,
 }
 
 fn main() -> ExitCode {
@@ -28,8 +32,10 @@ fn main() -> ExitCode {
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn run(args: Args) {
-    let Args { endpoint, key } = args;
-    let z = sac_e2e::client_session(&endpoint).await;
+    let Args { endpoint, key, mode } = args;
+    let mut config = sac_e2e::client_config(&endpoint);
+    config.insert_json5("mode", &format!("{mode:?}")).expect("a valid mode");
+    let z = zenoh::open(config).await.expect("zenoh session");
     let _sub = z
         .declare_subscriber(key)
         .callback(|_sample| {})

@@ -319,9 +319,27 @@ async fn steps_past_the_deadline_end_in_timeout_and_starve_nobody() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frozen_subscriber_stalls_nobody() {
     let r = routed_rig("adv-frozen").await;
-    // A client subscribed to everything, then frozen.
+    frozen_beside(r, "peer").await;
+}
+
+/// The same straight to the daemon, the frozen client in Zenoh's client
+/// mode: the daemon routes every sample to it, then closes its link when
+/// its lease runs out, which must not block the daemon's receive thread
+/// (Zenoh's `SO_LINGER`, set to 0 in `.cargo/config.toml`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frozen_client_of_the_daemon_stalls_nobody() {
+    let r = rig("adv-frozen-direct", "{}").await;
+    frozen_beside(r, "client").await;
+}
+
+/// A client subscribed to everything freezes (SIGSTOP) while another fills
+/// every queue towards it for three seconds (past its 1 s lease): status
+/// answers and the rig's bystander are never held up.
+async fn frozen_beside(r: Rig, mode: &str) {
     let mut cmd = std::process::Command::new(bin("sac-e2e-listen"));
-    cmd.arg(&r.d.endpoint).arg(format!("{}/**", r.d.ns));
+    cmd.arg(&r.d.endpoint)
+        .arg(format!("{}/**", r.d.ns))
+        .args(["--mode", mode]);
     let frozen = Proc::spawn("listen", cmd);
     let t = Instant::now();
     while !frozen.log_text().contains("listening") {
@@ -329,22 +347,27 @@ async fn a_frozen_subscriber_stalls_nobody() {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     frozen.signal("STOP");
-    // Fill every queue towards it: 16 KiB samples on a key it matches, sent
-    // with Zenoh's default (blocking) congestion control, for three seconds.
+    // 16 KiB samples on a key it matches, sent with Zenoh's default
+    // congestion control.
     let junk = keys::models(&r.d.ns).replace("/models", "/junk");
     let blob = vec![7u8; 16 * 1024];
     let t_end = Instant::now() + Duration::from_secs(3);
-    let mut puts = 0;
+    let (mut puts, mut last_status) = (0, Instant::now());
     let mut worst_status = Duration::ZERO;
-    while Instant::now() < t_end && puts < 20_000 {
-        let _ = tokio::time::timeout(Duration::from_secs(1), r.raw.z.put(junk.as_str(), blob.clone())).await;
-        puts += 1;
-        if puts % 500 == 0 {
+    while Instant::now() < t_end {
+        if puts < 20_000 {
+            let _ = tokio::time::timeout(Duration::from_secs(1), r.raw.z.put(junk.as_str(), blob.clone())).await;
+            puts += 1;
+        } else {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        if last_status.elapsed() >= Duration::from_millis(100) {
             let (_, took) = r.server_status().await;
             worst_status = worst_status.max(took);
+            last_status = Instant::now();
         }
     }
-    eprintln!("{puts} junk puts towards the frozen subscriber; slowest status {worst_status:?}");
+    eprintln!("{puts} junk puts towards the frozen {mode}; slowest status {worst_status:?}");
     assert!(worst_status < Duration::from_secs(1), "{worst_status:?}");
     let (_, report) = r.bystander().await;
     assert!(report.rtt(100.0) < 1000.0, "a stall of {:.0} ms", report.rtt(100.0));

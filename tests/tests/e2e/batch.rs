@@ -274,21 +274,40 @@ async fn bad_batches_and_bad_entries_touch_nothing_else() {
     assert!(d.proc.log_text().lines().all(|l| !l.contains("panicked")));
 }
 
-/// A client subscribed to everything (every channel's actions too) freezes,
-/// behind the router, while a gateway drives its plants flat out: the gateway's batches are
+/// A client subscribed to everything (every channel's actions too) freezes
+/// while a gateway drives its plants flat out: the gateway's batches are
 /// still answered, and a bystander on its own keys is never stalled. (States
 /// and actions are droppable by design, so on a loaded machine a batch may be
 /// lost now and then: a plant sends its next state, as this loop does.)
+///
+/// Straight to the daemon, the frozen client in Zenoh's client mode: the
+/// daemon routes every sample to it until its lease runs out, then closes its
+/// link. With Zenoh's 10 s `SO_LINGER` that close blocked the daemon's
+/// receive thread in the kernel (the socket's buffers full), and every
+/// session with it: 5 runs in 6 failed here before `.cargo/config.toml` set
+/// the linger to 0.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_frozen_subscriber_of_every_batch_stalls_nobody() {
-    const FLEET: usize = 40;
+async fn a_frozen_client_of_the_daemon_stalls_no_batch() {
     let ns = unique_ns("batch-frozen");
-    // Through a router, as deployed: it fans the samples out to the frozen
-    // client and re-marks everything it forwards droppable.
+    let d = Daemon::start(&ns, &[]).await;
+    frozen_beside_a_gateway(&d, "client").await;
+}
+
+/// The same through a router, as deployed: it fans the samples out to the
+/// frozen client and re-marks everything it forwards droppable.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frozen_subscriber_behind_a_router_stalls_no_batch() {
+    let ns = unique_ns("batch-frozen-routed");
     let router = sac_e2e::Router::start(&[]);
     let d = Daemon::behind(&ns, &router.endpoint, &[]).await;
+    frozen_beside_a_gateway(&d, "peer").await;
+}
+
+async fn frozen_beside_a_gateway(d: &Daemon, mode: &str) {
+    const FLEET: usize = 40;
+    let ns = &d.ns;
     let mut cmd = std::process::Command::new(sac_e2e::bin("sac-e2e-listen"));
-    cmd.arg(&d.endpoint).arg(format!("{ns}/**"));
+    cmd.arg(&d.endpoint).arg(format!("{ns}/**")).args(["--mode", mode]);
     let frozen = sac_e2e::Proc::spawn("listen", cmd);
     let t = std::time::Instant::now();
     while !frozen.log_text().contains("listening") {
@@ -296,7 +315,7 @@ async fn a_frozen_subscriber_of_every_batch_stalls_nobody() {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     frozen.signal("STOP");
-    let bystander = Healthy::start(&d.endpoint, &ns, &d.id, Duration::from_millis(2)).await;
+    let bystander = Healthy::start(&d.endpoint, ns, &d.id, Duration::from_millis(2)).await;
     let mut cfg = ConnectConfig::endpoint(&d.endpoint);
     cfg.namespace = ns.clone();
     let client = Client::connect(cfg).await.unwrap();
@@ -309,6 +328,7 @@ async fn a_frozen_subscriber_of_every_batch_stalls_nobody() {
     let xs = sac_e2e::load::states(0.01, 50);
     let mut events = vec![];
     let (mut complete, mut missed) = (0usize, 0usize);
+    // Past the frozen client's lease (1 s) and the close of its link.
     let t_end = std::time::Instant::now() + Duration::from_secs(3);
     let mut k = 0u64;
     while std::time::Instant::now() < t_end && k < 5000 {
@@ -347,7 +367,7 @@ async fn a_frozen_subscriber_of_every_batch_stalls_nobody() {
             missed += 1;
         }
     }
-    eprintln!("{k} batches of {FLEET} beside a frozen subscriber of {ns}/**: {missed} not answered in full");
+    eprintln!("{k} batches of {FLEET} beside a frozen {mode} of {ns}/**: {missed} not answered in full");
     assert!(complete > 50, "only {complete} batches answered in 3 s");
     assert!(
         missed * 100 <= k as usize,
