@@ -21,6 +21,10 @@ Over the network (a client of the `sacd` daemon, through the Rust SDK):
     sac.Session                        .step(t, x) (lockstep), .publish(t, x),
                                        .actions(), .on_action(callback),
                                        .update({...}), .status(), .close()
+    sac.Gateway                        client.gateway(server): many sessions'
+                                       states in one message (.add(session),
+                                       .publish([(plant, t, x), ...]),
+                                       .next_events()), their actions batched
     sac.ActionSchedule(nu)             which control applies at time t
 
 Parameters everywhere are the dotted keys every SAC tool takes:
@@ -57,6 +61,7 @@ from ._sac import (
     ActionSchedule,
     Client,
     Controller,
+    Gateway,
     Listener,
     Model,
     Plant,
@@ -130,6 +135,7 @@ __all__ = [
     "ClientError",
     "Controller",
     "DimensionError",
+    "Gateway",
     "Listener",
     "Model",
     "ModelFileError",

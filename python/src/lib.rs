@@ -1,6 +1,7 @@
 //! `sac._sac`, the compiled part of the Python package `sac` (python/sac):
 //! the registry and model files, the controller and a simulated plant in
-//! process (`local`), a client of `sacd` through the Rust SDK (`remote`),
+//! process (`local`), a client of `sacd` through the Rust SDK (`remote`, and
+//! `gateway` for many sessions in one message),
 //! the action record both produce (`action`), and the exceptions (`errors`).
 //!
 //! Like `sac-server`, this crate names both `sac-core` types (in process) and
@@ -8,6 +9,7 @@
 
 mod action;
 mod errors;
+mod gateway;
 mod local;
 mod remote;
 mod values;
@@ -26,6 +28,7 @@ fn _sac(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<action::Action>()?;
     m.add_class::<remote::Client>()?;
     m.add_class::<remote::Session>()?;
+    m.add_class::<gateway::Gateway>()?;
     m.add_class::<remote::Listener>()?;
     m.add_class::<remote::ActionIterator>()?;
     m.add_class::<remote::ActionSchedule>()?;

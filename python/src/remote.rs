@@ -40,7 +40,7 @@ fn runtime() -> &'static tokio::runtime::Runtime {
 
 /// Runs `fut` to completion without the GIL, checking for signals every
 /// 100 ms; after `timeout` (if any) raises `sac.Timeout` naming `what`.
-fn wait<F>(py: Python<'_>, fut: F, timeout: Option<Duration>, what: &str) -> PyResult<F::Output>
+pub(crate) fn wait<F>(py: Python<'_>, fut: F, timeout: Option<Duration>, what: &str) -> PyResult<F::Output>
 where
     F: Future + Send,
     F::Output: Send,
@@ -68,13 +68,13 @@ where
     }
 }
 
-fn secs(what: &str, s: f64) -> PyResult<Duration> {
+pub(crate) fn secs(what: &str, s: f64) -> PyResult<Duration> {
     Duration::try_from_secs_f64(s)
         .map_err(|_| errors::parameter(format!("{what}: {s} is not a duration in seconds"), None))
 }
 
 /// A wire message as the dict of its JSON form.
-fn to_dict<'py, T: Serialize>(py: Python<'py>, msg: &T) -> PyResult<Bound<'py, PyAny>> {
+pub(crate) fn to_dict<'py, T: Serialize>(py: Python<'py>, msg: &T) -> PyResult<Bound<'py, PyAny>> {
     let text = sac_proto::encode(msg, Format::Json);
     py.import("json")?
         .call_method1("loads", (pyo3::types::PyBytes::new(py, &text),))
@@ -89,7 +89,7 @@ fn to_list<'py, T: Serialize>(py: Python<'py>, msgs: &[T]) -> PyResult<Bound<'py
     Ok(out)
 }
 
-fn params_dict<'py>(py: Python<'py>, params: &[Param]) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn params_dict<'py>(py: Python<'py>, params: &[Param]) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     for p in params {
         d.set_item(&p.key, values::from_proto(py, &p.value)?)?;
@@ -97,7 +97,7 @@ fn params_dict<'py>(py: Python<'py>, params: &[Param]) -> PyResult<Bound<'py, Py
     Ok(d)
 }
 
-fn proto_overrides(d: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<Param>> {
+pub(crate) fn proto_overrides(d: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<Param>> {
     Ok(values::overrides(d)?
         .into_iter()
         .map(|(k, v)| Param {
@@ -118,7 +118,7 @@ fn proto_overrides(d: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<Param>> {
 /// manager, or call `close()`.
 #[pyclass(module = "sac", frozen, name = "Client")]
 pub struct Client {
-    inner: sac_client::Client,
+    pub(crate) inner: sac_client::Client,
 }
 
 #[pymethods]
@@ -297,6 +297,13 @@ impl Client {
         to_dict(py, &m)
     }
 
+    /// A `Gateway` on `server` (None: the only server that answers), to drive
+    /// many sessions of that server as one (batches).
+    #[pyo3(signature = (server=None))]
+    fn gateway(&self, py: Python<'_>, server: Option<String>) -> PyResult<crate::gateway::Gateway> {
+        crate::gateway::open(py, self, server)
+    }
+
     /// Withdraws this client's token and closes its Zenoh session.
     fn close(&self, py: Python<'_>) -> PyResult<()> {
         wait(py, self.inner.close(), None, "closing")?.map_err(|e| errors::client(&e))
@@ -335,6 +342,8 @@ pub struct Session {
     session: Mutex<Option<Arc<sac_client::Session>>>,
     info: sac_proto::SessionInfo,
     seq: AtomicU64,
+    /// Handed to a `Gateway` (which now owns it).
+    moved: AtomicBool,
 }
 
 impl Session {
@@ -344,15 +353,49 @@ impl Session {
             info: s.info().clone(),
             session: Mutex::new(Some(Arc::new(s))),
             seq: AtomicU64::new(0),
+            moved: AtomicBool::new(false),
         }
     }
 
     fn get(&self) -> PyResult<Arc<sac_client::Session>> {
+        if self.moved.load(Ordering::Acquire) {
+            return Err(errors::client(&ClientError::Config(format!(
+                "session {} belongs to a Gateway now: use its status, update and close",
+                self.info.session
+            ))));
+        }
         self.session
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .clone()
             .ok_or_else(|| errors::client(&ClientError::Closed))
+    }
+
+    /// Gives the session up to a gateway, if nothing else holds it.
+    pub(crate) fn take_for_gateway(&self) -> PyResult<sac_client::Session> {
+        self.get()?; // closed, or already a gateway's
+        let mut slot = self.session.lock().unwrap_or_else(|e| e.into_inner());
+        let Some(s) = slot.take() else {
+            return Err(errors::client(&ClientError::Closed));
+        };
+        match Arc::try_unwrap(s) {
+            Ok(s) => {
+                self.moved.store(true, Ordering::Release);
+                Ok(s)
+            }
+            Err(s) => {
+                *slot = Some(s);
+                Err(errors::client(&ClientError::Config(format!(
+                    "session {} has a listener or an action iterator: stop it before adding the session to a gateway",
+                    self.info.session
+                ))))
+            }
+        }
+    }
+
+    /// The state dimension.
+    pub(crate) fn nx_of(&self) -> usize {
+        self.info.nx as usize
     }
 
     fn state(&self, x: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
@@ -516,7 +559,8 @@ impl Session {
     }
 
     /// Ends the session on the server and undeclares its keys. Closing a
-    /// closed session does nothing.
+    /// closed session does nothing (nor does closing one a gateway owns:
+    /// the gateway's `close` ends it).
     fn close(&self, py: Python<'_>) -> PyResult<()> {
         let Some(s) = self.session.lock().unwrap_or_else(|e| e.into_inner()).take() else {
             return Ok(());

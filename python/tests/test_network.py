@@ -231,3 +231,78 @@ def test_a_zenoh_configuration_file_connects_like_an_endpoint(daemon, tmp_path):
         assert client.wait_for_server(timeout=15.0)["server"] == daemon.id
     with pytest.raises(sac.ClientError):
         sac.Client(config=tmp_path / "missing.json5", namespace=daemon.namespace)
+
+
+def test_a_gateway_drives_several_plants_to_the_rust_runs_actions_bit_for_bit(daemon):
+    """Four cp-1khz plants through one gateway, lockstep batches: each plant's
+    committed actions hash to the paper case's digest, as one session's do."""
+    row = paper_case("cp-1khz")
+    n, steps, ts = 4, 10000, 0.001
+    with daemon.client() as client:
+        gw = client.gateway()
+        assert gw.server == daemon.id and len(gw) == 0
+        sessions = [client.create("cart-pendulum-reduced", "paper-1khz", clock="lockstep") for _ in range(n)]
+        plants = [gw.add(s) for s in sessions]
+        assert plants == list(range(n)) and len(gw) == n
+        # The session object itself now refuses to stream: the gateway does.
+        with pytest.raises(sac.ClientError, match="belongs to a Gateway"):
+            sessions[0].publish(0.0, [0.0, 0.0])
+        sims = [
+            sac.Plant("cart-pendulum-reduced", "paper-1khz", metric_q=[1000.0, 10.0], metric_r=[0.3])
+            for _ in range(n)
+        ]
+        schedules = [sac.ActionSchedule(1) for _ in range(n)]
+        actions = [[] for _ in range(n)]
+        for k in range(steps):
+            t = k * ts
+            seqs = gw.publish([(p, t, sims[p].x) for p in plants])
+            assert seqs == [k + 1] * n
+            got = 0
+            while got < n:
+                for p, a in gw.next_events(timeout=5.0):
+                    assert isinstance(a, sac.Action), (p, a)
+                    assert a.seq == k + 1 and a.t0 == t
+                    schedules[p].insert(a, t)
+                    actions[p].append(a)
+                    got += 1
+            for p in plants:
+                sims[p].advance((k + 1) * ts, schedule=schedules[p])
+                schedules[p].prune_before(t)
+        for p in plants:
+            assert actions_digest(actions[p]) == row["actions_digest"], p
+            assert sims[p].metric == pytest.approx(row["cost"], rel=1e-12)
+        st = gw.status(2)
+        assert st["session"] == sessions[2].id and st["counters"]["states"] == steps
+        assert gw.update(1, {"sac.k_max": 4})["sac.k_max"] == 4
+        assert gw.forged_samples == 0
+        gw.close()
+        gw.close()  # closing twice does nothing
+        assert [s for srv in client.sessions() for s in srv["sessions"]] == []
+
+
+def test_a_gateway_refuses_bad_states_before_sending_and_reports_a_plants_error(daemon):
+    with daemon.client() as client:
+        with client.gateway(daemon.id) as gw:
+            p = gw.add(client.create("cart-pendulum", "paper-10hz"))
+            # Checked here: nothing is sent.
+            with pytest.raises(sac.DimensionError):
+                gw.publish([(p, 0.0, [1.0, 2.0])])
+            with pytest.raises(sac.ParameterError, match="plant 7"):
+                gw.publish([(7, 0.0, [3.0, 0.0, 0.0, 0.0])])
+            with pytest.raises(sac.ParameterError):
+                gw.publish([(p, 0.0)])
+            with pytest.raises(sac.Timeout):
+                gw.next_events(timeout=0.2)
+            # A NaN reaches the server, which refuses it on the plant's key.
+            gw.publish([(p, 0.0, [float("nan"), 0.0, 0.0, 0.0])])
+            (plant, err), *rest = gw.next_events(timeout=5.0)
+            assert plant == p and isinstance(err, sac.NonFiniteState) and rest == []
+            # The next good state is answered.
+            (seq,) = gw.publish([(p, 0.1, [3.0, 0.0, 0.0, 0.0])])
+            (plant, a), *rest = gw.next_events(timeout=5.0)
+            assert plant == p and isinstance(a, sac.Action) and a.seq == seq == 2
+            # A session on another server, or closed, is refused.
+            closed = client.create("cart-pendulum", "paper-10hz")
+            closed.close()
+            with pytest.raises(sac.ClientError):
+                gw.add(closed)
