@@ -284,7 +284,7 @@ async fn bad_batches_and_bad_entries_touch_nothing_else() {
 /// daemon routes every sample to it until its lease runs out, then closes its
 /// link. With Zenoh's 10 s `SO_LINGER` that close blocked the daemon's
 /// receive thread in the kernel (the socket's buffers full), and every
-/// session with it: 5 runs in 6 failed here before `.cargo/config.toml` set
+/// session with it: 7 runs in 8 failed here before `.cargo/config.toml` set
 /// the linger to 0.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frozen_client_of_the_daemon_stalls_no_batch() {
