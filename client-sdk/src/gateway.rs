@@ -98,6 +98,7 @@ pub struct Gateway {
     scratch: Mutex<(StateMsg, Vec<u8>, BatchWriter)>,
     gone: AtomicBool,
     forged: AtomicU64,
+    failovers: u32,
 }
 
 impl std::fmt::Debug for Gateway {
@@ -190,6 +191,7 @@ impl Gateway {
             )),
             gone: AtomicBool::new(false),
             forged: AtomicU64::new(0),
+            failovers: 0,
         })
     }
 
@@ -392,6 +394,94 @@ impl Gateway {
             Incoming::Alive(_) => {}
         }
         Ok(())
+    }
+
+    /// Moves the whole fleet to one other live server after this one has
+    /// gone ([`GatewayEvent::ServerGone`]): every plant's session is
+    /// re-created there with its model, preset and overrides (updates
+    /// included), on a new channel, and each [`PlantId`] stays what it was.
+    /// A server is picked as [`Client::create`] picks one, among those with
+    /// every plant's model; tries every 20 ms until `timeout`. Returns the
+    /// new server.
+    ///
+    /// All or nothing per server: if one plant cannot be created there (the
+    /// server is full, say), the ones already created are closed and the
+    /// next try starts over. Events not yet taken from the old server are
+    /// dropped. The new controllers start with empty schedules, as after
+    /// [`Session::failover`]; keep numbering states as before (a new session
+    /// accepts any first `seq`).
+    ///
+    /// Errors: [`ClientError::NoServer`] when no other server could take the
+    /// fleet in time, or the last refusal.
+    pub async fn failover(&mut self, timeout: std::time::Duration) -> Result<String> {
+        let gone = self.server.clone();
+        let requests: Vec<_> = self.plants.iter().map(|p| p.session.request_anywhere()).collect();
+        let deadline = std::time::Instant::now() + timeout;
+        let mut last = ClientError::NoServer;
+        loop {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            let servers = self
+                .client
+                .servers_within(left.min(self.client.timeout()))
+                .await
+                .unwrap_or_default();
+            let live: Vec<_> = servers
+                .into_iter()
+                .filter(|s| s.server != gone && requests.iter().all(|r| s.models.contains(&r.model)))
+                .collect();
+            if let Some(s) = crate::client::pick_server(&live) {
+                match self.move_to(&s.server, &requests).await {
+                    Ok(()) => {
+                        tracing::info!(from = %gone, to = %self.server, plants = self.plants.len(), "gateway failed over");
+                        return Ok(self.server.clone());
+                    }
+                    Err(e) => last = e,
+                }
+            }
+            if std::time::Instant::now() >= deadline {
+                return Err(last);
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        }
+    }
+
+    /// Re-creates every plant on `server` (all, or none kept), then becomes
+    /// a gateway to it.
+    async fn move_to(&mut self, server: &str, requests: &[crate::SessionRequest]) -> Result<()> {
+        let mut created = Vec::with_capacity(requests.len());
+        for req in requests {
+            match self.client.create_on(server, req).await {
+                Ok(info) => created.push(info),
+                Err(e) => {
+                    for info in created {
+                        let _ = self.client.close_session(&info.session, &info.owner).await;
+                    }
+                    return Err(e);
+                }
+            }
+        }
+        let mut fresh = Gateway::open(&self.client, server).await?;
+        let old_gone = self.gone.load(Ordering::Acquire);
+        for (p, (info, req)) in std::mem::take(&mut self.plants)
+            .into_iter()
+            .zip(created.into_iter().zip(requests.iter().cloned()))
+        {
+            let mut session = p.session;
+            if old_gone {
+                session.mark_gone();
+            }
+            session.replace_with(info, req).await?;
+            fresh.add(session).await?;
+        }
+        *fresh.forged.get_mut() = self.forged.load(Ordering::Relaxed);
+        fresh.failovers = self.failovers + 1;
+        *self = fresh;
+        Ok(())
+    }
+
+    /// How many times [`failover`](Self::failover) moved this gateway.
+    pub fn failovers(&self) -> u32 {
+        self.failovers
     }
 
     /// Closes every plant's session, then the channel.

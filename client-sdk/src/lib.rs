@@ -29,6 +29,8 @@
 //!   hand their sessions to a [`Gateway`]: it sends the states of any number
 //!   of plants in one sample and receives their actions batched, which costs
 //!   both sides a fraction of a sample per state (the protocol's batches).
+//!   When its server goes, [`Gateway::failover`] moves the whole fleet to
+//!   one live server, as [`Session::failover`] moves one session.
 //! - Every failure is a [`ClientError`]; a server's refusal is
 //!   [`ClientError::Rejected`] carrying its [`ErrorReply`].
 //!

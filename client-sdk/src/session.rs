@@ -224,8 +224,7 @@ impl Session {
     /// or the last create's rejection.
     pub async fn failover(&mut self, timeout: Duration) -> Result<String> {
         let gone = self.info.server.clone();
-        let mut req = self.request.lock().unwrap_or_else(|e| e.into_inner()).clone();
-        req.server = None;
+        let req = self.request_anywhere();
         let deadline = Instant::now() + timeout;
         let retry = Duration::from_millis(20);
         let mut last = ClientError::NoServer;
@@ -243,16 +242,7 @@ impl Session {
             if let Some(s) = crate::client::pick_server(&live) {
                 match self.client.create_on(&s.server, &req).await {
                     Ok(info) => {
-                        let fresh = Session::open(self.client.clone(), info, self.state_format, req.clone()).await?;
-                        let old = std::mem::replace(self, fresh);
-                        *self.latency.get_mut().unwrap_or_else(|e| e.into_inner()) =
-                            old.latency.lock().unwrap_or_else(|e| e.into_inner()).clone();
-                        *self.error_samples.get_mut() = old.error_samples.load(Ordering::Relaxed);
-                        *self.forged.get_mut() = old.forged.load(Ordering::Relaxed);
-                        self.failovers = old.failovers + 1;
-                        tracing::info!(from = %gone, to = %self.info.server, session = %self.info.session, "failed over");
-                        // The old server is gone: only the local declarations remain.
-                        let _ = old.close().await;
+                        self.replace_with(info, req.clone()).await?;
                         return Ok(self.info.server.clone());
                     }
                     Err(e) => last = e,
@@ -263,6 +253,35 @@ impl Session {
             }
             tokio::time::sleep(retry).await;
         }
+    }
+
+    /// What a failover re-creates: the request with every update, on any server.
+    pub(crate) fn request_anywhere(&self) -> SessionRequest {
+        let mut req = self.request.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        req.server = None;
+        req
+    }
+
+    /// Becomes the session `info` (just created from `req` elsewhere), keeping
+    /// the statistics, and lets go of the old one (closed on its server unless
+    /// that server is known gone: then only the local declarations go).
+    pub(crate) async fn replace_with(&mut self, info: SessionInfo, req: SessionRequest) -> Result<()> {
+        let fresh = Session::open(self.client.clone(), info, self.state_format, req).await?;
+        let old = std::mem::replace(self, fresh);
+        *self.latency.get_mut().unwrap_or_else(|e| e.into_inner()) =
+            old.latency.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        *self.error_samples.get_mut() = old.error_samples.load(Ordering::Relaxed);
+        *self.forged.get_mut() = old.forged.load(Ordering::Relaxed);
+        self.failovers = old.failovers + 1;
+        tracing::info!(from = %old.info.server, to = %self.info.server, session = %self.info.session, "failed over");
+        let _ = old.close().await;
+        Ok(())
+    }
+
+    /// Marks the server gone (a gateway saw its token go): a close then
+    /// does not ask it.
+    pub(crate) fn mark_gone(&self) {
+        self.gone.store(true, Ordering::Release);
     }
 
     /// How many times [`Session::failover`] moved this session.

@@ -33,8 +33,9 @@ pub struct Gateway {
     inner: RwLock<Option<Arc<sac_client::Gateway>>>,
     plants: Mutex<Vec<Plant>>,
     gone: AtomicBool,
-    server: String,
-    channel: String,
+    /// Both change on a failover.
+    server: RwLock<String>,
+    channel: RwLock<String>,
 }
 
 struct Plant {
@@ -103,8 +104,8 @@ pub(crate) fn open(py: Python<'_>, client: &Client, server: Option<String>) -> P
     };
     let gw = wait(py, sac_client::Gateway::open(&c, &server), None, "the gateway")?.map_err(|e| errors::client(&e))?;
     Ok(Gateway {
-        server: gw.server().to_string(),
-        channel: gw.channel().to_string(),
+        server: RwLock::new(gw.server().to_string()),
+        channel: RwLock::new(gw.channel().to_string()),
         inner: RwLock::new(Some(Arc::new(gw))),
         plants: Mutex::new(Vec::new()),
         gone: AtomicBool::new(false),
@@ -115,14 +116,14 @@ pub(crate) fn open(py: Python<'_>, client: &Client, server: Option<String>) -> P
 impl Gateway {
     /// The server's id.
     #[getter]
-    fn server(&self) -> &str {
-        &self.server
+    fn server(&self) -> String {
+        self.server.read().unwrap_or_else(|e| e.into_inner()).clone()
     }
 
     /// The batch channel's id (`docs/protocol.md`, batches).
     #[getter]
-    fn channel(&self) -> &str {
-        &self.channel
+    fn channel(&self) -> String {
+        self.channel.read().unwrap_or_else(|e| e.into_inner()).clone()
     }
 
     /// Samples on the channel's action key without the server's tags
@@ -222,11 +223,7 @@ impl Gateway {
     /// `ServerGone` once the server is gone (after the events before it).
     #[pyo3(signature = (timeout=None))]
     fn next_events<'py>(&self, py: Python<'py>, timeout: Option<f64>) -> PyResult<Bound<'py, PyList>> {
-        let gone = || {
-            errors::client(&ClientError::ServerGone {
-                server: self.server.clone(),
-            })
-        };
+        let gone = || errors::client(&ClientError::ServerGone { server: self.server() });
         if self.gone.load(Ordering::Acquire) {
             return Err(gone());
         }
@@ -294,6 +291,32 @@ impl Gateway {
         params_dict(py, &params)
     }
 
+    /// Moves the whole fleet to one other live server once this one has
+    /// gone (`next_events` raised `ServerGone`): every plant's session is
+    /// re-created there with its model, preset and overrides (updates
+    /// included) and keeps its plant number; states go on numbered as
+    /// before. Tries until `timeout` seconds; returns the new server. The
+    /// new controllers start with empty schedules. Raises `NoServer` when no
+    /// other server could take every plant in time.
+    #[pyo3(signature = (timeout=10.0))]
+    fn failover(&self, py: Python<'_>, timeout: f64) -> PyResult<String> {
+        let within = secs("timeout", timeout)?;
+        let mut gw = self.take()?;
+        let r = wait(py, gw.failover(within), None, "a server for the fleet");
+        *self.server.write().unwrap_or_else(|e| e.into_inner()) = gw.server().to_string();
+        *self.channel.write().unwrap_or_else(|e| e.into_inner()) = gw.channel().to_string();
+        self.put_back(gw);
+        let server = r?.map_err(|e| errors::client(&e))?;
+        self.gone.store(false, Ordering::Release);
+        Ok(server)
+    }
+
+    /// How many times `failover` moved this gateway.
+    #[getter]
+    fn failovers(&self) -> PyResult<u32> {
+        Ok(self.get()?.failovers())
+    }
+
     /// Ends every plant's session and the channel. Closing a closed gateway
     /// does nothing.
     fn close(&self, py: Python<'_>) -> PyResult<()> {
@@ -316,8 +339,8 @@ impl Gateway {
     fn __repr__(&self) -> String {
         format!(
             "Gateway(server={:?}, channel={:?}, plants={})",
-            self.server,
-            self.channel,
+            self.server(),
+            self.channel(),
             self.__len__()
         )
     }

@@ -42,11 +42,11 @@ def free_port() -> int:
 class Daemon:
     """A sacd child process on loopback; killed when the test ends."""
 
-    def __init__(self, extra: tuple[str, ...] = ()):
+    def __init__(self, extra: tuple[str, ...] = (), namespace: str | None = None):
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.namespace = "py" + uuid.uuid4().hex[:10]
-        self.id = "sacd-" + self.namespace
+        self.namespace = namespace or "py" + uuid.uuid4().hex[:10]
+        self.id = f"sacd-{self.namespace}-{self.port}" if namespace else "sacd-" + self.namespace
         self.proc = subprocess.Popen(
             [
                 str(bin_path("sacd")),

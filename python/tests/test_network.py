@@ -306,3 +306,53 @@ def test_a_gateway_refuses_bad_states_before_sending_and_reports_a_plants_error(
             closed.close()
             with pytest.raises(sac.ClientError):
                 gw.add(closed)
+
+
+def test_a_gateway_fails_over_with_every_plant_when_its_server_is_killed(tmp_path):
+    """Two sacd; the client listens and the second daemon connects to it, so
+    the client reaches both directly. The gateway's server is SIGKILLed: the
+    fleet moves to the other one as a whole and goes on being answered."""
+    cfg = tmp_path / "sacd.json5"
+    # Two daemons that cannot see each other's sessions must not call them unknown.
+    cfg.write_text("{ answer_unknown_sessions: false }")
+    a = Daemon(extra=("--config", str(cfg)))
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    b = None
+    try:
+        with sac.Client(a.endpoint, namespace=a.namespace, listen=[listen]) as client:
+            b = Daemon(extra=("--config", str(cfg), "--connect", listen), namespace=a.namespace)
+            deadline = time.monotonic() + 15.0
+            while {a.id, b.id} - {s["server"] for s in client.servers()}:
+                assert time.monotonic() < deadline, "both servers answer"
+                time.sleep(0.1)
+            gw = client.gateway(a.id)
+            plants = [gw.add(client.create("cart-pendulum-reduced", "paper-1khz", server=a.id)) for _ in range(3)]
+            x = [3.0, 0.0]
+
+            def lockstep(k: int) -> None:
+                seqs = gw.publish([(p, 0.001 * k, x) for p in plants])
+                got = {}
+                while len(got) < len(plants):
+                    for plant, ev in gw.next_events(timeout=5.0):
+                        assert isinstance(ev, sac.Action), ev
+                        got[plant] = ev.seq
+                assert got == dict(zip(plants, seqs))
+
+            for k in range(5):
+                lockstep(k)
+            a.kill()
+            with pytest.raises(sac.ServerGone):
+                deadline = time.monotonic() + 10.0
+                while time.monotonic() < deadline:
+                    gw.next_events(timeout=1.0)
+            assert gw.failover(timeout=10.0) == b.id
+            assert (gw.server, gw.failovers, len(gw)) == (b.id, 1, 3)
+            for k in range(5, 10):
+                lockstep(k)
+            assert all(gw.status(p)["server"] == b.id for p in plants)
+            gw.close()
+            assert sum(len(s["sessions"]) for s in client.sessions()) == 0
+    finally:
+        a.stop()
+        if b is not None:
+            b.stop()

@@ -2,15 +2,19 @@
 //! one listing shows every daemon's sessions, each request reaches the daemon
 //! hosting its session and no other daemon answers for it, a plant whose
 //! daemon is SIGKILLed moves its session to a live daemon and keeps its
-//! pendulum inverted, and a router killed and restarted is rejoined by the
-//! same daemons and plant.
+//! pendulum inverted, a gateway whose daemon is SIGKILLed moves its whole
+//! fleet to a live daemon (each plant then bit for bit an in-process
+//! controller), and a router killed and restarted is rejoined by the same
+//! daemons and plant.
 
 use std::process::Command;
 use std::time::Duration;
 
 use sac_cases::case::Check;
-use sac_client::{Client, ClientError, SessionRequest};
-use sac_e2e::{Daemon, Proc, Router, bin, plant_summary, unique_ns};
+use sac_client::{Client, ClientError, Gateway, GatewayEvent, PlantId, PlantState, SessionRequest};
+use sac_core::{DynController, DynOutcome};
+use sac_e2e::healthy::same_action;
+use sac_e2e::{Daemon, Proc, Router, bin, plant_summary, unique_ns, within};
 
 /// The failover test runs a real-time 1 kHz plant: keep the other mesh test
 /// off the two cores while it does.
@@ -67,6 +71,118 @@ async fn one_listing_shows_every_daemon_and_requests_reach_their_host() {
         matches!(&err, ClientError::UnknownSession { session } if session == nobody),
         "{err:?}"
     );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_gateway_fails_over_with_its_whole_fleet() {
+    let _serial = SERIAL.lock().await;
+    let ns = unique_ns("mesh-gw-failover");
+    let router = Router::deployed();
+    let a = Daemon::in_mesh(&ns, &router.endpoint).await;
+    let b = Daemon::in_mesh(&ns, &router.endpoint).await;
+    let client = Client::connect(router.client_config(&ns)).await.unwrap();
+    client.wait_for_server(Duration::from_secs(10)).await.unwrap();
+    const PLANTS: usize = 4;
+    let (_, preset) = sac_models::resolve("cart-pendulum-reduced", Some("paper-1khz"), &[]).unwrap();
+    let ts = preset.sac.sample_time;
+    let mut gw = Gateway::open(&client, &a.id).await.unwrap();
+    let mut plants = vec![];
+    for i in 0..PLANTS {
+        let s = client
+            .create(
+                SessionRequest::new("cart-pendulum-reduced")
+                    .preset("paper-1khz")
+                    .set("server.adapt_t_calc", false)
+                    .server(a.id.clone()),
+            )
+            .await
+            .unwrap();
+        // One plant with an update: the failover must carry it over.
+        if i == 1 {
+            s.update(vec![sac_client::proto::Param::new("sac.gamma", -20.0)])
+                .await
+                .unwrap();
+        }
+        plants.push(gw.add(s).await.unwrap());
+    }
+    let xs = sac_e2e::load::states(0.01, PLANTS * 5);
+    let mut events = vec![];
+    let mut out = DynOutcome::default();
+    // Lockstep batches of steps [from, to); where `locals` has a controller
+    // for a plant, its answer must be that controller's, bit for bit.
+    let mut run = async |gw: &Gateway, locals: &mut [Option<Box<dyn DynController>>], from: u64, to: u64| {
+        for k in from..to {
+            let t = k as f64 * ts;
+            let states: Vec<PlantState> = plants
+                .iter()
+                .map(|&p| PlantState {
+                    plant: p,
+                    seq: k + 1,
+                    t,
+                    x: &xs[(p.0 * 5 + k as usize) % xs.len()],
+                    q: 0,
+                })
+                .collect();
+            gw.publish(&states).await.unwrap();
+            let mut got = [false; PLANTS];
+            while got.iter().any(|g| !g) {
+                within!(5, gw.next_events(&mut events)).unwrap();
+                for ev in events.drain(..) {
+                    let GatewayEvent::Action(PlantId(p), a) = ev else {
+                        panic!("step {k}: {ev:?}")
+                    };
+                    assert_eq!(a.seq, k + 1, "plant {p}");
+                    if let Some(c) = &mut locals[p] {
+                        c.step(t, states[p].x, 0, &mut out).unwrap();
+                        assert!(
+                            same_action(&a, &out),
+                            "plant {p}, step {k}: {a:?} differs from in-process"
+                        );
+                    }
+                    got[p] = true;
+                }
+            }
+        }
+    };
+    let mut locals: Vec<Option<Box<dyn DynController>>> = (0..PLANTS).map(|_| None).collect();
+    run(&gw, &mut locals, 0, 20).await;
+    a.proc.signal("KILL");
+    // The loss reaches the gateway as an event (the daemon's token goes).
+    let mut seen = vec![];
+    within!(10, async {
+        loop {
+            gw.next_events(&mut seen).await.unwrap();
+            if seen.drain(..).any(|e| e == GatewayEvent::ServerGone) {
+                break;
+            }
+        }
+    });
+    let to = gw.failover(Duration::from_secs(10)).await.unwrap();
+    assert_eq!(to, b.id);
+    assert_eq!((gw.server(), gw.failovers(), gw.len()), (b.id.as_str(), 1, PLANTS));
+    for (i, &p) in plants.iter().enumerate() {
+        let s = gw.session(p);
+        assert_eq!((s.server(), s.failovers()), (b.id.as_str(), 1));
+        // Plant 1's controller on b has its update; the others the preset.
+        let overrides = if i == 1 {
+            vec![("sac.gamma".to_string(), sac_models::Value::Num(-20.0))]
+        } else {
+            vec![]
+        };
+        let (e, pr) = sac_models::resolve("cart-pendulum-reduced", Some("paper-1khz"), &overrides).unwrap();
+        locals[i] = Some(e.controller(&pr).unwrap());
+    }
+    // The fleet goes on where it was: the same plant ids, seq continued.
+    run(&gw, &mut locals, 20, 40).await;
+    let listed = client.sessions().await.unwrap();
+    let on_b = listed.iter().find(|l| l.server == b.id).expect("b answers");
+    assert_eq!(on_b.sessions.len(), PLANTS, "{listed:?}");
+    let st = gw.session(plants[2]).status().await.unwrap();
+    assert_eq!((st.counters.states, st.counters.actions), (20, 20));
+    assert_eq!(gw.forged_samples(), 0);
+    gw.close().await.unwrap();
+    let left: usize = client.sessions().await.unwrap().iter().map(|l| l.sessions.len()).sum();
+    assert_eq!(left, 0);
 }
 
 #[ignore = "judges 1 kHz real-time control: on a VM whose sleeps overshoot by ~2 ms at p99 it fails without any fault; run with --ignored on a quiet machine (sac-failover-bench measures the same)"]
