@@ -122,6 +122,10 @@ pub enum Drive {
     /// same millisecond go in one batch, their actions come back batched
     /// (what a fleet's gateway does).
     Gateway,
+    /// As [`Drive::Gateway`], but every plant's state of a period in one
+    /// batch (a fleet stepped in lockstep, as a simulation farm is): the
+    /// same states per second in a tenth of the messages.
+    Lockstep,
 }
 
 impl std::str::FromStr for Drive {
@@ -130,7 +134,8 @@ impl std::str::FromStr for Drive {
         match s {
             "sessions" => Ok(Drive::Sessions),
             "gateway" => Ok(Drive::Gateway),
-            _ => Err(format!("{s:?}: expected sessions or gateway")),
+            "lockstep" => Ok(Drive::Lockstep),
+            _ => Err(format!("{s:?}: expected sessions, gateway or lockstep")),
         }
     }
 }
@@ -140,6 +145,7 @@ impl std::fmt::Display for Drive {
         f.write_str(match self {
             Drive::Sessions => "sessions",
             Drive::Gateway => "gateway",
+            Drive::Lockstep => "lockstep",
         })
     }
 }
@@ -189,7 +195,12 @@ pub async fn run(
             .enumerate()
             .map(|(i, s)| tokio::spawn(plant(i, s, start, end, counters.clone(), lat.clone(), xs.clone())))
             .collect::<Vec<_>>(),
-        Drive::Gateway => {
+        Drive::Gateway | Drive::Lockstep => {
+            let slot = if drive == Drive::Lockstep {
+                PERIOD
+            } else {
+                Duration::from_millis(1)
+            };
             let mut by_server: HashMap<String, Vec<(usize, Session)>> = HashMap::new();
             for (i, s) in sessions.into_iter().enumerate() {
                 by_server.entry(s.server().to_string()).or_default().push((i, s));
@@ -205,6 +216,7 @@ pub async fn run(
                 tasks.push(tokio::spawn(fleet(
                     gw,
                     index,
+                    slot,
                     start,
                     end,
                     counters.clone(),
@@ -399,27 +411,29 @@ async fn plant(
     let _ = s.close().await;
 }
 
-/// The plants of one server through one gateway: every millisecond, one
-/// batch with the states of the plants whose phase falls in it (the same
-/// phases as [`plant`]'s), and every batch of actions taken in one wake-up.
+/// The plants of one server through one gateway: every `slot`, one batch
+/// with the states of the plants whose phase falls in it (the same phases
+/// as [`plant`]'s; a slot of a whole period puts every plant in one batch),
+/// and every batch of actions taken in one wake-up.
+#[allow(clippy::too_many_arguments)]
 async fn fleet(
     gw: Gateway,
     index: Vec<usize>,
+    slot_len: Duration,
     start: tokio::time::Instant,
     end: tokio::time::Instant,
     c: Arc<Counters>,
     lat: Arc<std::sync::Mutex<Vec<f64>>>,
     xs: Arc<Vec<Vec<f64>>>,
 ) {
-    const SLOT: Duration = Duration::from_millis(1);
-    let slots = (PERIOD.as_micros() / SLOT.as_micros()) as usize;
+    let slots = (PERIOD.as_micros() / slot_len.as_micros()).max(1) as usize;
     // Plants by the slot their phase falls in.
     let mut by_slot: Vec<Vec<usize>> = vec![vec![]; slots];
     for (p, &i) in index.iter().enumerate() {
         let offset = (i as u64 * 9973) % PERIOD.as_micros() as u64;
-        by_slot[(offset / SLOT.as_micros() as u64) as usize].push(p);
+        by_slot[((offset / slot_len.as_micros() as u64) as usize).min(slots - 1)].push(p);
     }
-    let mut tick = tokio::time::interval_at(start, SLOT);
+    let mut tick = tokio::time::interval_at(start, slot_len);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut pending: Vec<VecDeque<(u64, Instant)>> = vec![VecDeque::new(); index.len()];
     let mut k = vec![0u64; index.len()];

@@ -78,7 +78,9 @@ struct Args {
     sacd: Option<PathBuf>,
     /// How the plants reach the daemons: `sessions` (each its own session's
     /// keys, one sample per state) or `gateway` (one gateway per daemon: the
-    /// states due in the same millisecond in one batch, actions batched back).
+    /// states due in the same millisecond in one batch, actions batched back)
+    /// or `lockstep` (one gateway per daemon, every plant's state of a period
+    /// in one batch).
     #[arg(long, value_name = "HOW", default_value_t = load::Drive::Sessions)]
     drive: load::Drive,
 }

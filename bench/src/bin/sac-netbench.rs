@@ -235,6 +235,7 @@ async fn capacity(
         match drive {
             load::Drive::Sessions => "each on its own session's keys",
             load::Drive::Gateway => "through one gateway: batches",
+            load::Drive::Lockstep => "through one gateway in lockstep: one batch per period",
         }
     );
     // One more session throughout, in lockstep from its own Zenoh session,
@@ -337,8 +338,10 @@ struct Args {
     #[arg(long, value_name = "FILE")]
     sacd: Option<std::path::PathBuf>,
     /// How the capacity ramp's plants reach the daemon: `sessions` (each its
-    /// own session's keys, one sample per state) or `gateway` (the states due
-    /// in the same millisecond in one batch, their actions batched back).
+    /// own session's keys, one sample per state), `gateway` (the states due
+    /// in the same millisecond in one batch, their actions batched back) or
+    /// `lockstep` (through one gateway, every plant's state of a period in one
+    /// batch: a fleet stepped together).
     #[arg(long, value_name = "HOW", default_value_t = load::Drive::Sessions)]
     drive: load::Drive,
 }
