@@ -6,6 +6,12 @@
 //! off, so a step does the same work it does in the case. After criterion's
 //! output a table prints the step / rollout ratio per model. Hybrid cases
 //! replay each state with its location, so rollouts cross the same events.
+//!
+//! A third measurement, the step's first half alone (nominal prediction
+//! with Jacobians, adjoint, u₂* at every node), splits the ratio in two:
+//! what comes before τ and λ are chosen, and the time search plus the line
+//! search's trials, also given per trial (the time search included, so a
+//! model with one trial per step shows more than the trial's own cost).
 
 use std::hint::black_box;
 
@@ -124,6 +130,14 @@ fn benches(c: &mut Criterion) {
                 black_box(probe.predict(*t, x, *q).unwrap())
             })
         });
+        let mut k = 0;
+        g.bench_function("sensitivity", |b| {
+            b.iter(|| {
+                let (t, x, q) = &r.states[k % r.states.len()];
+                k += 1;
+                black_box(probe.sensitivity(*t, x, *q).unwrap())
+            })
+        });
         g.finish();
     }
 }
@@ -143,8 +157,20 @@ fn main() {
     step();
     Criterion::default().configure_from_args().final_summary();
     println!(
-        "\n{:<11} {:>12} {:>12} {:>8} {:>13} {:>15}",
-        "model", "step us", "rollout us", "ratio", "trials/step", "all rejected"
+        "\n{:<11} {:>9} {:>11} {:>7} {:>15} {:>15} {:>12} {:>11} {:>13}",
+        "model",
+        "step us",
+        "rollout us",
+        "ratio",
+        "before search",
+        "search+trials",
+        "trials/step",
+        "per trial",
+        "all rejected"
+    );
+    println!(
+        "{:<11} {:>9} {:>11} {:>7} {:>15} {:>15} {:>12} {:>11} {:>13}",
+        "", "", "", "", "(rollouts)", "(rollouts)", "", "(w/ search)", ""
     );
     let search = SEARCH.lock().unwrap().clone();
     for (label, _, _) in CASES {
@@ -153,13 +179,18 @@ fn main() {
                 .iter()
                 .find(|(l, _, _)| *l == label)
                 .map_or((f64::NAN, f64::NAN), |(_, t, r)| (*t, *r));
+            let before = mean_ns(label, "sensitivity").unwrap_or(f64::NAN);
+            let after = (s - before) / r;
             println!(
-                "{:<11} {:>12.2} {:>12.2} {:>8.2} {:>13.2} {:>14.0}%",
+                "{:<11} {:>9.2} {:>11.2} {:>7.2} {:>15.2} {:>15.2} {:>12.2} {:>11.2} {:>12.0}%",
                 label,
                 s * 1e-3,
                 r * 1e-3,
                 s / r,
+                before / r,
+                after,
                 trials,
+                after / trials,
                 100.0 * rejected
             );
         }

@@ -122,6 +122,10 @@ pub trait DynController: Send {
     fn work(&self) -> Work;
     /// The bare nominal prediction, returning J₁,init.
     fn predict(&mut self, t0: f64, x0: &[f64], q0: Location) -> Result<f64, SacError>;
+    /// The nominal prediction with Jacobians, the adjoint and u₂* at every
+    /// node ([`Sac::sensitivity`]): a step's work before it picks τ and
+    /// searches λ. Returns (J₁,init, α_d); the schedule is not changed.
+    fn sensitivity(&mut self, t0: f64, x0: &[f64], q0: Location) -> Result<(f64, f64), SacError>;
     /// The scheduled control at `t` (zero where nothing is scheduled).
     fn control_at(&self, t: f64, u: &mut [f64]);
     /// Calls `f` with every instant in (a, b) where the scheduled control switches.
@@ -196,6 +200,10 @@ where
     fn predict(&mut self, t0: f64, x0: &[f64], q0: Location) -> Result<f64, SacError> {
         let x = to_vector::<N>(x0)?;
         Sac::predict(self, t0, &x, q0)
+    }
+    fn sensitivity(&mut self, t0: f64, x0: &[f64], q0: Location) -> Result<(f64, f64), SacError> {
+        let x = to_vector::<N>(x0)?;
+        Sac::sensitivity(self, t0, &x, q0)
     }
     fn control_at(&self, t: f64, u: &mut [f64]) {
         u.copy_from_slice(self.schedule().at(t).as_slice());
