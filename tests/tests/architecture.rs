@@ -325,6 +325,7 @@ fn only_the_named_files_speak_both_the_algorithm_and_the_wire() {
         "tests/tests/e2e/ownership.rs",
         "tests/tests/e2e/wire_lockstep.rs",
         "tests/tests/e2e/batch.rs",
+        "tests/tests/e2e/mesh.rs",
     ]
     .into_iter()
     .map(String::from)
