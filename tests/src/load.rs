@@ -56,6 +56,28 @@ pub fn states(every: f64, n: usize) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// Step `k` of a fleet stepped in lockstep at time `t`: plant `p`'s state is
+/// `xs[(p · stride + k) mod len]`, numbered `k + 1`, so each plant walks the
+/// states from its own offset and a mixed-up answer shows.
+pub fn lockstep_batch<'a>(
+    plants: &[PlantId],
+    k: u64,
+    t: f64,
+    xs: &'a [Vec<f64>],
+    stride: usize,
+) -> Vec<PlantState<'a>> {
+    plants
+        .iter()
+        .map(|&p| PlantState {
+            plant: p,
+            seq: k + 1,
+            t,
+            x: &xs[(p.0 * stride + k as usize) % xs.len()],
+            q: 0,
+        })
+        .collect()
+}
+
 /// One window of a run.
 #[derive(Clone, Debug, Default)]
 pub struct Window {

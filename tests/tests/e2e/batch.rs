@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use sac_client::{Client, ConnectConfig, Gateway, GatewayEvent, PlantId, PlantState, SessionRequest};
+use sac_client::{Client, ConnectConfig, Gateway, GatewayEvent, PlantId, SessionRequest};
 use sac_core::DynOutcome;
 use sac_e2e::healthy::{Healthy, same_action};
 use sac_e2e::raw::{Raw, attachment_for};
@@ -54,16 +54,7 @@ async fn a_gateway_drives_many_sessions_bit_for_bit() {
     let mut events = vec![];
     for k in 0..STEPS {
         let t = k as f64 * ts;
-        let states: Vec<PlantState> = plants
-            .iter()
-            .map(|&p| PlantState {
-                plant: p,
-                seq: k + 1,
-                t,
-                x: &xs[(p.0 * 7 + k as usize) % xs.len()],
-                q: 0,
-            })
-            .collect();
+        let states = sac_e2e::load::lockstep_batch(&plants, k, t, &xs, 7);
         gw.publish(&states).await.unwrap();
         let mut got: Vec<Option<ActionMsg>> = vec![None; PLANTS];
         while got.iter().any(Option::is_none) {
@@ -333,16 +324,7 @@ async fn frozen_beside_a_gateway(d: &Daemon, mode: &str) {
     let mut k = 0u64;
     while std::time::Instant::now() < t_end && k < 5000 {
         k += 1;
-        let states: Vec<PlantState> = plants
-            .iter()
-            .map(|&p| PlantState {
-                plant: p,
-                seq: k,
-                t: k as f64 * 0.001,
-                x: &xs[(p.0 + k as usize) % xs.len()],
-                q: 0,
-            })
-            .collect();
+        let states = sac_e2e::load::lockstep_batch(&plants, k - 1, k as f64 * 0.001, &xs, 1);
         gw.publish(&states).await.unwrap();
         // Lockstep per batch: every plant's action, or the next batch after
         // 250 ms (late answers to an earlier batch are skipped).

@@ -11,7 +11,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use sac_cases::case::Check;
-use sac_client::{Client, ClientError, Gateway, GatewayEvent, PlantId, PlantState, SessionRequest};
+use sac_client::{Client, ClientError, Gateway, GatewayEvent, PlantId, SessionRequest};
 use sac_core::{DynController, DynOutcome};
 use sac_e2e::healthy::same_action;
 use sac_e2e::{Daemon, Proc, Router, bin, plant_summary, unique_ns, within};
@@ -113,16 +113,7 @@ async fn a_gateway_fails_over_with_its_whole_fleet() {
     let mut run = async |gw: &Gateway, locals: &mut [Option<Box<dyn DynController>>], from: u64, to: u64| {
         for k in from..to {
             let t = k as f64 * ts;
-            let states: Vec<PlantState> = plants
-                .iter()
-                .map(|&p| PlantState {
-                    plant: p,
-                    seq: k + 1,
-                    t,
-                    x: &xs[(p.0 * 5 + k as usize) % xs.len()],
-                    q: 0,
-                })
-                .collect();
+            let states = sac_e2e::load::lockstep_batch(&plants, k, t, &xs, 5);
             gw.publish(&states).await.unwrap();
             let mut got = [false; PLANTS];
             while got.iter().any(|g| !g) {
