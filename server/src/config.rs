@@ -13,6 +13,9 @@ pub const NEVER_BLOCK_QOS: &str = r#"[{ id: "sac-never-block", messages: ["put",
 /// The built-in defaults, with a comment on every field.
 pub const DEFAULTS: &str = include_str!("../sacd.json5");
 
+/// The largest `compute_inline_us` accepted.
+pub const MAX_INLINE_US: u64 = 1000;
+
 /// Everything `sacd` is configured with.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -25,6 +28,10 @@ pub struct ServerConfig {
     pub compute_threads: usize,
     /// Busy-wait before a compute thread sleeps, µs.
     pub compute_spin_us: u64,
+    /// A state whose session's steps all took at most this long (µs) is
+    /// stepped on the thread that received it while the compute threads are
+    /// idle; 0: never.
+    pub compute_inline_us: u64,
     /// Echo `<ns>/bench/ping` to `<ns>/bench/pong` (benchmark baseline).
     pub bench_echo: bool,
     /// Subscribe to every session's states to answer `unknown_session` for
@@ -222,6 +229,11 @@ impl ServerConfig {
                 self.zenoh.mode
             );
         }
+        if self.compute_inline_us > MAX_INLINE_US {
+            bail!(
+                "compute_inline_us must be at most {MAX_INLINE_US}: a longer step on the thread that receives the states would hold up every session's"
+            );
+        }
         let l = &self.limits;
         if l.max_sessions == 0 {
             bail!("limits.max_sessions must be at least 1");
@@ -415,6 +427,16 @@ mod tests {
         assert_eq!(c.namespace, "sac");
         assert_eq!(c.zenoh.listen, vec!["tcp/127.0.0.1:7447".to_string()]);
         c.zenoh_config().unwrap();
+    }
+
+    #[test]
+    fn an_inline_step_budget_past_a_millisecond_is_refused() {
+        let c = ServerConfig::from_json5("{ compute_inline_us: 1000 }").unwrap();
+        c.validate().unwrap();
+        let e = ServerConfig::from_json5("{ compute_inline_us: 1001 }")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("compute_inline_us must be at most 1000"), "{e}");
     }
 
     #[test]

@@ -1,7 +1,11 @@
 //! The hot path in: every state sample arrives here, on a zenoh thread. It is
-//! decoded, checked and stored as its session's newest state; nothing blocks,
-//! nothing computes. Rejections are counted and reported (throttled) through
-//! the control loop, never published from inside the callback.
+//! decoded, checked and stored as its session's newest state, and its session
+//! queued for a compute thread; nothing blocks. The one computation here: a
+//! single state whose session's steps are known to be short (`compute_inline_us`)
+//! is stepped on this thread while the compute threads are idle, which saves
+//! the round trip a thread wake-up and delays nobody. Rejections are counted
+//! and reported (throttled) through the control loop, never published from
+//! inside the callback.
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -160,7 +164,11 @@ fn accept(
         Ok(enqueue) => {
             shared.total_states.fetch_add(1, Ordering::Relaxed);
             if enqueue {
-                let _ = shared.queue.send(s.clone());
+                if route.is_none() && may_step_here(shared, s) {
+                    step_here(shared, s);
+                } else {
+                    let _ = shared.queue.send(s.clone());
+                }
             }
         }
         Err(e) => {
@@ -278,5 +286,42 @@ fn batch(shared: &Shared, channel: &Arc<Channel>, sample: &Sample, now: Instant)
             Some(channel),
             now,
         );
+    }
+}
+
+/// Whether `s`'s next step may run on this (receiving) thread: its steps are
+/// known to be short and every compute thread is asleep with nothing queued,
+/// so nobody waits behind it and a wake-up on another CPU is saved. Under
+/// load the compute threads are running or spinning and everything goes to
+/// them; on a daemon with one CPU (no spin) it never happens: there a
+/// wake-up is a cheap switch and the step would only delay reading.
+fn may_step_here(shared: &Shared, s: &SessionRef) -> bool {
+    shared.pool.step_here.load(Ordering::Relaxed)
+        && shared.pool.all_parked()
+        && shared.queue.is_empty()
+        && s.may_step_inline(shared.cfg.compute_inline_us)
+}
+
+/// One turn of `s` on this thread, as a compute thread would take it.
+fn step_here(shared: &Shared, s: &SessionRef) {
+    thread_local! {
+        // Only batched actions use an outbox, and they never step here; the
+        // turn takes one all the same.
+        static OUT: std::cell::RefCell<Option<crate::batch::Outbox>> = const { std::cell::RefCell::new(None) };
+    }
+    let tic = Instant::now();
+    let (published, more) = OUT.with(|o| {
+        let mut o = o.borrow_mut();
+        let out = o.get_or_insert_with(|| crate::batch::Outbox::new(shared.zenoh.clone()));
+        let turn = s.process(out);
+        out.flush();
+        turn
+    });
+    let pool = &shared.pool;
+    pool.busy_ns
+        .fetch_add(tic.elapsed().as_nanos() as u64, Ordering::Relaxed);
+    pool.actions.fetch_add(u64::from(published), Ordering::Relaxed);
+    if more {
+        let _ = shared.queue.send(s.clone());
     }
 }

@@ -104,6 +104,12 @@ pub(crate) struct PoolStats {
     pub epoch: Instant,
     /// Set at shutdown: threads stop after their current step.
     pub stop: AtomicBool,
+    /// Threads asleep waiting for work (past their spin).
+    pub parked: AtomicUsize,
+    /// Whether a short step may run on the thread that received its state
+    /// (`compute_inline_us`), decided at start: only where the compute
+    /// threads spin, i.e. where a sleeping one is woken on another CPU.
+    pub step_here: AtomicBool,
 }
 
 impl PoolStats {
@@ -114,7 +120,15 @@ impl PoolStats {
             running: (0..threads).map(|_| AtomicU64::new(0)).collect(),
             epoch: Instant::now(),
             stop: AtomicBool::new(false),
+            parked: AtomicUsize::new(0),
+            step_here: AtomicBool::new(false),
         }
+    }
+
+    /// Every thread is asleep: handing it work costs a wake-up on another
+    /// CPU, and nothing queued waits behind a step taken elsewhere.
+    pub fn all_parked(&self) -> bool {
+        self.parked.load(Ordering::Relaxed) == self.running.len()
     }
 
     /// Busy time of steps still running, ns.
@@ -204,7 +218,7 @@ impl Shared {
     }
 }
 
-fn next_job(rx: &crossbeam_channel::Receiver<SessionRef>, spin: Duration, stop: &AtomicBool) -> Option<SessionRef> {
+fn next_job(rx: &crossbeam_channel::Receiver<SessionRef>, spin: Duration, pool: &PoolStats) -> Option<SessionRef> {
     if !spin.is_zero() {
         let until = Instant::now() + spin;
         loop {
@@ -218,14 +232,17 @@ fn next_job(rx: &crossbeam_channel::Receiver<SessionRef>, spin: Duration, stop: 
     }
     // Wakes now and then to see the stop flag (the threads hold a sender, to
     // requeue, so the channel never disconnects while they run).
-    loop {
+    pool.parked.fetch_add(1, Ordering::Relaxed);
+    let job = loop {
         match rx.recv_timeout(Duration::from_millis(50)) {
-            Ok(s) => return Some(s),
-            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => return None,
-            Err(crossbeam_channel::RecvTimeoutError::Timeout) if stop.load(Ordering::Acquire) => return None,
+            Ok(s) => break Some(s),
+            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break None,
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) if pool.stop.load(Ordering::Acquire) => break None,
             Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
         }
-    }
+    };
+    pool.parked.fetch_sub(1, Ordering::Relaxed);
+    job
 }
 
 fn compute_worker(
@@ -246,7 +263,7 @@ fn compute_worker(
             Ok(s) => Some(s),
             Err(_) => {
                 out.flush();
-                next_job(&rx, spin, &stats.stop)
+                next_job(&rx, spin, &stats)
             }
         };
         let Some(s) = job else { break };
@@ -324,6 +341,10 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         1 => Duration::ZERO,
         _ => Duration::from_micros(shared.cfg.compute_spin_us),
     };
+    shared
+        .pool
+        .step_here
+        .store(!spin.is_zero() && shared.cfg.compute_inline_us > 0, Ordering::Relaxed);
     let workers: Vec<_> = (0..threads)
         .map(|i| {
             let (rx, tx, stats) = (qrx.clone(), shared.queue.clone(), shared.pool.clone());

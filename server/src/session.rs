@@ -27,6 +27,12 @@ use crate::convert;
 use crate::request::Options;
 use crate::stats::{Bucket, Ring};
 
+/// Steps a session takes on compute threads before it may step inline.
+pub(crate) const INLINE_AFTER: u64 = 8;
+/// Of those, the first ones, run cold (caches, page faults), which do not
+/// count towards its slowest step; the rest do.
+const COLD_STEPS: u64 = 3;
+
 /// Locks a mutex, recovering the data if a thread panicked while holding it:
 /// a panic in one session must not take the daemon down.
 pub fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -365,6 +371,11 @@ pub struct Session {
     pub created: Instant,
     /// In the work queue.
     pub queued: AtomicBool,
+    /// The longest step after the first [`COLD_STEPS`], µs (steps that
+    /// failed or timed out included):
+    /// only a session whose every step was short is stepped on the thread
+    /// that received its state ([`Session::may_step_inline`]).
+    slowest_us: AtomicU64,
     /// Ended: no more work.
     pub closed: AtomicBool,
     /// The inbox.
@@ -489,6 +500,7 @@ impl Session {
             created: now,
             lease: Lease::new(epoch, now, Duration::from_millis(u64::from(spec.lease_ms))),
             queued: AtomicBool::new(false),
+            slowest_us: AtomicU64::new(0),
             closed: AtomicBool::new(false),
             inbox: Mutex::new(Inbox {
                 pending: None,
@@ -682,6 +694,19 @@ impl Session {
         }
     }
 
+    /// Whether this session's next step may run on the thread that received
+    /// its state instead of waking a compute thread: only after
+    /// [`INLINE_AFTER`] steps on the compute threads, and while every step
+    /// but the first [`COLD_STEPS`] took at most `limit_us` (a session that
+    /// ever took longer, or failed slowly, never again), so a slow or hostile
+    /// model holds up the reception of everyone's states for one step at the
+    /// most, and only one whose earlier steps were all short.
+    pub(crate) fn may_step_inline(&self, limit_us: u64) -> bool {
+        limit_us > 0
+            && self.count.actions.load(Ordering::Relaxed) >= INLINE_AFTER
+            && self.slowest_us.load(Ordering::Relaxed) <= limit_us
+    }
+
     /// One turn on a compute thread: steps the controller for the newest
     /// state, if any. Returns whether an action was published and whether the
     /// session has more work, in which case the caller queues it again at the
@@ -729,6 +754,10 @@ impl Session {
         let deadline = || Instant::now() >= due;
         let result = core.controller.step_until(p.t, &p.x, p.q, &mut core.outcome, &deadline);
         let compute = tic.elapsed();
+        if self.count.actions.load(Ordering::Relaxed) >= COLD_STEPS {
+            self.slowest_us
+                .fetch_max(compute.as_micros().min(u64::MAX as u128) as u64, Ordering::Relaxed);
+        }
         let failure = match result {
             Err(e) => {
                 self.count.errors.fetch_add(1, Ordering::Relaxed);

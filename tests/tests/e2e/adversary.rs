@@ -230,6 +230,60 @@ async fn heavy_sessions_are_refused_by_default() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_slow_session_never_steps_on_the_thread_that_receives_states() {
+    // The daemon steps a session on the thread that received its state only
+    // while its steps are known to be short (`compute_inline_us`); a slow one
+    // there would stall every session's states for a whole step. The slow
+    // session (steps of a tenth of a second or more, within a generous
+    // deadline so they commit actions) gets a state only when the compute
+    // threads are asleep (300 ms after its last action), for 4 states past
+    // the 8 steps after which a fast one would qualify.
+    let r = rig(
+        "adv-slow-inline",
+        "{ budget: { step_deadline_ms: 2000, max_step_estimate_ms: 100000, max_session_memory_mib: 1024 } }",
+    )
+    .await;
+    let mut slow = heavy();
+    slow.push(("sac.horizon", num(1.99)));
+    let info = r.create("walker", &slow).await.expect("admitted");
+    let actions = r.raw.subscribe(&info.keys.action).await;
+    let x0 = sac_models::model("walker").unwrap().default_preset().x0;
+    let mut slowest_step = Duration::ZERO;
+    let mut shortest_step = Duration::MAX;
+    let t_end = Instant::now() + Duration::from_secs(20);
+    let mut seq = 0;
+    while seq < 12 && Instant::now() < t_end {
+        seq += 1;
+        let msg = StateMsg {
+            seq,
+            t: seq as f64 * 0.01,
+            x: x0.clone(),
+            q: 0,
+        };
+        r.raw.put_state(&info.session, &msg).await;
+        let a = within!(5, actions.recv_async()).unwrap();
+        let a: sac_proto::ActionMsg = codec::decode(&a.payload().to_bytes(), Format::Bincode).unwrap();
+        assert_eq!(a.seq, seq);
+        let step = Duration::from_micros(u64::from(a.compute_us));
+        slowest_step = slowest_step.max(step);
+        shortest_step = shortest_step.min(step);
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    }
+    assert_eq!(seq, 12, "the slow session answered only {seq} states in 20 s");
+    eprintln!("the slow session's steps: {shortest_step:?} to {slowest_step:?}");
+    // Otherwise the test below proves nothing.
+    assert!(shortest_step > Duration::from_millis(60), "{shortest_step:?}");
+    let (_, report) = r.bystander().await;
+    // A step on the receiving thread would hold the bystander's states for
+    // most of its length (the bystander sends every 2 ms).
+    assert!(
+        report.rtt(100.0) < shortest_step.as_secs_f64() * 1e3 * 0.6,
+        "the bystander waited {:.1} ms once, the slow session's steps take {shortest_step:?}",
+        report.rtt(100.0)
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn steps_past_the_deadline_end_in_timeout_and_starve_nobody() {
     // Admission let through (a generous estimate budget), so only the step
     // deadline and round-robin scheduling protect the bystander.
@@ -240,7 +294,9 @@ async fn steps_past_the_deadline_end_in_timeout_and_starve_nobody() {
     .await;
     let mut heavy_sessions = vec![];
     for _ in 0..2 {
-        let info = r.create("walker", &heavy()).await.expect("admitted");
+        let mut slow = heavy();
+        slow.push(("sac.horizon", num(1.99)));
+        let info = r.create("walker", &slow).await.expect("admitted");
         let errors = r.raw.subscribe(&info.keys.error).await;
         heavy_sessions.push((info, errors));
     }
