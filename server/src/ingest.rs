@@ -296,7 +296,7 @@ fn batch(shared: &Shared, channel: &Arc<Channel>, sample: &Sample, now: Instant)
 /// them; on a daemon with one CPU (no spin) it never happens: there a
 /// wake-up is a cheap switch and the step would only delay reading.
 fn may_step_here(shared: &Shared, s: &SessionRef) -> bool {
-    shared.pool.step_here.load(Ordering::Relaxed)
+    shared.pool.step_here
         && shared.pool.all_parked()
         && shared.queue.is_empty()
         && s.may_step_inline(shared.cfg.compute_inline_us)
@@ -305,8 +305,9 @@ fn may_step_here(shared: &Shared, s: &SessionRef) -> bool {
 /// One turn of `s` on this thread, as a compute thread would take it.
 fn step_here(shared: &Shared, s: &SessionRef) {
     thread_local! {
-        // Only batched actions use an outbox, and they never step here; the
-        // turn takes one all the same.
+        // Only batched actions use an outbox: a batch entry for the same
+        // session may replace this state in its inbox before the turn takes
+        // it, and its action then goes out through this one, flushed at once.
         static OUT: std::cell::RefCell<Option<crate::batch::Outbox>> = const { std::cell::RefCell::new(None) };
     }
     let tic = Instant::now();
@@ -317,10 +318,7 @@ fn step_here(shared: &Shared, s: &SessionRef) {
         out.flush();
         turn
     });
-    let pool = &shared.pool;
-    pool.busy_ns
-        .fetch_add(tic.elapsed().as_nanos() as u64, Ordering::Relaxed);
-    pool.actions.fetch_add(u64::from(published), Ordering::Relaxed);
+    shared.pool.took(tic, published);
     if more {
         let _ = shared.queue.send(s.clone());
     }

@@ -107,13 +107,13 @@ pub(crate) struct PoolStats {
     /// Threads asleep waiting for work (past their spin).
     pub parked: AtomicUsize,
     /// Whether a short step may run on the thread that received its state
-    /// (`compute_inline_us`), decided at start: only where the compute
-    /// threads spin, i.e. where a sleeping one is woken on another CPU.
-    pub step_here: AtomicBool,
+    /// (`compute_inline_us`): only where the compute threads spin, i.e.
+    /// where a sleeping one is woken on another CPU.
+    pub step_here: bool,
 }
 
 impl PoolStats {
-    fn new(threads: usize) -> Self {
+    fn new(threads: usize, step_here: bool) -> Self {
         PoolStats {
             busy_ns: AtomicU64::new(0),
             actions: AtomicU64::new(0),
@@ -121,8 +121,15 @@ impl PoolStats {
             epoch: Instant::now(),
             stop: AtomicBool::new(false),
             parked: AtomicUsize::new(0),
-            step_here: AtomicBool::new(false),
+            step_here,
         }
+    }
+
+    /// Counts one turn that began at `tic` and whether it published.
+    pub fn took(&self, tic: Instant, published: bool) {
+        self.busy_ns
+            .fetch_add(tic.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        self.actions.fetch_add(u64::from(published), Ordering::Relaxed);
     }
 
     /// Every thread is asleep: handing it work costs a wake-up on another
@@ -275,10 +282,7 @@ fn compute_worker(
             out.flush();
         }
         stats.running[me].store(0, Ordering::Relaxed);
-        stats
-            .busy_ns
-            .fetch_add(tic.elapsed().as_nanos() as u64, Ordering::Relaxed);
-        stats.actions.fetch_add(published as u64, Ordering::Relaxed);
+        stats.took(tic, published);
         if more {
             // To the back of the queue: one step per turn, round robin.
             let _ = tx.send(s);
@@ -310,6 +314,14 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
     let unknown_rate = cfg.limits.unknown_session_errors_per_s;
     let max_batch_channels = cfg.limits.max_batch_channels;
     let recorder = Arc::new(sac_record::Recorder::start(cfg.record.recorder()).context("cannot start the recorder")?);
+    // Spinning pays only while another core can hand work over; on one
+    // (a daemon pinned to a core) it takes the CPU from the threads that
+    // receive the states.
+    let spin = match std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) {
+        1 => Duration::ZERO,
+        _ => Duration::from_micros(cfg.compute_spin_us),
+    };
+    let step_here = !spin.is_zero() && cfg.compute_inline_us > 0;
     let shared = Arc::new(Shared {
         cfg,
         id: id.clone(),
@@ -320,7 +332,7 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         errors: etx,
         started: Instant::now(),
         draining: AtomicBool::new(false),
-        pool: Arc::new(PoolStats::new(threads)),
+        pool: Arc::new(PoolStats::new(threads, step_here)),
         total_states: AtomicU64::new(0),
         unknown_told: Mutex::new(HashMap::new()),
         unknown_bucket: Mutex::new(stats::Bucket::new(unknown_rate)),
@@ -334,17 +346,6 @@ pub async fn run(zenoh: zenoh::Session, cfg: ServerConfig, shutdown: impl Future
         channels: batch::Channels::new(max_batch_channels, Instant::now()),
         new_channels: ctx,
     });
-    // Spinning pays only while another core can hand work over; on one
-    // (a daemon pinned to a core) it takes the CPU from the threads that
-    // receive the states.
-    let spin = match std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) {
-        1 => Duration::ZERO,
-        _ => Duration::from_micros(shared.cfg.compute_spin_us),
-    };
-    shared
-        .pool
-        .step_here
-        .store(!spin.is_zero() && shared.cfg.compute_inline_us > 0, Ordering::Relaxed);
     let workers: Vec<_> = (0..threads)
         .map(|i| {
             let (rx, tx, stats) = (qrx.clone(), shared.queue.clone(), shared.pool.clone());

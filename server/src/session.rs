@@ -372,9 +372,9 @@ pub struct Session {
     /// In the work queue.
     pub queued: AtomicBool,
     /// The longest step after the first [`COLD_STEPS`], µs (steps that
-    /// failed or timed out included):
-    /// only a session whose every step was short is stepped on the thread
-    /// that received its state ([`Session::may_step_inline`]).
+    /// failed or timed out included): only a session whose steps are all
+    /// short is stepped on the thread that received its state
+    /// ([`Session::may_step_inline`]).
     slowest_us: AtomicU64,
     /// Ended: no more work.
     pub closed: AtomicBool,
@@ -700,10 +700,10 @@ impl Session {
     /// but the first [`COLD_STEPS`] took at most `limit_us` (a session that
     /// ever took longer, or failed slowly, never again), so a slow or hostile
     /// model holds up the reception of everyone's states for one step at the
-    /// most, and only one whose earlier steps were all short.
+    /// most, and only one whose earlier steps were all short. (`limit_us` 0,
+    /// "never", is the caller's to check: `PoolStats::step_here`.)
     pub(crate) fn may_step_inline(&self, limit_us: u64) -> bool {
-        limit_us > 0
-            && self.count.actions.load(Ordering::Relaxed) >= INLINE_AFTER
+        self.count.actions.load(Ordering::Relaxed) >= INLINE_AFTER
             && self.slowest_us.load(Ordering::Relaxed) <= limit_us
     }
 

@@ -294,9 +294,7 @@ async fn steps_past_the_deadline_end_in_timeout_and_starve_nobody() {
     .await;
     let mut heavy_sessions = vec![];
     for _ in 0..2 {
-        let mut slow = heavy();
-        slow.push(("sac.horizon", num(1.99)));
-        let info = r.create("walker", &slow).await.expect("admitted");
+        let info = r.create("walker", &heavy()).await.expect("admitted");
         let errors = r.raw.subscribe(&info.keys.error).await;
         heavy_sessions.push((info, errors));
     }
