@@ -43,7 +43,7 @@ struct Args {
     /// Soak for this many seconds after the ramp (0: no soak).
     #[arg(long = "soak-s", alias = "soak", value_name = "S", default_value_t = 0.0)]
     soak_s: f64,
-    /// Sessions in the soak (default: --fraction of what the ramp sustained).
+    /// Sessions in the soak (default: --fraction of what the ramp sustained; given, with --soak-s, the ramp is skipped).
     #[arg(long)]
     sessions: Option<usize>,
     /// Fraction of the ramp's result to soak at.
@@ -241,29 +241,30 @@ async fn measure(args: Args) {
         },
         sac_e2e::load_average()
     );
-    println!(
-        "\nramp: cp-1khz sessions at 100 Hz, plants driven by {}, {} s per level; late = answered > 10 ms after the state, or never",
-        args.drive, args.level_s
-    );
-    println!(
-        "{:>8} {:>14} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>10} {:>10} {:>8} {:>8} {:>10} {:>15}",
-        "sessions",
-        "per daemon",
-        "states/s",
-        "sent",
-        "late %",
-        "p50 ms",
-        "p99 ms",
-        "p99.9 ms",
-        "sacd cpu",
-        "plant cpu",
-        "sacd us",
-        "plant us",
-        "RSS MiB",
-        "load 1/5/15 m"
-    );
     let mut best = 0;
     if args.sessions.is_none() || args.soak_s <= 0.0 {
+        // The ramp is skipped when the soak's size is given: no header for it then.
+        println!(
+            "\nramp: cp-1khz sessions at 100 Hz, plants driven by {}, {} s per level; late = answered > 10 ms after the state, or never",
+            args.drive, args.level_s
+        );
+        println!(
+            "{:>8} {:>14} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>10} {:>10} {:>8} {:>8} {:>10} {:>15}",
+            "sessions",
+            "per daemon",
+            "states/s",
+            "sent",
+            "late %",
+            "p50 ms",
+            "p99 ms",
+            "p99.9 ms",
+            "sacd cpu",
+            "plant cpu",
+            "sacd us",
+            "plant us",
+            "RSS MiB",
+            "load 1/5/15 m"
+        );
         let ramp = load::ramp(&client, &args.levels, args.drive, args.level_s, &pids, print_level).await;
         best = ramp.sustained;
         match ramp.first_late {
