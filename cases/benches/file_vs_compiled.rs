@@ -18,7 +18,7 @@ use std::time::Instant;
 
 use criterion::{Criterion, criterion_group};
 use sac_cases::{case, run_in_process};
-use sac_core::{DynController, DynOutcome, StepStatus};
+use sac_core::{DynController, DynOutcome};
 use sac_modelfile::eval::Backend;
 use sac_models::{ModelEntry, Origin, Value};
 
@@ -65,13 +65,7 @@ fn replays(id: &str) -> Vec<(&'static str, Replay)> {
         case(id).unwrap()
     };
     let trace = run_in_process(&c.setup()).unwrap();
-    let states: Vec<(f64, Vec<f64>, u16)> = trace
-        .steps
-        .iter()
-        .filter(|s| s.status != StepStatus::Terminal)
-        .take(2000)
-        .map(|s| (s.t0, s.x.clone(), s.q))
-        .collect();
+    let states = trace.sac_states(2000);
     let mut overrides = c.overrides.clone();
     overrides.push(("terminal".into(), Value::Bool(false)));
     let compiled = Arc::new(sac_models::model(c.model).unwrap().clone());

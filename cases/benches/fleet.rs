@@ -6,19 +6,13 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use sac_cases::{case, run_in_process};
-use sac_core::{DynController, DynOutcome, StepStatus};
+use sac_core::{DynController, DynOutcome};
 use sac_models::Value;
 
 fn fleet(c: &mut Criterion) {
     let case = case("cp-1khz").unwrap();
     let trace = run_in_process(&case.setup()).unwrap();
-    let states: Vec<(f64, Vec<f64>, u16)> = trace
-        .steps
-        .iter()
-        .filter(|s| s.status != StepStatus::Terminal)
-        .take(2000)
-        .map(|s| (s.t0, s.x.clone(), s.q))
-        .collect();
+    let states = trace.sac_states(2000);
     let mut overrides = case.overrides.clone();
     overrides.push(("terminal".into(), Value::Bool(false)));
     let (entry, preset) = sac_models::resolve(case.model, Some(case.preset), &overrides).unwrap();

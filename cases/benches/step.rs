@@ -64,13 +64,7 @@ fn replay(id: &str, extra: &[(&str, f64)]) -> Replay {
     c.overrides
         .extend(extra.iter().map(|(k, v)| (k.to_string(), Value::Num(*v))));
     let trace = run_in_process(&c.setup()).unwrap();
-    let states: Vec<(f64, Vec<f64>, u16)> = trace
-        .steps
-        .iter()
-        .filter(|s| s.status != StepStatus::Terminal)
-        .take(2000)
-        .map(|s| (s.t0, s.x.clone(), s.q))
-        .collect();
+    let states = trace.sac_states(2000);
     let mut overrides = c.overrides.clone();
     overrides.push(("terminal".into(), Value::Bool(false)));
     let (entry, preset) = sac_models::resolve(c.model, Some(c.preset), &overrides).unwrap();

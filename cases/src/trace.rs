@@ -114,6 +114,18 @@ impl Trace {
         });
     }
 
+    /// The states the controller stepped on while SAC was in charge (not the
+    /// terminal controller), the first `max` of them, as (t₀, x, q): what the
+    /// benches replay through a fresh controller.
+    pub fn sac_states(&self, max: usize) -> Vec<(f64, Vec<f64>, u16)> {
+        self.steps
+            .iter()
+            .filter(|s| s.status != StepStatus::Terminal)
+            .take(max)
+            .map(|s| (s.t0, s.x.clone(), s.q))
+            .collect()
+    }
+
     /// Sum of the step compute times, in seconds.
     pub fn compute_s(&self) -> f64 {
         self.steps.iter().map(|s| s.compute_ns as f64).sum::<f64>() * 1e-9
