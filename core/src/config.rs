@@ -226,7 +226,7 @@ impl SacConfig {
                 expected: "0 < omega < 1",
             });
         }
-        if ls.k_max > 60 {
+        if ls.k_max > MAX_K {
             return Err(ConfigError::OutOfRange {
                 field: "k_max",
                 value: ls.k_max as f64,
@@ -285,6 +285,9 @@ pub const MAX_GRID_NODES: usize = 100_000;
 /// ⌈(T + Δt_init + t_calc + t_s) / t_s⌉ + 4 ≤ this, i.e. at most 4092 samples
 /// per horizon. Beyond it the schedule would drop entries that still apply.
 pub const MAX_SCHEDULE: usize = 4096;
+
+/// The largest k_max: a line search tries at most 61 durations.
+pub const MAX_K: u32 = 60;
 
 /// Most barrier terms in a cost (each is evaluated at every RK4 stage, so
 /// they multiply the cost of a node).

@@ -68,6 +68,8 @@ pub mod sac;
 pub mod saturation;
 pub mod schedule;
 pub mod terminal;
+#[cfg(test)]
+mod test_models;
 pub mod variation;
 pub mod work;
 

@@ -433,37 +433,7 @@ fn regula_falsi(f: impl Fn(f64) -> f64, mut a: f64, mut fa: f64, mut b: f64, mut
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A mass bouncing on z = 0 with restitution `e` (as sac-models' bouncing
-    /// mass, which core cannot depend on).
-    struct Bounce(f64);
-    impl Model<2, 1> for Bounce {
-        const HYBRID: bool = true;
-        fn affine(&self, _t: f64, _q: Location, x: &Vector<2>) -> (Vector<2>, Matrix<2, 1>) {
-            (Vector::<2>::new(x[1], -9.81), Matrix::<2, 1>::new(0.0, 1.0))
-        }
-        fn jacobian(&self, _t: f64, _q: Location, _x: &Vector<2>, _u: &Vector<1>) -> Matrix<2, 2> {
-            Matrix::<2, 2>::new(0.0, 1.0, 0.0, 0.0)
-        }
-        fn state_names(&self) -> [&'static str; 2] {
-            ["z", "z_dot"]
-        }
-        fn control_names(&self) -> [&'static str; 1] {
-            ["u"]
-        }
-        fn guard_count(&self, _q: Location) -> usize {
-            1
-        }
-        fn guard(&self, _t: f64, _q: Location, _k: usize, x: &Vector<2>) -> f64 {
-            x[0]
-        }
-        fn guard_gradient(&self, _t: f64, _q: Location, _k: usize, _x: &Vector<2>) -> Vector<2> {
-            Vector::<2>::new(1.0, 0.0)
-        }
-        fn reset(&self, _t: f64, q: Location, _k: usize, x: &Vector<2>) -> (Location, Vector<2>) {
-            (q, Vector::<2>::new(x[0], -self.0 * x[1]))
-        }
-    }
+    use crate::test_models::Bounce;
 
     /// Uniform motion in the plane past a guard that only touches zero:
     /// Φ = x₂ + (x₁ − 1)², tangent to the flow (1, 0) at x₁ = 1.

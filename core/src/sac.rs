@@ -150,8 +150,10 @@ impl<const M: usize> Action<M> {
 pub enum StepStatus {
     /// An improving action was found and (part of) it enters the schedule.
     Applied,
-    /// An improving action was found, but its window starts after this sample's:
-    /// nothing is applied now (the time search chose to wait, Sec. II-B).
+    /// The time search chose to wait (Sec. II-B): with the applied window cut
+    /// to the sample, the durations the line search had left to try all start
+    /// after this sample's end, so none could commit anything and the search
+    /// stopped there. Nothing is applied now; `searched` is `None`.
     Deferred,
     /// The line search found no duration that lowers the cost enough.
     NoImprovement,
@@ -195,7 +197,8 @@ pub struct StepOutcome<const M: usize> {
     pub status: StepStatus,
     /// The action committed to the schedule this step, if any.
     pub applied: Option<Action<M>>,
-    /// The action the line search accepted (before cutting it to the sample).
+    /// The action the line search accepted (before cutting it to the sample):
+    /// of durations that commit the same slice, the first it tried.
     pub searched: Option<Action<M>>,
     /// J₁ of the nominal prediction (NaN when the terminal controller acted).
     pub j_init: f64,
@@ -289,6 +292,10 @@ pub struct Sac<P, const N: usize, const M: usize> {
     schedule: Schedule<M>,
     ws: Workspace<N, M>,
     terminal_engaged: bool,
+    /// Search durations strictly in order, as Algorithm 1 lists them: the
+    /// reference the reordered search is tested against.
+    #[cfg(test)]
+    in_order: bool,
 }
 
 impl<P, const N: usize, const M: usize> Sac<P, N, M>
@@ -314,6 +321,8 @@ where
             schedule: Schedule::with_capacity(layout.schedule),
             ws: Workspace::new(&config, &layout),
             terminal_engaged: false,
+            #[cfg(test)]
+            in_order: false,
         })
     }
 
@@ -513,45 +522,129 @@ where
             return Ok(());
         }
 
-        // Line search on the duration: λ = ωᵏ Δt_init until J₁,new − J₁,init < ΔJ_min;
-        // the last trial may stand if it does not raise the cost (the fallback).
+        // Line search on the duration λ, then commit.
+        #[cfg(test)]
+        if self.in_order {
+            return self.line_search_in_order(t0, t_act, tf, at.t, &u, out, deadline);
+        }
+        self.line_search(t0, t_act, tf, at.t, &u, out, deadline)
+    }
+
+    /// The line search of Algorithm 1: λₖ = ωᵏ Δt_init, k = 0, …, k_max, until
+    /// J₁,new − J₁,init < ΔJ_min; the last trial may stand if it does not raise
+    /// the cost (the fallback). Commits the accepted action's slice.
+    ///
+    /// With the applied window cut to the sample, consecutive durations often
+    /// commit the very same slice (each window starts at t₀ + t_calc and
+    /// outlasts the sample), so whichever of such a run is accepted, the
+    /// schedule gets the same action. A run is tried from the shortest
+    /// duration whose first-order decrease λ·dJ₁/dλ⁺ meets the threshold,
+    /// which is accepted sooner than the longest (whose prediction strays
+    /// furthest from what is applied), then the longer ones, then the rest.
+    /// The committed action is Algorithm 1's bit for bit; only which λ of the
+    /// run is reported (`searched`, `j_pred`, `iterations`) can differ.
+    #[allow(clippy::too_many_arguments)]
+    fn line_search(
+        &mut self,
+        t0: f64,
+        t_act: f64,
+        tf: f64,
+        tau: f64,
+        u: &Vector<M>,
+        out: &mut StepOutcome<M>,
+        deadline: &dyn Deadline,
+    ) -> Result<(), Halt> {
+        let cfg = self.config;
         let ls = cfg.line_search;
+        let j_init = out.j_init;
         let threshold = ls.dj_min + ls.dj_min_frac * j_init;
+        let sample_end = t_act + cfg.sample_time;
+        let last = ls.k_max as usize;
+        let fallback = ls.fallback == Fallback::LastIfNoWorse;
+        // λ by repeated products, as Algorithm 1 writes it (bit for bit).
+        let (mut windows, mut lambdas) = ([(0.0, 0.0); MAX_TRIALS], [0.0; MAX_TRIALS]);
         let mut lambda = ls.dt_init;
-        for k in 0..=ls.k_max {
-            if deadline.passed() {
-                return Err(Halt::Deadline);
-            }
-            let fallback = k == ls.k_max && ls.fallback == Fallback::LastIfNoWorse;
-            // A trial is cut once its cost passes what could still be accepted.
-            let budget = if fallback { j_init } else { j_init + threshold };
-            let (s, e) = fit_window(at.t, lambda, t_act, tf);
-            let j_new = self.trial_cost(t0, t_act, tf, s, e, &u, budget, false, deadline)?;
-            out.iterations = k + 1;
-            if j_new - j_init < threshold || (fallback && j_new <= j_init) {
-                out.j_pred = j_new;
-                out.searched = Some(Action::from_window(u, s, e));
-                let (a, b) = match cfg.apply {
-                    ApplyWindow::Sample => (s, e.min(t_act + cfg.sample_time)),
-                    ApplyWindow::Full => (s, e),
-                };
-                if b > a {
-                    // The schedule holds exactly the window a client rebuilds from
-                    // (u, τ, λ), so remote and local plants switch at the same instants.
-                    let action = Action::from_window(u, a, b);
-                    self.schedule.prune_before(t0);
-                    self.schedule.insert(action.start(), action.end(), u);
-                    out.applied = Some(action);
-                    out.status = StepStatus::Applied;
-                } else {
-                    out.status = StepStatus::Deferred;
-                }
+        for k in 0..=last {
+            (windows[k], lambdas[k]) = (fit_window(tau, lambda, t_act, tf), lambda);
+            lambda *= ls.omega;
+        }
+        let slice = |(s, e): (f64, f64)| match cfg.apply {
+            ApplyWindow::Sample => (s, e.min(sample_end)),
+            ApplyWindow::Full => (s, e),
+        };
+        let mut first = 0;
+        while first <= last {
+            // A window starting after the sample commits nothing whether
+            // accepted or not, and every shorter one starts no earlier
+            // (`fit_window`): the rest of the search cannot change the schedule.
+            if cfg.apply == ApplyWindow::Sample && windows[first].0 >= sample_end {
+                out.status = StepStatus::Deferred;
                 return Ok(());
             }
-            lambda *= ls.omega;
+            let cut = slice(windows[first]);
+            let end = (first + 1..=last)
+                .find(|&k| slice(windows[k]) != cut)
+                .unwrap_or(last + 1);
+            // The shortest duration whose first-order decrease, λ dJ₁/dλ⁺,
+            // meets the threshold leads, then the longer ones, then the rest.
+            let dj = out.dj_dlambda;
+            let lead = (first..end)
+                .rev()
+                .find(|&k| dj * lambdas[k] < threshold)
+                .unwrap_or(first);
+            let mut last_cost = f64::INFINITY;
+            for k in (first..=lead).rev().chain(lead + 1..end) {
+                if deadline.passed() {
+                    return Err(Halt::Deadline);
+                }
+                // A trial is cut once its cost passes what could still be accepted.
+                let budget = if k == last && fallback {
+                    j_init
+                } else {
+                    j_init + threshold
+                };
+                let (s, e) = windows[k];
+                let j_new = self.trial_cost(t0, t_act, tf, s, e, u, budget, false, deadline)?;
+                out.iterations += 1;
+                if j_new - j_init < threshold {
+                    self.commit(windows[k], cut, j_new, u, t0, out);
+                    return Ok(());
+                }
+                if k == last {
+                    last_cost = j_new;
+                }
+            }
+            if end > last && fallback && last_cost <= j_init {
+                self.commit(windows[last], cut, last_cost, u, t0, out);
+                return Ok(());
+            }
+            first = end;
         }
         out.status = StepStatus::NoImprovement;
         Ok(())
+    }
+
+    /// Puts the slice [a, b) of the accepted window [s, e) in the schedule.
+    fn commit(
+        &mut self,
+        (s, e): (f64, f64),
+        (a, b): (f64, f64),
+        j_new: f64,
+        u: &Vector<M>,
+        t0: f64,
+        out: &mut StepOutcome<M>,
+    ) {
+        // Not empty: s < e, and with `Sample` s is before the sample's end.
+        debug_assert!(b > a, "empty window [{a}, {b})");
+        out.j_pred = j_new;
+        out.searched = Some(Action::from_window(*u, s, e));
+        // The schedule holds exactly the window a client rebuilds from
+        // (u, τ, λ), so remote and local plants switch at the same instants.
+        let action = Action::from_window(*u, a, b);
+        self.schedule.prune_before(t0);
+        self.schedule.insert(action.start(), action.end(), *u);
+        out.applied = Some(action);
+        out.status = StepStatus::Applied;
     }
 
     /// Algorithm 1 up to Theorem 1, without choosing or committing an action:
@@ -926,6 +1019,9 @@ pub fn u2_star<const M: usize>(r_inv: &Matrix<M, M>, gamma: &Vector<M>, u1: &Vec
 }
 
 /// The window [τ − λ/2, τ + λ/2], shifted (not cut) to lie inside [lo, hi].
+/// Durations a line search can try (k = 0, …, [`crate::config::MAX_K`]).
+const MAX_TRIALS: usize = crate::config::MAX_K as usize + 1;
+
 fn fit_window(tau: f64, lambda: f64, lo: f64, hi: f64) -> (f64, f64) {
     let lambda = lambda.min(hi - lo);
     let mut s = (tau - 0.5 * lambda).max(lo);
@@ -935,4 +1031,199 @@ fn fit_window(tau: f64, lambda: f64, lo: f64, hi: f64) -> (f64, f64) {
         s = (hi - lambda).max(lo);
     }
     (s, e)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Alpha, LineSearch, Saturation};
+    use crate::plant::{Plant, PlantConfig};
+    use crate::test_models::{Bounce, Pendulum};
+
+    impl<P: Model<N, M>, const N: usize, const M: usize> Sac<P, N, M> {
+        /// Algorithm 1's line search verbatim: every duration in order, the
+        /// first accepted one commits (or defers), nothing skipped.
+        #[allow(clippy::too_many_arguments)]
+        pub(super) fn line_search_in_order(
+            &mut self,
+            t0: f64,
+            t_act: f64,
+            tf: f64,
+            tau: f64,
+            u: &Vector<M>,
+            out: &mut StepOutcome<M>,
+            deadline: &dyn Deadline,
+        ) -> Result<(), Halt> {
+            let (cfg, j_init) = (self.config, out.j_init);
+            let ls = cfg.line_search;
+            let threshold = ls.dj_min + ls.dj_min_frac * j_init;
+            let mut lambda = ls.dt_init;
+            for k in 0..=ls.k_max {
+                let fallback = k == ls.k_max && ls.fallback == Fallback::LastIfNoWorse;
+                let budget = if fallback { j_init } else { j_init + threshold };
+                let (s, e) = fit_window(tau, lambda, t_act, tf);
+                let j_new = self.trial_cost(t0, t_act, tf, s, e, u, budget, false, deadline)?;
+                out.iterations = k + 1;
+                if j_new - j_init < threshold || (fallback && j_new <= j_init) {
+                    let (a, b) = match cfg.apply {
+                        ApplyWindow::Sample => (s, e.min(t_act + cfg.sample_time)),
+                        ApplyWindow::Full => (s, e),
+                    };
+                    if b > a {
+                        self.commit((s, e), (a, b), j_new, u, t0, out);
+                    } else {
+                        out.status = StepStatus::Deferred;
+                    }
+                    return Ok(());
+                }
+                lambda *= ls.omega;
+            }
+            out.status = StepStatus::NoImprovement;
+            Ok(())
+        }
+    }
+
+    fn config(
+        dt_init: f64,
+        k_max: u32,
+        fallback: Fallback,
+        frac: f64,
+        t_calc: f64,
+        time_search: TimeSearch,
+    ) -> SacConfig {
+        SacConfig {
+            horizon: 0.5,
+            dt: 0.01,
+            sample_time: 0.01,
+            t_calc,
+            alpha: Alpha::Relative(-15.0),
+            time_search,
+            line_search: LineSearch {
+                dt_init,
+                omega: 0.5,
+                k_max,
+                dj_min: 0.0,
+                dj_min_frac: frac,
+                fallback,
+            },
+            saturation: Saturation::Elementwise,
+            apply: ApplyWindow::Sample,
+            adjoint: crate::config::AdjointKind::Hybrid,
+            max_events: 50,
+        }
+    }
+
+    /// Closes the loop with the reordered search and, at every step, runs a
+    /// copy of the controller through Algorithm 1's ordered search: both must
+    /// commit the same action and leave the same schedule. Counts the steps
+    /// whose trials differ, that deferred early, and that committed the
+    /// fallback.
+    fn compare<P: Model<2, 1> + Clone>(
+        model: P,
+        goal: Vector<2>,
+        x0: Vector<2>,
+        limit: f64,
+        config: SacConfig,
+        steps: usize,
+    ) -> [usize; 3] {
+        let angles = model.angles();
+        let cost = Cost::new(
+            Matrix::<2, 2>::from_diagonal(&Vector::<2>::new(100.0, 0.1)),
+            Matrix::<2, 2>::zeros(),
+            Matrix::<1, 1>::new(0.1),
+            goal,
+            angles,
+        );
+        let problem = Problem {
+            model: model.clone(),
+            cost: cost.clone(),
+            bounds: Bounds::symmetric(Vector::<1>::new(limit)),
+            terminal: None,
+        };
+        let mut c = Sac::new(problem, config).unwrap();
+        let plant_config = PlantConfig {
+            dt: 0.001,
+            metric: cost,
+            max_events: 50,
+        };
+        let mut plant = Plant::new(model, plant_config, 0.0, x0, 0);
+        let ls = config.line_search;
+        let mut seen = [0; 3];
+        for k in 0..steps {
+            let (t, x, q) = (plant.time(), *plant.state(), plant.location());
+            let mut r = c.clone();
+            r.in_order = true;
+            let o = c.step_at(t, &x, q).unwrap();
+            let ro = r.step_at(t, &x, q).unwrap();
+            assert_eq!(o.applied, ro.applied, "step {k}: {o:?} vs {ro:?}");
+            assert_eq!(c.schedule().entries(), r.schedule().entries(), "step {k}");
+            use StepStatus::*;
+            match (o.status, ro.status) {
+                (Deferred | NoImprovement, Deferred | NoImprovement) => {
+                    seen[1] += usize::from(o.status == Deferred && o.iterations < ro.iterations);
+                }
+                (a, b) => assert_eq!(a, b, "step {k}"),
+            }
+            seen[0] += usize::from(o.iterations != ro.iterations);
+            let threshold = ls.dj_min + ls.dj_min_frac * o.j_init;
+            seen[2] += usize::from(o.status == Applied && o.j_pred - o.j_init >= threshold);
+            plant.advance(t + config.sample_time, c.schedule()).unwrap();
+        }
+        seen
+    }
+
+    #[test]
+    fn the_reordered_line_search_commits_what_algorithm_1_commits() {
+        let paper = TimeSearch::PAPER;
+        let up = Vector::<2>::new(std::f64::consts::PI, 0.0);
+        let cases = [
+            (0.2, 6, Fallback::LastIfNoWorse, 0.0, 0.0, paper),
+            (0.2, 6, Fallback::Nothing, -0.001, 0.01, paper),
+            (0.3, 4, Fallback::LastIfNoWorse, 0.0, 0.01, TimeSearch::Off),
+            (0.05, 3, Fallback::LastIfNoWorse, 0.0, 0.0, paper),
+            // Every window starts at t₀: one run, the fallback's trial in it,
+            // and a threshold that the fallback often stands in for.
+            (0.2, 3, Fallback::LastIfNoWorse, -0.02, 0.0, TimeSearch::Off),
+            (0.2, 6, Fallback::LastIfNoWorse, -0.02, 0.0, paper),
+        ];
+        let mut seen = [0; 3];
+        for &(dt_init, k_max, fallback, frac, t_calc, ts) in &cases {
+            let cfg = config(dt_init, k_max, fallback, frac, t_calc, ts);
+            // A swing-up that needs several pumps, and a ball held at 1 m.
+            let a = compare(Pendulum, up, Vector::<2>::new(0.1, 0.0), 3.0, cfg, 600);
+            let b = compare(
+                Bounce(0.9),
+                Vector::<2>::new(1.0, 0.0),
+                Vector::<2>::new(0.5, 0.0),
+                20.0,
+                cfg,
+                300,
+            );
+            for j in 0..3 {
+                seen[j] += a[j] + b[j];
+            }
+        }
+        // Every path ran: another order, the early stop, the fallback.
+        assert!(seen.iter().all(|&n| n > 10), "{seen:?}");
+    }
+
+    #[test]
+    fn a_window_shrinks_towards_its_centre_or_against_the_bounds() {
+        // What the early stop relies on: shorter durations never start earlier.
+        let mut prev = f64::NEG_INFINITY;
+        for tau in [0.0, 0.05, 0.3, 0.49, 0.5] {
+            prev = f64::NEG_INFINITY;
+            let mut lambda = 0.8;
+            for _ in 0..40 {
+                let (s, e) = fit_window(tau, lambda, 0.01, 0.5);
+                assert!(
+                    s >= prev && s < e && (0.01..=0.5).contains(&s) && e <= 0.5,
+                    "{tau} {lambda}: [{s}, {e})"
+                );
+                prev = s;
+                lambda *= 0.5;
+            }
+        }
+        assert!(prev > 0.0);
+    }
 }

@@ -319,7 +319,7 @@ fn accepted_actions_lower_the_simulated_cost_by_at_least_dj_min() {
             Vector::<2>::new(std::f64::consts::PI, 0.0),
             3000,
             |before, out, t, x| match out.status {
-                StepStatus::Applied | StepStatus::Deferred => {
+                StepStatus::Applied => {
                     applied += 1;
                     if out.j_pred - out.j_init >= ls.dj_min {
                         fell_back += 1;
@@ -349,6 +349,11 @@ fn accepted_actions_lower_the_simulated_cost_by_at_least_dj_min() {
                 StepStatus::NoImprovement => {
                     none += 1;
                     assert_eq!(out.applied, None);
+                    assert_eq!(out.j_pred, out.j_init);
+                }
+                // The search stopped where its windows left the sample.
+                StepStatus::Deferred => {
+                    assert_eq!((out.applied, out.searched), (None, None));
                     assert_eq!(out.j_pred, out.j_init);
                 }
                 _ => {}

@@ -19,9 +19,10 @@ pub enum ActionStatus {
     /// An improving action (or part of it) is to be applied: `u` and the
     /// window are set.
     Applied = 0,
-    /// An improving action exists but its best time lies after this sample,
-    /// so nothing is committed: `u` is empty (the server sends no control it
-    /// has not committed); the action answering a later state acts.
+    /// The time search's τ lies so late that every duration the line search
+    /// had left to try starts after this sample, so nothing is committed:
+    /// `u` is empty (the server sends no control it has not committed); the
+    /// action answering a later state acts.
     Deferred = 1,
     /// The line search found no duration that improves the cost enough: `u`
     /// is empty, apply the default (zero) control.
