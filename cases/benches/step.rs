@@ -53,12 +53,6 @@ struct Replay {
 fn replay(id: &str, extra: &[(&str, f64)]) -> Replay {
     let mut c = match id {
         "cp-740" => case::ic_case(6, 20),
-        // The authors' own variant (a floor 0.3 cos 8x), run like ball-up.
-        "ball-wavy" => {
-            let mut c = case("ball-up").unwrap();
-            c.preset = "wavy";
-            c
-        }
         _ => case(id).unwrap(),
     };
     c.overrides

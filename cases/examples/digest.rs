@@ -37,16 +37,7 @@ fn main() {
         "case", "digest", "steps", "trials"
     );
     for id in ids {
-        // The authors' wavy floor (a preset of ball-up), as the step bench runs it.
-        let found = if id == "ball-wavy" {
-            case("ball-up").map(|mut c| {
-                c.preset = "wavy";
-                c
-            })
-        } else {
-            case(&id)
-        };
-        let Some(c) = found else {
+        let Some(c) = case(&id) else {
             eprintln!("unknown case {id}");
             std::process::exit(2);
         };

@@ -878,8 +878,14 @@ pub fn cases() -> Vec<Case> {
 }
 
 /// A single case by id (`cp-740/<i>/<j>` selects one grid point of the sweep,
-/// `slip-random/<i>` one SLIP trial).
+/// `slip-random/<i>` one SLIP trial, `ball-wavy` ball-up over the authors'
+/// own wavy floor, 0.3 cos 8x, which the paper does not show).
 pub fn case(id: &str) -> Option<Case> {
+    if id == "ball-wavy" {
+        let mut c = case("ball-up")?;
+        (c.id, c.preset) = ("ball-wavy", "wavy");
+        return Some(c);
+    }
     if let Some(rest) = id.strip_prefix("cp-740/") {
         let (i, j) = rest.split_once('/')?;
         return Some(ic_case(i.parse().ok()?, j.parse().ok()?));
@@ -923,6 +929,16 @@ pub fn ic_case(i: usize, j: usize) -> Case {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ids_outside_the_table_resolve() {
+        let w = case("ball-wavy").unwrap();
+        let up = case("ball-up").unwrap();
+        assert_eq!((w.id, w.model, w.preset), ("ball-wavy", up.model, "wavy"));
+        assert!(cases().iter().all(|c| c.id != "ball-wavy"), "not a paper case");
+        assert_eq!(case("cp-740/6/20").unwrap().id, ic_case(6, 20).id);
+        assert!(case("cp-740/x").is_none() && case("ball-flat").is_none());
+    }
 
     #[test]
     fn limits_hold_as_named() {
