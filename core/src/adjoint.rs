@@ -32,6 +32,9 @@ where
     let last = nodes.len() - 1;
     let tf = nodes[last].t;
     nodes[last].rho = cost.terminal_gradient(tf, &nodes[last].x);
+    // D_x l₁ at nodes[i + 1], kept from the step after it: each node's gradient
+    // is computed once (the cost is pure, so the bits are the same).
+    let mut g_next: Option<Vector<N>> = None;
     for i in (0..last).rev() {
         if (last - i).is_multiple_of(ADJOINT_CHECK) && deadline.passed() {
             return Err(Halt::Deadline);
@@ -42,6 +45,7 @@ where
                 AdjointKind::Smooth => b.rho,
                 AdjointKind::Hybrid => jump(model, cost, &a, &b),
             };
+            g_next = None;
             continue;
         }
         let u = a.u;
@@ -60,9 +64,10 @@ where
         let tm = a.t + 0.5 * hs;
         let xm = (a.x + b.x) * 0.5 + (a.f(&u) - b.f(&u)) * (hs / 8.0);
         let am = model.jacobian(tm, a.q, &xm, &u);
-        let gb = cost.running_gradient(b.t, &b.x);
+        let gb = g_next.take().unwrap_or_else(|| cost.running_gradient(b.t, &b.x));
         let gm = cost.running_gradient(tm, &xm);
         let ga = cost.running_gradient(a.t, &a.x);
+        g_next = Some(ga);
         let rhs = |am: &Matrix<N, N>, gl: &Vector<N>, r: &Vector<N>| -gl - am.tr_mul(r);
         let r = b.rho;
         let s1 = rhs(&ab, &gb, &r);

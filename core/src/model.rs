@@ -109,9 +109,26 @@ pub fn wrap_angle(a: f64) -> f64 {
 #[inline(never)]
 fn wrap_far(a: f64) -> f64 {
     use std::f64::consts::{PI, TAU};
-    let w = (a + PI).rem_euclid(TAU) - PI;
+    let w = rem_tau(a + PI) - PI;
     // rem_euclid can return TAU - ε rounding to exactly TAU for tiny negative inputs.
     if w < -PI { w + TAU } else { w }
+}
+
+/// `b.rem_euclid(TAU)`, bit for bit, without `fmod` within one turn either
+/// side: an angle that went once around (a pendulum swung up the other way)
+/// is wrapped at every cost evaluation, and `fmod` is most of that cost.
+/// On [TAU, 2 TAU) the remainder is b − TAU, which is exact (Sterbenz); on
+/// (−TAU, 0) `rem_euclid` itself returns the rounded b + TAU.
+#[inline(always)]
+fn rem_tau(b: f64) -> f64 {
+    use std::f64::consts::TAU;
+    if (TAU..2.0 * TAU).contains(&b) {
+        b - TAU
+    } else if b < 0.0 && b > -TAU {
+        b + TAU
+    } else {
+        b.rem_euclid(TAU)
+    }
 }
 
 #[cfg(test)]
@@ -138,6 +155,40 @@ mod tests {
             let w = wrap_angle(a);
             assert!((-PI..=PI).contains(&w));
             assert!(((a - w) / (2.0 * PI)).fract().abs() < 1e-9 || ((a - w) / (2.0 * PI)).fract().abs() > 1.0 - 1e-9);
+        }
+    }
+
+    #[test]
+    fn the_fast_remainder_is_rem_euclid_bit_for_bit() {
+        use std::f64::consts::TAU;
+        // The branch edges and their neighbours, several turns out, and a
+        // sweep of pseudo-random values at every scale.
+        let mut xs = vec![0.0, -0.0, f64::MIN_POSITIVE, -f64::MIN_POSITIVE, 1e300, -1e300];
+        for k in -6..=6 {
+            let edge = k as f64 * TAU;
+            let mut up = edge;
+            let mut down = edge;
+            for _ in 0..64 {
+                xs.extend([up, down]);
+                up = up.next_up();
+                down = down.next_down();
+            }
+        }
+        let mut s: u64 = 0x9e37_79b9_7f4a_7c15;
+        for i in 0..400_000 {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            let unit = (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            xs.push(unit * [8.0 * TAU, 40.0, 1e6, 1e-3][i % 4]);
+        }
+        for b in xs {
+            let (fast, reference) = (rem_tau(b), b.rem_euclid(TAU));
+            assert_eq!(
+                fast.to_bits(),
+                reference.to_bits(),
+                "rem_tau({b:e}) = {fast:e}, rem_euclid {reference:e}"
+            );
         }
     }
 }
