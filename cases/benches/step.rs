@@ -16,59 +16,8 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group};
-use sac_cases::{case, run_in_process};
-use sac_core::{DynController, DynOutcome, StepStatus};
-use sac_models::Value;
-
-/// (label, case, overrides): every case as it runs, the ball over the
-/// authors' wavy floor, and the hybrid ones with the authors' line search
-/// (200 ms, four halvings) for comparison.
-const CASES: [(&str, &str, Overrides); 13] = [
-    ("cp-10hz", "cp-10hz", &[]),
-    ("cp-1khz", "cp-1khz", &[]),
-    ("cp-740", "cp-740", &[]),
-    ("pendubot", "pendubot", &[]),
-    ("acrobot", "acrobot", &[]),
-    ("diff-drive", "diff-drive", &[]),
-    ("ball-up", "ball-up", &[]),
-    ("ball-down", "ball-down", &[]),
-    ("ball-wavy", "ball-wavy", &[]),
-    ("slip", "slip", &[]),
-    ("slip-ls5", "slip", AUTHORS_SEARCH),
-    ("walker", "walker", &[]),
-    ("walker-ls5", "walker", AUTHORS_SEARCH),
-];
-
-/// Preset fields set on top of a case.
-type Overrides = &'static [(&'static str, f64)];
-
-const AUTHORS_SEARCH: Overrides = &[("sac.dt_init", 0.2), ("sac.k_max", 4.0)];
-
-struct Replay {
-    states: Vec<(f64, Vec<f64>, u16)>,
-    controller: Box<dyn DynController>,
-    fresh: Box<dyn Fn() -> Box<dyn DynController>>,
-}
-
-fn replay(id: &str, extra: &[(&str, f64)]) -> Replay {
-    let mut c = match id {
-        "cp-740" => case::ic_case(6, 20),
-        _ => case(id).unwrap(),
-    };
-    c.overrides
-        .extend(extra.iter().map(|(k, v)| (k.to_string(), Value::Num(*v))));
-    let trace = run_in_process(&c.setup()).unwrap();
-    let states = trace.sac_states(2000);
-    let mut overrides = c.overrides.clone();
-    overrides.push(("terminal".into(), Value::Bool(false)));
-    let (entry, preset) = sac_models::resolve(c.model, Some(c.preset), &overrides).unwrap();
-    let fresh = move || entry.controller(&preset).unwrap();
-    Replay {
-        states,
-        controller: fresh(),
-        fresh: Box::new(fresh),
-    }
-}
+use sac_cases::replay::{Replay, STEP_CASES as CASES, replay};
+use sac_core::{DynOutcome, StepStatus};
 
 /// Per model, over its replayed states: line-search trials per step, and the
 /// share of steps whose every trial was rejected (no improvement).

@@ -10,6 +10,7 @@
 pub mod analysis;
 pub mod case;
 pub mod plot;
+pub mod replay;
 pub mod report;
 pub mod run;
 pub mod sweep;

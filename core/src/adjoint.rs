@@ -39,27 +39,33 @@ where
         if (last - i).is_multiple_of(ADJOINT_CHECK) && deadline.passed() {
             return Err(Halt::Deadline);
         }
-        let (a, b) = (nodes[i], nodes[i + 1]);
+        // By reference: a node is ~1 kB for the larger models, and copying two
+        // per step was a tenth of a hybrid model's step.
+        let (a, b) = (&nodes[i], &nodes[i + 1]);
         if a.event != NO_EVENT {
-            nodes[i].rho = match kind {
+            let rho = match kind {
                 AdjointKind::Smooth => b.rho,
-                AdjointKind::Hybrid => jump(model, cost, &a, &b),
+                AdjointKind::Hybrid => jump(model, cost, a, b),
             };
+            nodes[i].rho = rho;
             g_next = None;
             continue;
         }
         let u = a.u;
         let hs = b.t - a.t;
         // Node Jacobians come from the rollout; the right end needs this step's u.
+        let (jb, ja);
         let ab = if b.has_a && b.u == u {
-            b.a
+            &b.a
         } else {
-            model.jacobian(b.t, b.q, &b.x, &u)
+            jb = model.jacobian(b.t, b.q, &b.x, &u);
+            &jb
         };
         let aa = if a.has_a {
-            a.a
+            &a.a
         } else {
-            model.jacobian(a.t, a.q, &a.x, &u)
+            ja = model.jacobian(a.t, a.q, &a.x, &u);
+            &ja
         };
         let tm = a.t + 0.5 * hs;
         let xm = (a.x + b.x) * 0.5 + (a.f(&u) - b.f(&u)) * (hs / 8.0);
@@ -70,11 +76,12 @@ where
         g_next = Some(ga);
         let rhs = |am: &Matrix<N, N>, gl: &Vector<N>, r: &Vector<N>| -gl - am.tr_mul(r);
         let r = b.rho;
-        let s1 = rhs(&ab, &gb, &r);
+        let s1 = rhs(ab, &gb, &r);
         let s2 = rhs(&am, &gm, &(r - s1 * (0.5 * hs)));
         let s3 = rhs(&am, &gm, &(r - s2 * (0.5 * hs)));
-        let s4 = rhs(&aa, &ga, &(r - s3 * hs));
-        nodes[i].rho = r - (s1 + (s2 + s3) * 2.0 + s4) * (hs / 6.0);
+        let s4 = rhs(aa, &ga, &(r - s3 * hs));
+        let rho = r - (s1 + (s2 + s3) * 2.0 + s4) * (hs / 6.0);
+        nodes[i].rho = rho;
     }
     if nodes[0].rho.iter().all(|v| v.is_finite()) {
         Ok(())

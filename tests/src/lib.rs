@@ -821,17 +821,23 @@ pub mod healthy {
         pub forged: usize,
         /// State-to-action round trips, ms, sorted.
         pub rtt_ms: Vec<f64>,
+        /// The server's own time for each step (the action's `compute_us`),
+        /// µs, sorted: the step's cost inside the daemon under its load.
+        pub compute_us: Vec<f64>,
     }
 
     impl Report {
         /// One line for a benchmark's output: what was verified, the round trips.
         pub fn summary(&self) -> String {
+            let step = |p| sac_proto::stats::percentile(&self.compute_us, p).unwrap_or(0.0);
             format!(
-                "{} actions verified bit for bit against in-process, round trip p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+                "{} actions verified bit for bit against in-process, round trip p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; its step in the server p50 {:.0} us, p99 {:.0} us",
                 self.verified,
                 self.rtt(50.0),
                 self.rtt(99.0),
-                self.rtt(100.0)
+                self.rtt(100.0),
+                step(50.0),
+                step(99.0)
             )
         }
 
@@ -928,6 +934,7 @@ pub mod healthy {
                     if !same_action(&a, &out) {
                         return Err(format!("healthy session: wrong action at step {k}"));
                     }
+                    report.compute_us.push(f64::from(a.compute_us));
                     plant
                         .advance((k + 1) as f64 * ts, &ScheduleOf(&*local))
                         .map_err(|e| e.to_string())?;
@@ -937,6 +944,7 @@ pub mod healthy {
                 }
                 report.verified = k as usize;
                 sac_proto::stats::sort(&mut report.rtt_ms);
+                sac_proto::stats::sort(&mut report.compute_us);
                 Ok(report)
             });
             Healthy {
