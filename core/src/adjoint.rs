@@ -40,7 +40,7 @@ where
             return Err(Halt::Deadline);
         }
         // By reference: a node is ~1 kB for the larger models, and copying two
-        // per step was a tenth of a hybrid model's step.
+        // per step (and their Jacobians) cost 6% of a SLIP step.
         let (a, b) = (&nodes[i], &nodes[i + 1]);
         if a.event != NO_EVENT {
             let rho = match kind {
