@@ -176,7 +176,7 @@ where
                         });
                     }
                     let (q2, x2) = model.reset(ts, node.q, k, &xe);
-                    node = make_node(model, ts, q2, x2, ce, u, opts.jacobians);
+                    advance(&mut node, model, ts, q2, x2, ce, u, opts.jacobians);
                     just_reset = true;
                     // Zeno chatter: too many events in all, or a burst of them
                     // in a vanishing time (a contact the model cannot resolve).
@@ -202,7 +202,8 @@ where
             // The values at x1 were taken at node.t + hstep: carry them only if
             // that is b to the bit (a time-varying guard would differ otherwise).
             carried.valid = node.t + hstep == b;
-            node = make_node(model, b, node.q, x1, c1, control_of(i + 1), opts.jacobians);
+            let q = node.q;
+            advance(&mut node, model, b, q, x1, c1, control_of(i + 1), opts.jacobians);
             if c1 > opts.budget {
                 end.over_budget = true;
                 out.push(node);
@@ -252,6 +253,40 @@ where
         u2: Vector::<M>::zeros(),
         mig: 0.0,
     }
+}
+
+/// Moves `node` on to (t, q, x) with outgoing control `u`, in place: the
+/// fields a rollout never writes (ρ, u₂*, the mode insertion gradient, and
+/// `a` when it computes no Jacobians) keep the zeros [`make_node`] gave them,
+/// so every node it stores is what a fresh one would be, without building
+/// (and zeroing, and moving) a whole node per step: for the walker's 7×7
+/// Jacobian that was 2% of a step in `memset` alone.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn advance<P, const N: usize, const M: usize>(
+    node: &mut Node<N, M>,
+    model: &P,
+    t: f64,
+    q: Location,
+    x: Vector<N>,
+    cost: f64,
+    u: Vector<M>,
+    jacobian: bool,
+) where
+    P: Model<N, M>,
+{
+    if jacobian {
+        (node.g, node.h, node.a) = model.affine_jacobian(t, q, &x, &u);
+    } else {
+        (node.g, node.h) = model.affine(t, q, &x);
+    }
+    node.t = t;
+    node.q = q;
+    node.event = NO_EVENT;
+    node.x = x;
+    node.has_a = jacobian;
+    node.u = u;
+    node.cost = cost;
 }
 
 /// One RK4 step of size `hs` from `n` under constant `u`, with the running cost.

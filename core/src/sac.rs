@@ -669,7 +669,7 @@ where
         deadline: &dyn Deadline,
     ) -> Result<(f64, RolloutEnd), Halt> {
         let prediction = self.predict_nominal(t0, x0, q0, true, deadline)?;
-        let last = self.ws.nominal[self.ws.nominal.len() - 1];
+        let last = &self.ws.nominal[self.ws.nominal.len() - 1];
         let j_init = last.cost + self.problem.cost.terminal(last.t, &last.x);
         Ok((j_init, prediction))
     }
@@ -697,7 +697,7 @@ where
     pub fn predict(&mut self, t0: f64, x0: &Vector<N>, q0: Location) -> Result<f64, SacError> {
         self.check_input(t0, x0, q0)?;
         unbounded(self.predict_nominal(t0, x0, q0, false, &NoDeadline))?;
-        let last = self.ws.nominal[self.ws.nominal.len() - 1];
+        let last = &self.ws.nominal[self.ws.nominal.len() - 1];
         Ok(last.cost + self.problem.cost.terminal(last.t, &last.x))
     }
 
@@ -810,7 +810,16 @@ where
         deadline: &dyn Deadline,
     ) -> Result<f64, Halt> {
         let k0 = self.node_at(s);
-        let n0 = self.ws.nominal[k0];
+        // Only what the trial starts from: a whole node is ~1 kB for the larger models.
+        let n0 = {
+            let n = &self.ws.nominal[k0];
+            Start {
+                t: n.t,
+                q: n.q,
+                x: n.x,
+                cost: n.cost,
+            }
+        };
         let (opts, dt) = (
             Options {
                 budget,
@@ -829,12 +838,7 @@ where
         ws.breaks.push(e);
         sort_breaks(&mut ws.breaks);
         fill_plan(&mut ws.plan, t0, dt, n0.t, tf, &ws.breaks);
-        let start = Start {
-            t: n0.t,
-            q: n0.q,
-            x: n0.x,
-            cost: n0.cost,
-        };
+        let start = n0;
         let schedule = &self.schedule;
         let p = &self.problem;
         let control = |t: f64| if t >= s && t < e { *u } else { schedule.at(t) };
@@ -853,7 +857,7 @@ where
         if end.over_budget || end.zeno {
             return Ok(f64::INFINITY);
         }
-        let last = ws.trial[ws.trial.len() - 1];
+        let last = &ws.trial[ws.trial.len() - 1];
         Ok(last.cost + p.cost.terminal(last.t, &last.x))
     }
 
