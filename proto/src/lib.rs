@@ -51,7 +51,7 @@
 //!
 //! [`PROTOCOL_VERSION`] is carried in [`CreateRequest::version`],
 //! [`SessionInfo::version`], [`SessionStatus::version`] and
-//! [`ServerStatus::version`], and as the `v2` schema of the bincode encoding.
+//! [`ServerStatus::version`], and as the `v3` schema of the bincode encoding.
 //! It is bumped when a hot-path layout changes; a server refuses other
 //! versions with [`ErrorCode::UnsupportedVersion`].
 //!
@@ -60,10 +60,10 @@
 //! ```
 //! use sac_proto::*;
 //!
-//! // 1. The client creates a session: a get on the server's sessions key
+//! // 1. The client creates a session: a get on the server's create key
 //! //    with a JSON CreateRequest as payload.
-//! let key = keys::sessions(keys::DEFAULT_NS, "srv-1");
-//! assert_eq!(key, "sac/srv/srv-1/sessions");
+//! let key = keys::create(keys::DEFAULT_NS, "srv-1");
+//! assert_eq!(key, "sac/srv/srv-1/create");
 //! let mut req = CreateRequest::new("cart-pendulum");
 //! req.overrides.push(Param::new("sac.horizon", 1.5));
 //! let query_payload = encode(&req, Format::Json);

@@ -77,6 +77,9 @@ class Action:
     @property
     def lambda_(self) -> float: ...
     @property
+    def tau_m(self) -> float:
+        """The application time the time search (eq. 17) chose; NaN when none was."""
+    @property
     def start(self) -> float: ...
     @property
     def end(self) -> float: ...

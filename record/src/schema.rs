@@ -4,8 +4,10 @@
 //!
 //! Floats are JSON numbers, printed shortest-exact and parsed exactly (the
 //! workspace's serde_json has `float_roundtrip`), so a replay sees the very
-//! doubles the daemon saw. The few that may be NaN (`j_init`, `j_pred`,
-//! `dj_dlambda` of a terminal action) are written `"nan"`, as on the wire.
+//! doubles the daemon saw. The few that may be NaN (`j_init`, `j_pred` and
+//! `tau_m` of a terminal action, `tau_m` of a step that stopped before
+//! choosing, `dj_dlambda` of a `no_descent`) are written `"nan"`, as on the
+//! wire.
 
 use serde::{Deserialize, Serialize};
 

@@ -57,8 +57,9 @@ struct Args {
     #[arg(long, env = "SAC_NAMESPACE")]
     namespace: Option<String>,
     /// Zenoh mode: "peer" (the default) listens and talks to clients directly,
-    /// no router needed; "client" goes through the routers in --connect and
-    /// fails if none is reachable (default: the config's zenoh.mode).
+    /// no router needed; "client" goes through the routers in --connect,
+    /// waiting for one if none is reachable yet and surviving its restarts
+    /// (default: the config's zenoh.mode).
     #[arg(long, value_enum)]
     mode: Option<ZenohMode>,
     /// Endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; replaces the config's list).
