@@ -294,7 +294,7 @@ pub struct PresetDoc {
     /// An earlier preset of this file to start from (else the file's defaults).
     #[serde(default)]
     pub base: Option<String>,
-    /// The fields, in order, with the names `sac create --set` takes.
+    /// The fields, in order, with the names a create request's overrides (and `sac-plant --set`) take.
     #[serde(flatten)]
     pub fields: Ordered<FieldValue>,
 }
