@@ -5,6 +5,7 @@
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+use sac_e2e::healthy::Healthy;
 use sac_e2e::raw::Raw;
 use sac_e2e::{Daemon, Proc, bin, unique_ns, within};
 use sac_proto::codec::{self, Format};
@@ -91,7 +92,7 @@ async fn a_vanished_client_frees_its_sessions() {
     let st: SessionStatus = raw.get(&keys::session_status(&ns, &id), None).await.unwrap().unwrap();
     assert_eq!(st.owner.as_deref(), Some("holder-1"));
     // Another client's session steps throughout, checked action by action.
-    let bystander = sac_e2e::healthy::Healthy::start(&d.endpoint, &ns, &d.id, Duration::from_millis(2)).await;
+    let bystander = Healthy::start(&d.endpoint, &ns, &d.id, Duration::from_millis(2)).await;
     tokio::time::sleep(Duration::from_millis(200)).await;
     holder.signal("KILL");
     // Its lease is ten minutes: only the liveliness token can end it this fast.
@@ -229,4 +230,61 @@ async fn the_session_limit_is_enforced_with_a_clear_error() {
     // Freeing one makes room again.
     raw.control(&a.session, &ControlRequest::Close).await.unwrap().unwrap();
     raw.create(&d.id, "pendubot", None, vec![]).await.unwrap();
+}
+
+/// The names of `pid`'s threads.
+fn thread_names(pid: u32) -> Vec<String> {
+    let dir = std::fs::read_dir(format!("/proc/{pid}/task")).expect("the daemon's threads");
+    dir.filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("comm")).ok())
+        .map(|n| n.trim().to_string())
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_daemon_pinned_to_one_cpu_reads_its_links_on_the_receiving_thread() {
+    // On one CPU sacd hands zenoh's acceptor runtime over to the receiving
+    // one (`size_zenoh_runtimes`), so a sample does not wake two threads on
+    // its way in: no acceptor thread, and the links it accepts, while idle
+    // and while a plant is being served, carry actions bit for bit.
+    let ns = unique_ns("pinned");
+    let endpoint = format!("tcp/127.0.0.1:{}", sac_e2e::free_port());
+    let id = "srv-pinned".to_string();
+    let mut cmd = Command::new("taskset");
+    cmd.args(["-c", "0"])
+        .arg(sac_e2e::sacd_bin())
+        .args(["--namespace", &ns, "--id", &id, "--listen", &endpoint])
+        .env("RUST_LOG", "info,zenoh=warn");
+    let d = Daemon {
+        proc: Proc::spawn("sacd-pinned", cmd),
+        endpoint,
+        ns: ns.clone(),
+        id,
+    };
+    d.wait_ready(20.0).await;
+    // taskset execs the daemon: the child's pid is sacd's.
+    let threads = thread_names(d.proc.pid());
+    assert!(
+        threads.iter().any(|t| t.starts_with("rx-")),
+        "no receiving thread: {threads:?}"
+    );
+    assert!(
+        !threads.iter().any(|t| t.starts_with("acc-")),
+        "an acceptor thread on one CPU: {threads:?}"
+    );
+    let pace = Duration::from_millis(2);
+    let first = Healthy::start(&d.endpoint, &ns, &d.id, pace).await;
+    let served = |h: &Healthy| h.progress() >= 100 || h.failed();
+    let t_end = Instant::now() + Duration::from_secs(20);
+    while !served(&first) && Instant::now() < t_end {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let second = Healthy::start(&d.endpoint, &ns, &d.id, pace).await;
+    while !(served(&first) && served(&second)) && Instant::now() < t_end {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let (a, b) = (first.finish().await, second.finish().await);
+    assert!(
+        a >= 100 && b >= 100,
+        "actions verified: {a} and {b} (want 100 each within 20 s)"
+    );
 }
