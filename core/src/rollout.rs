@@ -218,7 +218,7 @@ where
 
 /// A node at (t, q, x) whose outgoing step applies `u`, with g and h, and the
 /// Jacobian D_x f(x, u) when the adjoint will need it (computed together so a
-/// model can share its trigonometry between them).
+/// model can share its trigonometry between them); everything else zero.
 #[inline(always)]
 fn make_node<P, const N: usize, const M: usize>(
     model: &P,
@@ -232,27 +232,23 @@ fn make_node<P, const N: usize, const M: usize>(
 where
     P: Model<N, M>,
 {
-    let (g, h, a) = if jacobian {
-        model.affine_jacobian(t, q, &x, &u)
-    } else {
-        let (g, h) = model.affine(t, q, &x);
-        (g, h, Matrix::<N, N>::zeros())
-    };
-    Node {
+    let mut node = Node {
         t,
         q,
         event: NO_EVENT,
         x,
-        g,
-        h,
-        a,
-        has_a: jacobian,
+        g: Vector::<N>::zeros(),
+        h: Matrix::<N, M>::zeros(),
+        a: Matrix::<N, N>::zeros(),
+        has_a: false,
         u,
         cost,
         rho: Vector::<N>::zeros(),
         u2: Vector::<M>::zeros(),
         mig: 0.0,
-    }
+    };
+    advance(&mut node, model, t, q, x, cost, u, jacobian);
+    node
 }
 
 /// Moves `node` on to (t, q, x) with outgoing control `u`, in place: the
