@@ -192,28 +192,22 @@ async fn serve(cfg: ServerConfig) -> Result<()> {
 /// Zenoh starts several multi-threaded runtimes (rx, tx, app, ...) whose
 /// default sizes suit servers with many cores; on two cores their extra
 /// threads compete with the compute pool and cut capacity by a third
-/// (measured with sac-netbench). On one core (a daemon pinned with
-/// `taskset`) the acceptor's runtime is also handed over to the receiving
-/// one: a link's socket belongs to the reactor of the runtime that accepted
-/// it, so otherwise every sample received wakes the acceptor's thread first,
-/// which then wakes the receiving thread; with one runtime that thread reads
-/// the socket itself (gateway batches at 100 and 400 sessions: about 15% less
-/// CPU per state, README). On two cores it made the lone session's round trip
-/// no better and more variable, so it is left as it was there.
-/// `ZENOH_RUNTIME` in the environment wins.
+/// (measured with sac-netbench). `ZENOH_RUNTIME` in the environment wins:
+/// handing the acceptor's runtime to the receiving one (`acc: (handover:
+/// rx)`) saves a thread wake-up per sample on a daemon pinned to one CPU,
+/// but made it late more often near its capacity (README), so it is the
+/// operator's choice, not the default.
 #[allow(unsafe_code)]
 fn size_zenoh_runtimes() {
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     if std::env::var_os("ZENOH_RUNTIME").is_none() && cores <= 4 {
-        let runtimes = if cores == 1 {
-            "(rx: (worker_threads: 1), tx: (worker_threads: 1), app: (worker_threads: 1), acc: (handover: rx))"
-        } else {
-            "(rx: (worker_threads: 1), tx: (worker_threads: 1), app: (worker_threads: 1))"
-        };
         // SAFETY: called first thing in main, before any thread exists, so no
         // other thread can read the environment concurrently.
         unsafe {
-            std::env::set_var("ZENOH_RUNTIME", runtimes);
+            std::env::set_var(
+                "ZENOH_RUNTIME",
+                "(rx: (worker_threads: 1), tx: (worker_threads: 1), app: (worker_threads: 1))",
+            );
         }
     }
 }

@@ -241,27 +241,35 @@ fn thread_names(pid: u32) -> Vec<String> {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_daemon_pinned_to_one_cpu_reads_its_links_on_the_receiving_thread() {
-    // On one CPU sacd hands zenoh's acceptor runtime over to the receiving
-    // one (`size_zenoh_runtimes`), so a sample does not wake two threads on
-    // its way in: no acceptor thread, and the links it accepts, while idle
-    // and while a plant is being served, carry actions bit for bit.
-    let ns = unique_ns("pinned");
+async fn zenoh_runtime_in_the_environment_wins_over_sacds_own_sizing() {
+    // sacd sizes zenoh's runtimes for small machines unless `ZENOH_RUNTIME`
+    // says otherwise (README: the acceptor handed over to the receiving
+    // runtime). Without it zenoh runs an acceptor thread; with it none, and
+    // links accepted while idle and while a plant is being served carry
+    // actions bit for bit.
+    let ns = unique_ns("zrt");
+    let plain = Daemon::start(&ns, &[]).await;
+    let threads = thread_names(plain.proc.pid());
+    assert!(
+        threads.iter().any(|t| t.starts_with("acc-")),
+        "zenoh's own layout has an acceptor thread: {threads:?}"
+    );
     let endpoint = format!("tcp/127.0.0.1:{}", sac_e2e::free_port());
-    let id = "srv-pinned".to_string();
-    let mut cmd = Command::new("taskset");
-    cmd.args(["-c", "0"])
-        .arg(sac_e2e::sacd_bin())
-        .args(["--namespace", &ns, "--id", &id, "--listen", &endpoint])
-        .env("RUST_LOG", "info,zenoh=warn");
+    let id = "srv-handover".to_string();
+    let mut cmd = Command::new(sac_e2e::sacd_bin());
+    cmd.args(["--namespace", &ns, "--id", &id, "--listen", &endpoint])
+        .env("RUST_LOG", "info,zenoh=warn")
+        .env(
+            "ZENOH_RUNTIME",
+            "(rx: (worker_threads: 1), tx: (worker_threads: 1), app: (worker_threads: 1), acc: (handover: rx))",
+        );
     let d = Daemon {
-        proc: Proc::spawn("sacd-pinned", cmd),
+        proc: Proc::spawn("sacd-handover", cmd),
         endpoint,
         ns: ns.clone(),
         id,
     };
     d.wait_ready(20.0).await;
-    // taskset execs the daemon: the child's pid is sacd's.
     let threads = thread_names(d.proc.pid());
     assert!(
         threads.iter().any(|t| t.starts_with("rx-")),
@@ -269,7 +277,7 @@ async fn a_daemon_pinned_to_one_cpu_reads_its_links_on_the_receiving_thread() {
     );
     assert!(
         !threads.iter().any(|t| t.starts_with("acc-")),
-        "an acceptor thread on one CPU: {threads:?}"
+        "an acceptor thread although ZENOH_RUNTIME handed it over: {threads:?}"
     );
     let pace = Duration::from_millis(2);
     let first = Healthy::start(&d.endpoint, &ns, &d.id, pace).await;
